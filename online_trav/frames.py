@@ -1,0 +1,116 @@
+"""Value types that cross module boundaries.
+
+Nothing downstream of a source depends on a dataset format: every reader turns its files
+into these. Conventions (DESIGN.md): poses are 4x4 float64 ``T_a_b`` mapping frame b into
+frame a; images are H x W x 3 uint8 RGB; scans are N x 4 float32 (x, y, z, intensity) in the
+LiDAR frame; masks use 1 / 0 / 255 codes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+IGNORE = 255
+"""Mask code for pixels that carry no information (outside the valid area, unlabelled)."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Pinhole camera and its extrinsic to the LiDAR.
+
+    ``image_size`` is ``(height, width)``, the order of ``image.shape[:2]``.
+    """
+
+    K: np.ndarray
+    T_cam_lidar: np.ndarray
+    image_size: tuple[int, int]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K", np.asarray(self.K, dtype=np.float64).reshape(3, 3))
+        T = np.asarray(self.T_cam_lidar, dtype=np.float64).reshape(4, 4)
+        object.__setattr__(self, "T_cam_lidar", T)
+        object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
+
+    @property
+    def height(self) -> int:
+        return self.image_size[0]
+
+    @property
+    def width(self) -> int:
+        return self.image_size[1]
+
+    def to_camera(self, points_lidar: np.ndarray) -> np.ndarray:
+        """Points (N x >=3, LiDAR frame) in the camera frame (N x 3)."""
+        xyz = np.asarray(points_lidar, dtype=np.float64)[:, :3]
+        return xyz @ self.T_cam_lidar[:3, :3].T + self.T_cam_lidar[:3, 3]
+
+    def project(
+        self, points_lidar: np.ndarray, min_depth: float = 0.1
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Project LiDAR points into the image.
+
+        Returns pixel coordinates ``uv`` (M x 2, float), their camera depth (M,) and the
+        indices (M,) of the input points that lie in front of the camera and inside the image.
+        """
+        cam = self.to_camera(points_lidar)
+        in_front = cam[:, 2] > min_depth
+        idx = np.flatnonzero(in_front)
+        cam = cam[in_front]
+        pix = cam @ self.K.T
+        uv = pix[:, :2] / pix[:, 2:3]
+        inside = (
+            (uv[:, 0] >= 0) & (uv[:, 0] < self.width) & (uv[:, 1] >= 0) & (uv[:, 1] < self.height)
+        )
+        return uv[inside], cam[inside, 2], idx[inside]
+
+    def summary(self) -> dict:
+        """Human- and JSON-friendly description of the calibration."""
+        return {
+            "image_size": [self.width, self.height],
+            "fx": float(self.K[0, 0]),
+            "fy": float(self.K[1, 1]),
+            "cx": float(self.K[0, 2]),
+            "cy": float(self.K[1, 2]),
+            "T_cam_lidar": self.T_cam_lidar.round(6).tolist(),
+        }
+
+
+@dataclass
+class Frame:
+    """One synchronised sensor sample: a camera image and, where the vehicle has one, a scan.
+
+    ``gt_mask`` (1 traversable, 0 not, 255 ignore) and ``gt_pose`` (``T_world_lidar``) are set
+    only by sources that have ground truth. ``condition`` names the weather or lighting
+    segment of schedules that change conditions, so metrics can be split by it.
+    """
+
+    index: int
+    time: float
+    image: np.ndarray | None
+    scan: np.ndarray | None = None
+    point_times: np.ndarray | None = None
+    calibration: Calibration | None = None
+    gt_mask: np.ndarray | None = None
+    gt_pose: np.ndarray | None = None
+    condition: str | None = None
+    sequence: str = ""
+
+    @property
+    def has_scan(self) -> bool:
+        return self.scan is not None and len(self.scan) > 0
+
+
+@dataclass
+class LabeledFrame:
+    """A frame with its self-supervised PU label (1 positive, 0 unlabeled, 255 ignore).
+
+    ``pose`` is the ``T_world_lidar`` the labeler used; ``info`` carries per-frame counts
+    (positive fraction, filtered and denoised points, the reason of an empty label).
+    """
+
+    frame: Frame
+    pu_mask: np.ndarray
+    pose: np.ndarray | None = None
+    info: dict = field(default_factory=dict)

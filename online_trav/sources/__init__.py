@@ -1,0 +1,56 @@
+"""Sensor sources, chosen by a spec string ``SCHEME:TARGET[?key=value&...]``.
+
+Each scheme maps to a reader module that is imported only when used, so `info` on a KITTI
+drive does not pay for rosbags or the synthetic renderer.
+"""
+
+from __future__ import annotations
+
+import importlib
+from urllib.parse import parse_qsl
+
+from online_trav.config import Config
+from online_trav.sources.base import FrameError, Selection, Source, SourceError
+
+__all__ = ["FrameError", "Selection", "Source", "SourceError", "open_source", "parse_spec"]
+
+DEFAULT_SOURCE = "synthetic:unpaved"
+
+# scheme -> "module:function"; the function is open(target, params, config, selection)
+READERS = {
+    "kitti": "online_trav.sources.kitti:open_kitti",
+    "folder": "online_trav.sources.folder:open_folder",
+    "rellis": "online_trav.sources.rellis:open_rellis",
+    "rosbag": "online_trav.sources.rosbag:open_rosbag",
+    "synthetic": "online_trav.sources.synthetic:open_synthetic",
+}
+
+
+def parse_spec(spec: str) -> tuple[str, str, dict[str, str]]:
+    """Split ``scheme:target?k=v&k2=v2`` into its parts."""
+    scheme, sep, rest = spec.partition(":")
+    if not sep or scheme not in READERS:
+        known = ", ".join(f"{s}:..." for s in READERS)
+        raise SourceError(f"source {spec!r}: unknown kind {scheme!r}; expected one of {known}")
+    target, _, query = rest.partition("?")
+    params = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=False))
+    if not target:
+        raise SourceError(f"source {spec!r}: nothing after '{scheme}:'")
+    return scheme, target, params
+
+
+def open_source(
+    spec: str | None,
+    config: Config | None = None,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+) -> Source:
+    """Open the source named by ``spec`` (default: the synthetic world) with a selection."""
+    spec = spec or DEFAULT_SOURCE
+    scheme, target, params = parse_spec(spec)
+    module_name, func_name = READERS[scheme].split(":")
+    opener = getattr(importlib.import_module(module_name), func_name)
+    source = opener(target, params, config or Config(), Selection(start, stop, stride))
+    source.spec = spec
+    return source

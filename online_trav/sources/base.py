@@ -1,0 +1,137 @@
+"""The one interface every reader implements, and the frame selection they share."""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+from online_trav.frames import Calibration, Frame
+
+log = logging.getLogger(__name__)
+
+
+class SourceError(ValueError):
+    """A source cannot be opened at all (missing folder, calibration, bad spec)."""
+
+
+class FrameError(ValueError):
+    """One frame cannot be read; the message names the file and the problem."""
+
+
+@dataclass
+class Selection:
+    """Frame indices to read: ``range(start, stop, stride)`` clipped to the source."""
+
+    start: int = 0
+    stop: int | None = None
+    stride: int = 1
+
+    def __post_init__(self) -> None:
+        if self.start < 0:
+            raise SourceError(f"--start must be >= 0, got {self.start}")
+        if self.stop is not None and self.stop < self.start:
+            raise SourceError(f"--stop ({self.stop}) must not be below --start ({self.start})")
+        if self.stride < 1:
+            raise SourceError(f"--stride must be >= 1, got {self.stride}")
+
+    def indices(self, total: int) -> range:
+        stop = total if self.stop is None else min(self.stop, total)
+        return range(min(self.start, stop), stop, self.stride)
+
+
+@dataclass
+class SkipLog:
+    """Frames a stream skipped, with the reason of each (for warnings and the summary)."""
+
+    reasons: dict[int, str] = field(default_factory=dict)
+
+    def add(self, index: int, reason: str) -> None:
+        self.reasons[index] = reason
+        log.warning("skipping frame %d: %s", index, reason)
+
+    @property
+    def count(self) -> int:
+        return len(self.reasons)
+
+
+class Source(ABC):
+    """A time-ordered sequence of frames.
+
+    Subclasses give the raw length and ``read(i)`` for raw index ``i``; this class applies the
+    selection and, in ``frames(skip_bad=True)``, turns a bad frame into a warning and a count.
+    """
+
+    spec: str = ""
+    rate_hz: float = 10.0
+    has_lidar: bool = False
+    has_ground_truth: bool = False
+    has_poses: bool = False
+
+    def __init__(self, selection: Selection | None = None) -> None:
+        self.selection = selection or Selection()
+        self.skipped = SkipLog()
+
+    @abstractmethod
+    def raw_length(self) -> int:
+        """Number of frames in the whole recording, before selection."""
+
+    @abstractmethod
+    def read(self, index: int) -> Frame:
+        """Frame at raw index ``index``; raises FrameError naming the file on bad data."""
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The calibration shared by all frames, when there is one."""
+        return None
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        """(height, width) of the images."""
+        calib = self.calibration
+        return calib.image_size if calib is not None else None
+
+    def indices(self) -> range:
+        return self.selection.indices(self.raw_length())
+
+    def __len__(self) -> int:
+        return len(self.indices())
+
+    def frames(self, skip_bad: bool = True) -> Iterator[Frame]:
+        """Selected frames in time order; bad frames are skipped and counted, or raise."""
+        last_time = None
+        for i in self.indices():
+            try:
+                frame = self.read(i)
+                if last_time is not None and frame.time <= last_time:
+                    raise FrameError(
+                        f"{self.spec} frame {i}: timestamp {frame.time:.6f} s is not after the"
+                        f" previous frame's {last_time:.6f} s (out of order)"
+                    )
+            except FrameError as exc:
+                if not skip_bad:
+                    raise
+                self.skipped.add(i, str(exc))
+                continue
+            last_time = frame.time
+            yield frame
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self.frames()
+
+    def info(self) -> dict:
+        """What `online-trav info` prints: frames, rate, sensors, calibration."""
+        size = self.image_size
+        calib = self.calibration
+        return {
+            "source": self.spec,
+            "frames": len(self),
+            "total_frames": self.raw_length(),
+            "rate_hz": self.rate_hz,
+            "image_size": [size[1], size[0]] if size else None,
+            "has_lidar": self.has_lidar,
+            "has_poses": self.has_poses,
+            "has_ground_truth": self.has_ground_truth,
+            "calibration": calib.summary() if calib is not None else None,
+        }
