@@ -38,5 +38,7 @@ def kitti_dir(tmp_path_factory) -> Path:
     for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt"):
         (drive / name).symlink_to(src / name)
     (drive / "image_02").symlink_to(src / "image_02")
-    subprocess.run(["tar", "-xJf", str(src / "velodyne_points.tar.xz"), "-C", str(drive)], check=True)
+    subprocess.run(
+        ["tar", "-xJf", str(src / "velodyne_points.tar.xz"), "-C", str(drive)], check=True
+    )
     return drive

@@ -98,21 +98,28 @@ class Source(ABC):
     def __len__(self) -> int:
         return len(self.indices())
 
+    def records(self, indices: range | list[int]) -> Iterator[tuple[int, Frame | FrameError]]:
+        """Each index with its frame or the error reading it; streaming readers override this
+        to read many frames in one pass."""
+        for i in indices:
+            try:
+                yield i, self.read(i)
+            except FrameError as exc:
+                yield i, exc
+
     def frames(self, skip_bad: bool = True) -> Iterator[Frame]:
         """Selected frames in time order; bad frames are skipped and counted, or raise."""
         last_time = None
-        for i in self.indices():
-            try:
-                frame = self.read(i)
-                if last_time is not None and frame.time <= last_time:
-                    raise FrameError(
-                        f"{self.spec} frame {i}: timestamp {frame.time:.6f} s is not after the"
-                        f" previous frame's {last_time:.6f} s (out of order)"
-                    )
-            except FrameError as exc:
+        for i, frame in self.records(self.indices()):
+            if isinstance(frame, Frame) and last_time is not None and frame.time <= last_time:
+                frame = FrameError(
+                    f"{self.spec} frame {i}: timestamp {frame.time:.6f} s is not after the"
+                    f" previous frame's {last_time:.6f} s (out of order)"
+                )
+            if isinstance(frame, FrameError):
                 if not skip_bad:
-                    raise
-                self.skipped.add(i, str(exc))
+                    raise frame
+                self.skipped.add(i, str(frame))
                 continue
             last_time = frame.time
             yield frame

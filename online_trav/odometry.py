@@ -1,0 +1,85 @@
+"""KISS-ICP LiDAR odometry: ``T_world_lidar`` per scan, world = LiDAR frame at the first scan."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from kiss_icp.config import load_config
+from kiss_icp.kiss_icp import KissICP
+
+from online_trav.config import OdometryConfig
+from online_trav.frames import Frame
+
+log = logging.getLogger(__name__)
+
+NO_TIMES = np.empty(0, dtype=np.float64)
+
+
+def kiss_config(settings: OdometryConfig):
+    """A KISS-ICP config from ours (``load_config`` fills the voxel size from the range)."""
+    cfg = load_config(None)
+    cfg.data.max_range = settings.max_range
+    cfg.data.min_range = settings.min_range
+    cfg.data.deskew = settings.deskew
+    cfg.mapping.max_points_per_voxel = settings.max_points_per_voxel
+    cfg.mapping.voxel_size = settings.voxel_size or settings.max_range / 100.0
+    return cfg
+
+
+def step_motion(delta: np.ndarray) -> tuple[float, float]:
+    """Translation (m) and rotation angle (deg) of a relative pose."""
+    cos_angle = np.clip((np.trace(delta[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(delta[:3, 3])), math.degrees(math.acos(cos_angle))
+
+
+class Odometry:
+    """Registers each frame's scan; frames without a scan pass through without a pose.
+
+    A step faster than the configured speed or turn rate is logged as an implausible jump
+    and counted in ``jumps``; the pose is still returned because KISS-ICP has already
+    committed it to its map.
+    """
+
+    def __init__(self, settings: OdometryConfig) -> None:
+        self.settings = settings
+        self.icp = KissICP(kiss_config(settings))
+        self.poses: dict[int, np.ndarray] = {}
+        self.jumps = 0
+        self._last_time: float | None = None
+
+    def update(self, frame: Frame) -> np.ndarray | None:
+        if not frame.has_scan:
+            return None
+        xyz = np.ascontiguousarray(frame.scan[:, :3], dtype=np.float64)
+        times = NO_TIMES
+        if self.settings.deskew and frame.point_times is not None:
+            times = np.ascontiguousarray(frame.point_times, dtype=np.float64)
+        previous = self.icp.last_pose
+        self.icp.register_frame(xyz, times)
+        pose = self.icp.last_pose.copy()
+        self._check_jump(frame, np.linalg.inv(previous) @ pose)
+        self._last_time = frame.time
+        return pose
+
+    def _check_jump(self, frame: Frame, delta: np.ndarray) -> None:
+        if self._last_time is None:
+            return
+        dt = max(frame.time - self._last_time, 1e-6)
+        metres, degrees = step_motion(delta)
+        if (
+            metres / dt > self.settings.max_speed_mps
+            or degrees / dt > self.settings.max_turn_rate_dps
+        ):
+            self.jumps += 1
+            log.warning(
+                "frame %d: odometry jumped %.2f m and %.1f deg in %.3f s (%.0f m/s, %.0f deg/s);"
+                " registration is probably wrong here",
+                frame.index,
+                metres,
+                degrees,
+                dt,
+                metres / dt,
+                degrees / dt,
+            )

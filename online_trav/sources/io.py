@@ -1,0 +1,53 @@
+"""File readers shared by the sources; each failure names the file and what is wrong."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from online_trav.sources.base import FrameError
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An image file as H x W x 3 uint8 RGB."""
+    if not path.is_file():
+        raise FrameError(f"{path}: image file is missing")
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise FrameError(f"{path}: not a readable image (corrupt or unsupported format)")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_mask(path: Path) -> np.ndarray:
+    """A single-channel uint8 label image."""
+    if not path.is_file():
+        raise FrameError(f"{path}: mask file is missing")
+    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if mask is None:
+        raise FrameError(f"{path}: not a readable mask image")
+    if mask.ndim != 2:
+        raise FrameError(f"{path}: mask must have one channel, found shape {mask.shape}")
+    return mask.astype(np.uint8)
+
+
+def read_scan_bin(path: Path, columns: int = 4) -> np.ndarray:
+    """A float32 ``.bin`` scan (KITTI / RELLIS layout) as N x 4 (x, y, z, intensity)."""
+    if not path.is_file():
+        raise FrameError(f"{path}: scan file is missing")
+    raw = np.fromfile(path, dtype=np.float32)
+    if raw.size % columns:
+        raise FrameError(
+            f"{path}: {path.stat().st_size} bytes is not a whole number of {columns}-float points"
+            " (truncated file?)"
+        )
+    return raw.reshape(-1, columns)[:, :4]
+
+
+def finite_points(scan: np.ndarray, origin: str) -> np.ndarray:
+    """Drop points with NaN or infinite coordinates; a scan with none left is a bad frame."""
+    keep = np.isfinite(scan).all(axis=1)
+    if not keep.any():
+        raise FrameError(f"{origin}: scan has no finite points ({len(scan)} NaN/inf rows)")
+    return np.ascontiguousarray(scan[keep], dtype=np.float32)

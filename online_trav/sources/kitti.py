@@ -1,0 +1,161 @@
+"""KITTI raw "sync" drives: ``image_02`` colour camera and Velodyne scans.
+
+Calibration comes from ``calib_cam_to_cam.txt`` and ``calib_velo_to_cam.txt`` in the drive
+folder or its parent date folder (where KITTI ships them). The camera matrix of
+``image_02`` is ``P_rect_02[:, :3]``; its extrinsic composes the rectified-camera baseline
+``K^-1 P_rect_02[:, 3]``, ``R_rect_00`` and velo-to-cam.
+"""
+
+from __future__ import annotations
+
+import logging
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from online_trav.config import Config
+from online_trav.frames import Calibration, Frame
+from online_trav.sources.base import FrameError, Selection, Source, SourceError
+from online_trav.sources.io import finite_points, read_image, read_scan_bin
+
+log = logging.getLogger(__name__)
+
+CAMERA = "image_02"
+LIDAR = "velodyne_points"
+
+
+def read_calib_file(path: Path) -> dict[str, np.ndarray]:
+    """``key: numbers`` lines of a KITTI calibration file; non-numeric values are skipped."""
+    values: dict[str, np.ndarray] = {}
+    for line in path.read_text().splitlines():
+        key, sep, rest = line.partition(":")
+        if not sep:
+            continue
+        try:
+            values[key.strip()] = np.array([float(x) for x in rest.split()])
+        except ValueError:
+            continue
+    return values
+
+
+def _find_calib(drive: Path, name: str) -> Path:
+    for folder in (drive, drive.parent):
+        if (folder / name).is_file():
+            return folder / name
+    raise SourceError(f"kitti:{drive}: calibration file {name} not found in {drive} or its parent")
+
+
+def _require(values: dict[str, np.ndarray], key: str, size: int, path: Path) -> np.ndarray:
+    if key not in values or values[key].size != size:
+        raise SourceError(f"{path}: missing or malformed {key} (expected {size} numbers)")
+    return values[key]
+
+
+def kitti_calibration(drive: Path, image_size: tuple[int, int]) -> Calibration:
+    """Camera matrix and LiDAR-to-camera extrinsic of ``image_02``."""
+    cam_path = _find_calib(drive, "calib_cam_to_cam.txt")
+    velo_path = _find_calib(drive, "calib_velo_to_cam.txt")
+    cam = read_calib_file(cam_path)
+    velo = read_calib_file(velo_path)
+    P = _require(cam, "P_rect_02", 12, cam_path).reshape(3, 4)
+    R_rect = np.eye(4)
+    R_rect[:3, :3] = _require(cam, "R_rect_00", 9, cam_path).reshape(3, 3)
+    T_cam0_velo = np.eye(4)
+    T_cam0_velo[:3, :3] = _require(velo, "R", 9, velo_path).reshape(3, 3)
+    T_cam0_velo[:3, 3] = _require(velo, "T", 3, velo_path)
+    K = P[:, :3]
+    T_cam2_rect0 = np.eye(4)
+    T_cam2_rect0[:3, 3] = np.linalg.solve(K, P[:, 3])
+    return Calibration(K=K, T_cam_lidar=T_cam2_rect0 @ R_rect @ T_cam0_velo, image_size=image_size)
+
+
+def read_timestamps(path: Path) -> np.ndarray:
+    """Seconds since the first line of a KITTI ``timestamps.txt`` (nanosecond strings)."""
+    times = []
+    for n, line in enumerate(path.read_text().split("\n"), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        date, _, frac = line.partition(".")
+        try:
+            stamp = datetime.strptime(date, "%Y-%m-%d %H:%M:%S").timestamp()
+            times.append(stamp + (float("0." + frac) if frac else 0.0))
+        except ValueError as exc:
+            raise SourceError(f"{path}:{n}: unreadable timestamp {line!r}") from exc
+    stamps = np.array(times)
+    return stamps - stamps[0] if len(stamps) else stamps
+
+
+class KittiSource(Source):
+    has_lidar = True
+
+    def __init__(self, drive: Path, rate_hz: float, selection: Selection) -> None:
+        super().__init__(selection)
+        self.drive = drive
+        image_dir = drive / CAMERA / "data"
+        if not image_dir.is_dir():
+            raise SourceError(f"kitti:{drive}: no {CAMERA}/data folder (not a KITTI raw drive?)")
+        self.images = sorted(image_dir.glob("*.png"))
+        if not self.images:
+            raise SourceError(f"kitti:{drive}: {image_dir} holds no PNG images")
+        self.scan_dir = drive / LIDAR / "data"
+        self.has_lidar = self.scan_dir.is_dir()
+        self.rate_hz = rate_hz
+        first = read_image(self.images[0])
+        self._calibration = kitti_calibration(drive, first.shape[:2])
+        self.times = self._frame_times(drive / CAMERA / "timestamps.txt", rate_hz)
+
+    def _frame_times(self, path: Path, rate_hz: float) -> np.ndarray:
+        if path.is_file():
+            times = read_timestamps(path)
+            if len(times) >= len(self.images):
+                if len(times) > 1:
+                    self.rate_hz = float((len(times) - 1) / max(times[-1] - times[0], 1e-9))
+                return times
+            log.warning(
+                "%s has %d lines for %d images; using %.1f Hz",
+                path,
+                len(times),
+                len(self.images),
+                rate_hz,
+            )
+        else:
+            log.warning("kitti:%s has no %s; assuming %.1f Hz", self.drive, path.name, rate_hz)
+        return np.arange(len(self.images)) / rate_hz
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._calibration
+
+    def raw_length(self) -> int:
+        return len(self.images)
+
+    def read(self, index: int) -> Frame:
+        image_path = self.images[index]
+        image = read_image(image_path)
+        if image.shape[:2] != self._calibration.image_size:
+            raise FrameError(
+                f"{image_path}: image is {image.shape[1]}x{image.shape[0]}, the drive's first "
+                f"image is {self._calibration.width}x{self._calibration.height}"
+            )
+        scan = None
+        if self.has_lidar:
+            scan_path = self.scan_dir / (image_path.stem + ".bin")
+            scan = finite_points(read_scan_bin(scan_path), str(scan_path))
+        return Frame(
+            index=index,
+            time=float(self.times[index]),
+            image=image,
+            scan=scan,
+            calibration=self._calibration,
+            sequence=str(self.drive),
+        )
+
+
+def open_kitti(target: str, params: dict, config: Config, selection: Selection) -> KittiSource:
+    drive = Path(target).expanduser()
+    if not drive.is_dir():
+        raise SourceError(f"kitti:{target}: folder does not exist")
+    rate = float(params.get("rate", config.sources.kitti.rate_hz))
+    return KittiSource(drive, rate, selection)
