@@ -8,7 +8,7 @@ and a test keeps the two equal.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -97,11 +97,421 @@ class VizConfig(Section):
     image_scale: float = Field(1.0, gt=0, le=1.0, description="downscale of logged images")
 
 
+IMAGENET_MEAN = [0.485, 0.456, 0.406]
+IMAGENET_STD = [0.229, 0.224, 0.225]
+
+
+class ModelConfig(Section):
+    """PSPNet encoder, FastFlow, heads and losses (DESIGN.md; paper values where given)."""
+
+    backbone: Literal["resnet18", "resnet34", "resnet50"] = Field(
+        "resnet18", description="ResNet trunk (paper: resnet50; resnet18 is the CPU preset)"
+    )
+    weights: str | None = Field(
+        None, description="local torchvision ResNet state_dict to start from (never downloaded)"
+    )
+    output_stride: Literal[8, 16, 32] = Field(
+        16, description="backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)"
+    )
+    image_height: int = Field(
+        160, gt=0, description="images are resized to this height (aspect kept) to learn/score"
+    )
+    pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
+    pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")
+    feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")
+    pyramid_bins: list[int] = Field([1, 2, 3, 6], description="PSPNet pooling bins (paper)")
+    pyramid_channels: int = Field(128, gt=0, description="channels of each pyramid branch")
+    flow: Literal["fastflow", "mlp"] = Field(
+        "fastflow", description="'mlp' is the paper's ablation 'MLP instead of flow'"
+    )
+    flow_blocks: int = Field(8, gt=0, description="coupling blocks (paper: 8)")
+    flow_hidden_ratio: float = Field(1.0, gt=0, description="subnet width / d (FastFlow: 1.0)")
+    flow_clamp: float = Field(2.0, gt=0, description="soft clamp of log-scales (FastFlow: 2.0)")
+    flow_seed: int = Field(0, description="seed of the fixed channel permutations")
+    prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
+    prototype_temperature: float = Field(0.1, gt=0, description="softmax temperature (SwAV)")
+    sinkhorn_iterations: int = Field(3, gt=0, description="Sinkhorn-Knopp iterations (paper)")
+    sinkhorn_epsilon: float = Field(0.05, gt=0, description="Sinkhorn entropy weight (SwAV)")
+    logdet_weight: float = Field(
+        0.01, ge=0, description="weight of the per-dimension log|det J| term in L_OCC"
+    )
+    unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
+    view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
+        "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"
+    )
+    contrastive_hidden: int = Field(128, gt=0, description="hidden width of the view MLP")
+    contrastive_dim: int = Field(128, gt=0, description="embedding size of the view head")
+    contrastive_temperature: float = Field(0.1, gt=0, description="NT-Xent temperature (paper)")
+
+
+class AugmentConfig(Section):
+    """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md)."""
+
+    crop_size: int = Field(128, gt=0, description="square random crop (paper: 256)")
+    flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
+    brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
+    contrast: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
+    saturation: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
+    hue: float = Field(0.1, ge=0, le=0.5, description="hue shift as a fraction of a turn")
+    jitter_p: float = Field(0.8, ge=0, le=1, description="colour jitter probability (SimCLR)")
+    grayscale_p: float = Field(0.2, ge=0, le=1, description="grayscale probability (SimCLR)")
+    blur_p: float = Field(0.5, ge=0, le=1, description="Gaussian blur probability (SimCLR)")
+    blur_sigma: list[float] = Field([0.1, 2.0], description="blur sigma range in px (SimCLR)")
+    rotation_deg: float = Field(10.0, ge=0, description="largest rotation either way")
+    perspective_p: float = Field(0.5, ge=0, le=1, description="random perspective probability")
+    perspective_scale: float = Field(
+        0.2, ge=0, lt=1, description="corner displacement / size (torchvision default 0.5)"
+    )
+
+
+class TrainConfig(Section):
+    """Offline training (paper: 60 epochs, batch 64, Adam lr 1e-3, polynomial decay)."""
+
+    epochs: int = Field(150, gt=0, description="passes over the label set (paper: 60)")
+    batch_size: int = Field(8, gt=0, description="images per step, two views each (paper: 64)")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    weight_decay: float = Field(0.0, ge=0, description="Adam weight decay")
+    poly_power: float = Field(0.9, ge=0, description="lr * (1 - step/total)^power (PSPNet: 0.9)")
+    max_minutes: float | None = Field(
+        30.0, gt=0, description="wall-clock budget; ends cleanly with a checkpoint"
+    )
+    workers: int = Field(0, ge=0, description="DataLoader worker processes")
+    threads: int | None = Field(None, gt=0, description="torch CPU threads (None: torch's)")
+    seed: int = Field(0, description="seed of initialisation, sampling and augmentation")
+
+
+class CorridorConfig(Section):
+    """Fallback self-supervision for sources without LiDAR or poses: a fixed driving corridor
+    on flat ground in front of the camera is marked positive (never taken from the masks)."""
+
+    camera_height: float = Field(1.5, gt=0, description="camera height above the ground (m)")
+    width: float = Field(2.0, gt=0, description="corridor width, about the vehicle's (m)")
+    pitch_deg: float = Field(0.0, description="camera pitch, positive looking down (deg)")
+    near: float = Field(3.0, gt=0, description="corridor start ahead of the camera (m)")
+    look_ahead: float = Field(12.0, gt=0, description="corridor end ahead of the camera (m)")
+    focal_fraction: float = Field(
+        0.9, gt=0, description="assumed fx = fy = fraction * image width, without calibration"
+    )
+    horizon_fraction: float = Field(
+        0.5, ge=0, le=1, description="assumed principal-point row / height, without calibration"
+    )
+
+
+class EvalConfig(Section):
+    bins: int = Field(100000, gt=1, description="score histogram bins of the streaming metrics")
+
+
+class DenoiseConfig(Section):
+    """Dynamic-radius outlier removal (DROR) of airborne returns (dust, rain, snow): a return
+    is kept when it has enough neighbours within a radius that grows with its range, because
+    the spacing of true surface returns grows with range too."""
+
+    enabled: bool = Field(True, description="remove airborne returns before occlusion filtering")
+    min_neighbours: int = Field(3, ge=1, description="neighbours a return needs within its radius")
+    radius_min_m: float = Field(0.1, gt=0, description="search radius close to the sensor (m)")
+    radius_per_m: float = Field(
+        0.02, ge=0, description="radius growth per metre of range (multiplier x angular step)"
+    )
+
+
+class OcclusionConfig(Section):
+    """A contact point is occluded when LiDAR returns just above its line of sight are nearer
+    than it (spherical coordinates of the labelled frame's scan)."""
+
+    enabled: bool = Field(True, description="drop occluded contact points")
+    azimuth_bin_deg: float = Field(0.5, gt=0, description="azimuth cell of the range grid (deg)")
+    elevation_bin_deg: float = Field(0.1, gt=0, description="elevation cell of the range grid")
+    elevation_window_deg: float = Field(
+        1.0, gt=0, description="returns up to this far above a contact's direction are compared"
+    )
+    tolerance_m: float = Field(0.3, ge=0, description="range margin before a point is occluded")
+    tolerance_rel: float = Field(
+        0.03, ge=0, description="extra range margin per metre of the contact point's range"
+    )
+    min_range_m: float = Field(
+        2.0, ge=0, description="returns nearer than this (the vehicle itself) never occlude"
+    )
+    roi_margin_m: float = Field(
+        1.0, ge=0, description="returns this far beyond the farthest contact are kept as neighbours"
+    )
+    roi_margin_deg: float = Field(
+        2.0, ge=0, description="angular margin around the contacts of the returns examined"
+    )
+
+
+class LabelingConfig(Section):
+    """Self-supervised PU labels from the vehicle's own future trajectory."""
+
+    horizon: int = Field(100, ge=1, description="future frames per label (paper's alpha)")
+    max_seconds: float | None = Field(None, gt=0, description="also stop the future after this")
+    max_metres: float | None = Field(None, gt=0, description="also stop after this path length")
+    flush_min_future: int = Field(
+        10, ge=1, description="at the end of a stream, frames with fewer future poses get no label"
+    )
+    axles: list[Literal["front", "rear"]] = Field(
+        ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"
+    )
+    near_m: float = Field(0.5, gt=0, description="camera near plane the strip is clipped at (m)")
+    ignore_top: float = Field(0.0, ge=0, lt=1, description="image fraction outside the valid area")
+    ignore_bottom: float = Field(0.0, ge=0, lt=1, description="e.g. the vehicle's own hood")
+    ignore_left: float = Field(0.0, ge=0, lt=1)
+    ignore_right: float = Field(0.0, ge=0, lt=1)
+    denoise: DenoiseConfig = DenoiseConfig()
+    occlusion: OcclusionConfig = OcclusionConfig()
+
+
+class SynthMaterialConfig(Section):
+    """Look and LiDAR response of one material (colour is linear RGB in [0, 1])."""
+
+    color: tuple[float, float, float]
+    texture_contrast: float = Field(0.3, ge=0, description="albedo variation of the noise")
+    texture_scale_m: float = Field(0.6, gt=0, description="wavelength of the texture noise")
+    reflectivity: float = Field(0.3, ge=0, le=1, description="LiDAR intensity at normal incidence")
+
+
+def _materials() -> dict[str, SynthMaterialConfig]:
+    m = SynthMaterialConfig
+    return {
+        "dirt": m(color=(0.42, 0.32, 0.22), texture_contrast=0.35, reflectivity=0.25),
+        "asphalt": m(color=(0.2, 0.2, 0.21), texture_contrast=0.15, reflectivity=0.12),
+        "grass": m(color=(0.28, 0.42, 0.15), texture_contrast=0.3, reflectivity=0.45),
+        "tall_grass": m(color=(0.5, 0.48, 0.22), texture_contrast=0.6, texture_scale_m=0.25,
+                        reflectivity=0.4),
+        "water": m(color=(0.06, 0.09, 0.1), texture_contrast=0.1, texture_scale_m=2.0,
+                   reflectivity=0.02),
+        "rocks": m(color=(0.45, 0.43, 0.4), texture_contrast=0.7, texture_scale_m=0.3,
+                   reflectivity=0.35),
+        "bark": m(color=(0.25, 0.17, 0.11), texture_contrast=0.4, texture_scale_m=0.2,
+                  reflectivity=0.3),
+        "foliage": m(color=(0.12, 0.28, 0.09), texture_contrast=0.6, texture_scale_m=0.4,
+                     reflectivity=0.5),
+        "stone": m(color=(0.5, 0.48, 0.45), texture_contrast=0.35, texture_scale_m=0.3,
+                   reflectivity=0.35),
+        "bush": m(color=(0.18, 0.33, 0.1), texture_contrast=0.55, texture_scale_m=0.3,
+                  reflectivity=0.45),
+        "metal": m(color=(0.55, 0.55, 0.57), texture_contrast=0.1, reflectivity=0.7),
+        "wood": m(color=(0.45, 0.32, 0.2), texture_contrast=0.3, texture_scale_m=0.15,
+                  reflectivity=0.3),
+        "car": m(color=(0.55, 0.08, 0.07), texture_contrast=0.05, reflectivity=0.8),
+        "concrete": m(color=(0.62, 0.6, 0.56), texture_contrast=0.2, reflectivity=0.4),
+    }
+
+
+class SynthPresetConfig(Section):
+    """One condition of the synthetic world: what the ground is made of and how it looks."""
+
+    surface: Literal["dirt", "asphalt"] = Field("dirt", description="material of the trail")
+    obstacle_mix: dict[str, float] = Field(
+        default_factory=lambda: {"tree": 4, "rock": 3, "bush": 3, "pole": 1, "fence": 1},
+        description="relative frequency of each obstacle kind",
+    )
+    palette: dict[str, tuple[float, float, float]] = Field(
+        default_factory=dict, description="material colours that differ from synthetic.materials"
+    )
+    sun_elevation_deg: float = Field(40.0, ge=-90, le=90)
+    sun_azimuth_deg: float = Field(30.0, description="direction the sunlight comes from")
+    sun_intensity: float = Field(1.0, ge=0)
+    ambient: float = Field(0.35, ge=0, description="sky light on a surface facing up")
+    sky_zenith: tuple[float, float, float] = (0.25, 0.45, 0.85)
+    sky_horizon: tuple[float, float, float] = (0.7, 0.8, 0.92)
+    haze: tuple[float, float, float] = Field((0.7, 0.78, 0.88), description="colour of far haze")
+    visibility_m: float = Field(250.0, gt=0, description="distance where haze reaches 63%")
+    exposure: float = Field(1.0, gt=0, description="gain before tone mapping")
+    wetness: float = Field(0.0, ge=0, le=1, description="darkens albedo, adds sky reflection")
+    headlights: float = Field(0.0, ge=0, description="headlight strength (0: off)")
+    sensor_noise: float = Field(0.0, ge=0, description="std of image noise in [0, 1] units")
+    lens_drops: int = Field(0, ge=0, description="water drops on the lens")
+    flakes: int = Field(0, ge=0, description="falling flakes or streaks drawn in the image")
+    flake_color: tuple[float, float, float] = (0.95, 0.95, 0.97)
+    airborne_fraction: float = Field(
+        0.0, ge=0, le=0.1, description="LiDAR beams returned by snow or rain in the air"
+    )
+    lidar_dropout: float = Field(0.0, ge=0, lt=1, description="beams lost at random")
+    intensity_scale: float = Field(1.0, ge=0, description="LiDAR intensity factor (wet: lower)")
+
+
+def _presets() -> dict[str, SynthPresetConfig]:
+    p = SynthPresetConfig
+    return {
+        "paved": p(
+            surface="asphalt",
+            obstacle_mix={"tree": 2, "pole": 2, "car": 3, "wall": 2, "bush": 2, "fence": 1},
+            palette={"grass": (0.2, 0.45, 0.12), "tall_grass": (0.18, 0.3, 0.1)},
+            sun_elevation_deg=55.0, sky_zenith=(0.15, 0.35, 0.9), sky_horizon=(0.6, 0.75, 0.95),
+            visibility_m=400.0, exposure=1.05,
+        ),
+        "unpaved": p(),
+        "snowy": p(
+            palette={"dirt": (0.55, 0.52, 0.5), "grass": (0.88, 0.9, 0.93),
+                     "tall_grass": (0.72, 0.74, 0.76), "rocks": (0.6, 0.6, 0.62),
+                     "foliage": (0.35, 0.42, 0.38), "bush": (0.7, 0.74, 0.74),
+                     "water": (0.3, 0.36, 0.42)},
+            sun_elevation_deg=20.0, sun_intensity=0.6, ambient=0.55,
+            sky_zenith=(0.62, 0.66, 0.72), sky_horizon=(0.85, 0.86, 0.88),
+            haze=(0.85, 0.86, 0.88), visibility_m=90.0, exposure=1.0,
+            flakes=250, airborne_fraction=0.02, lidar_dropout=0.02,
+        ),
+        "rainy": p(
+            palette={"dirt": (0.3, 0.22, 0.15), "grass": (0.2, 0.3, 0.12)},
+            sun_elevation_deg=50.0, sun_intensity=0.15, ambient=0.45,
+            sky_zenith=(0.36, 0.38, 0.42), sky_horizon=(0.5, 0.52, 0.55),
+            haze=(0.45, 0.47, 0.5), visibility_m=70.0, exposure=0.85, wetness=0.6,
+            lens_drops=14, flakes=120, flake_color=(0.7, 0.72, 0.76),
+            airborne_fraction=0.01, lidar_dropout=0.05, intensity_scale=0.7,
+        ),
+        "night": p(
+            sun_elevation_deg=30.0, sun_intensity=0.0, ambient=0.02,
+            sky_zenith=(0.005, 0.007, 0.02), sky_horizon=(0.02, 0.025, 0.04),
+            haze=(0.01, 0.012, 0.02), visibility_m=150.0, exposure=1.4,
+            headlights=60.0, sensor_noise=0.035,
+        ),
+    }
+
+
+class SynthTerrainConfig(Section):
+    """Heightfield built in square tiles; only a window of tiles around the vehicle exists."""
+
+    tile_size_m: float = Field(32.0, gt=0)
+    grid_step_m: float = Field(0.5, gt=0, description="heightfield vertex spacing")
+    raster_step_m: float = Field(0.25, gt=0, description="resolution of the material map")
+    window_tiles: int = Field(7, ge=3, description="tiles per side of the live window (odd)")
+    hill_m: float = Field(3.0, ge=0, description="amplitude of the large hills")
+    hill_wavelength_m: float = Field(70.0, gt=0)
+    bump_m: float = Field(0.35, ge=0, description="amplitude of small undulations")
+    bump_wavelength_m: float = Field(7.0, gt=0)
+    octaves: int = Field(3, ge=1)
+
+
+class SynthTrailConfig(Section):
+    """The winding trail: a centreline of bounded heading, graded to a smooth profile."""
+
+    half_width_m: float = Field(1.9, gt=0)
+    bank_m: float = Field(2.5, gt=0, description="distance over which the grade meets terrain")
+    grade_smoothing_m: float = Field(12.0, gt=0, description="std of the profile's smoothing")
+    grade_follow: float = Field(
+        0.8, ge=0, le=1, description="how much the trail follows the hills (1: fully)"
+    )
+    max_heading_deg: float = Field(55.0, gt=0, lt=90, description="largest turn off the mean")
+    bend_wavelength_m: float = Field(60.0, gt=0)
+    sample_step_m: float = Field(0.25, gt=0)
+    behind_m: float = Field(150.0, ge=0, description="trail drawn behind the start")
+    ahead_m: float = Field(200.0, ge=0, description="trail drawn beyond the last frame")
+    rut_darkening: float = Field(0.3, ge=0, le=1, description="albedo loss in the wheel ruts")
+    rut_width_m: float = Field(0.35, gt=0)
+
+
+class SynthGroundConfig(Section):
+    """Where the ground beside the trail is grass, tall grass, water or rocks."""
+
+    shoulder_m: float = Field(3.0, ge=0, description="band beside the trail that is mostly rough")
+    shoulder_bias: float = Field(0.35, ge=0, le=1, description="extra roughness in the shoulder")
+    patch_wavelength_m: float = Field(9.0, gt=0)
+    rough_threshold: float = Field(0.55, ge=0, le=1, description="noise above this: not grass")
+    water_share: float = Field(0.2, ge=0, le=1, description="share of rough ground that is water")
+    rocks_share: float = Field(0.3, ge=0, le=1, description="share of rough ground that is rock")
+    tall_grass_m: float = Field(0.6, ge=0, description="height of tall grass and brush")
+    water_depth_m: float = Field(0.3, ge=0)
+    rock_roughness_m: float = Field(0.3, ge=0)
+    rock_wavelength_m: float = Field(1.2, gt=0)
+    max_slope_deg: float = Field(22.0, gt=0, lt=90, description="steeper ground: non-traversable")
+
+
+class SynthObstacleConfig(Section):
+    """Obstacle placement (per tile and along the trail edge) and sizes (min, max)."""
+
+    scatter_per_100m2: float = Field(0.8, ge=0)
+    clearance_m: float = Field(0.6, ge=0, description="scattered obstacles keep off the trail")
+    edge_spacing_m: float = Field(6.0, gt=0, description="mean gap of obstacles at the edge")
+    edge_probability: float = Field(0.7, ge=0, le=1)
+    inside_bend_probability: float = Field(0.8, ge=0, le=1)
+    edge_gap_m: tuple[float, float] = Field((0.3, 1.2), description="gap to the trail's edge")
+    tree_height_m: tuple[float, float] = (4.0, 11.0)
+    trunk_radius_m: tuple[float, float] = (0.12, 0.35)
+    canopy_radius_m: tuple[float, float] = (1.0, 2.6)
+    rock_size_m: tuple[float, float] = (0.3, 1.3)
+    bush_size_m: tuple[float, float] = (0.5, 1.4)
+    pole_height_m: tuple[float, float] = (2.0, 5.0)
+    pole_radius_m: float = Field(0.08, gt=0)
+    fence_length_m: tuple[float, float] = (6.0, 16.0)
+    fence_height_m: float = Field(1.1, gt=0)
+    fence_post_spacing_m: float = Field(2.0, gt=0)
+    car_size_m: tuple[float, float, float] = (4.3, 1.8, 1.5)
+    wall_length_m: tuple[float, float] = (6.0, 18.0)
+    wall_height_m: tuple[float, float] = (1.2, 3.0)
+    wall_thickness_m: float = Field(0.3, gt=0)
+    segments: int = Field(10, ge=3, description="facets around round shapes")
+    jitter: float = Field(0.25, ge=0, description="relative shape noise of rocks and bushes")
+
+
+class SynthCameraConfig(Section):
+    height: int = Field(192, gt=0)
+    width: int = Field(512, gt=0)
+    hfov_deg: float = Field(90.0, gt=0, lt=170)
+    position_m: tuple[float, float, float] = Field(
+        (0.3, 0.0, -0.15), description="camera centre in the LiDAR frame (x fwd, y left, z up)"
+    )
+    pitch_deg: float = Field(6.0, description="downward tilt of the optical axis")
+    shadows: bool = Field(True, description="cast shadow rays toward the sun")
+    gamma: float = Field(2.2, gt=0)
+
+
+class SynthLidarConfig(Section):
+    beams: int = Field(32, gt=0)
+    azimuth_steps: int = Field(1024, gt=0)
+    fov_up_deg: float = Field(10.0)
+    fov_down_deg: float = Field(-30.0)
+    max_range_m: float = Field(100.0, gt=0)
+    min_range_m: float = Field(0.5, ge=0)
+    range_noise_m: float = Field(0.02, ge=0)
+    intensity_noise: float = Field(0.03, ge=0)
+    sweep_s: float = Field(0.1, gt=0, description="one revolution; points carry times in it")
+    water_dropout: float = Field(0.9, ge=0, le=1, description="beams lost on water (specular)")
+    airborne_range_m: tuple[float, float] = (1.0, 10.0)
+    airborne_intensity: float = Field(0.05, ge=0, le=1)
+
+
+class SynthHeadlightConfig(Section):
+    position_m: tuple[float, float, float] = Field(
+        (1.9, 0.7, -1.0), description="left lamp in the LiDAR frame; the right one is mirrored"
+    )
+    pitch_deg: float = Field(6.0, description="downward aim")
+    cone_deg: float = Field(30.0, gt=0, lt=90, description="half angle of the beam")
+
+
+class SyntheticConfig(Section):
+    """The procedural world of `synthetic:` sources (presets, world, sensors)."""
+
+    seed: int = Field(0, description="world seed when the spec gives none")
+    frames: int = Field(2000, gt=0, description="frames per condition when the spec has no @N")
+    rate_hz: float = Field(10.0, gt=0)
+    speed_mps: float = Field(3.0, gt=0)
+    traversable: list[str] = Field(
+        ["dirt", "asphalt", "grass"], description="ground materials that are traversable"
+    )
+    edge_ignore_px: int = Field(1, ge=0, description="mask band at class borders set to 255")
+    materials: dict[str, SynthMaterialConfig] = Field(default_factory=_materials)
+    presets: dict[str, SynthPresetConfig] = Field(default_factory=_presets)
+    terrain: SynthTerrainConfig = SynthTerrainConfig()
+    trail: SynthTrailConfig = SynthTrailConfig()
+    ground: SynthGroundConfig = SynthGroundConfig()
+    obstacles: SynthObstacleConfig = SynthObstacleConfig()
+    camera: SynthCameraConfig = SynthCameraConfig()
+    lidar: SynthLidarConfig = SynthLidarConfig()
+    headlights: SynthHeadlightConfig = SynthHeadlightConfig()
+
+
 class Config(Section):
     sources: SourcesConfig = SourcesConfig()
     odometry: OdometryConfig = OdometryConfig()
     vehicle: VehicleConfig = VehicleConfig()
     viz: VizConfig = VizConfig()
+    model: ModelConfig = ModelConfig()
+    augment: AugmentConfig = AugmentConfig()
+    train: TrainConfig = TrainConfig()
+    corridor: CorridorConfig = CorridorConfig()
+    evaluation: EvalConfig = EvalConfig()
+    labeling: LabelingConfig = LabelingConfig()
+    synthetic: SyntheticConfig = SyntheticConfig()
 
 
 class ConfigError(ValueError):

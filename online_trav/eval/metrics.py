@@ -1,0 +1,103 @@
+"""Pixel-wise metrics of a traversability score against ground truth.
+
+KITTI road benchmark definitions: AUROC, MaxF (the largest F1 over thresholds), average
+precision (sum of precision times recall increments, as scikit-learn), and PRE, REC, FPR,
+FNR at the MaxF threshold. Pixels with ground truth 255 are ignored. ``ScoreHistogram`` is
+the streaming form (constant memory: counts of positives and negatives in fine score bins,
+exact up to the bin width); ``exact_metrics`` sorts every score.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from online_trav.frames import IGNORE
+
+METRIC_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr", "threshold")
+
+
+def _valid(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    scores, gt = np.asarray(scores, dtype=np.float64), np.asarray(gt)
+    if scores.shape != gt.shape:
+        raise ValueError(f"score shape {scores.shape} differs from ground truth {gt.shape}")
+    keep = gt != IGNORE
+    return scores[keep].ravel(), gt[keep].ravel() == 1
+
+
+def _from_counts(tp: np.ndarray, fp: np.ndarray, thresholds: np.ndarray) -> dict[str, float]:
+    """Metrics from cumulative true/false positives at descending thresholds (one entry per
+    distinct threshold, the last one accepting every pixel)."""
+    pos, neg = tp[-1], fp[-1]
+    if pos == 0 or neg == 0:
+        raise ValueError(f"metrics need both classes: {int(pos)} positive, {int(neg)} negative")
+    tpr, fpr = np.r_[0.0, tp / pos], np.r_[0.0, fp / neg]
+    auroc = float(np.trapezoid(tpr, fpr))
+    precision = tp / np.maximum(tp + fp, 1)
+    recall = tp / pos
+    ap = float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
+    f1 = 2 * precision * recall / np.maximum(precision + recall, np.finfo(float).tiny)
+    best = int(np.argmax(f1))
+    fn = pos - tp[best]
+    return {
+        "auroc": auroc,
+        "maxf": float(f1[best]),
+        "ap": ap,
+        "pre": float(precision[best]),
+        "rec": float(recall[best]),
+        "fpr": float(fp[best] / neg),
+        "fnr": float(fn / pos),
+        "threshold": float(thresholds[best]),
+    }
+
+
+def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """All metrics from every pixel's score (memory grows with the pixel count)."""
+    s, y = _valid(scores, gt)
+    order = np.argsort(-s, kind="mergesort")
+    s, y = s[order], y[order]
+    last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
+    tp = np.cumsum(y)[last_of_tie].astype(np.float64)
+    fp = (last_of_tie + 1) - tp
+    return _from_counts(tp, fp, s[last_of_tie])
+
+
+class ScoreHistogram:
+    """Streaming metrics: positives and negatives counted in ``bins`` equal score bins on
+    [0, 1]; a bin's lower edge is its threshold."""
+
+    def __init__(self, bins: int):
+        if bins < 2:
+            raise ValueError(f"a score histogram needs >= 2 bins, got {bins}")
+        self.bins = bins
+        self.pos = np.zeros(bins, dtype=np.int64)
+        self.neg = np.zeros(bins, dtype=np.int64)
+
+    def add(self, scores: np.ndarray, gt: np.ndarray) -> None:
+        s, y = _valid(scores, gt)
+        idx = np.clip((s * self.bins).astype(np.int64), 0, self.bins - 1)
+        self.pos += np.bincount(idx[y], minlength=self.bins)
+        self.neg += np.bincount(idx[~y], minlength=self.bins)
+
+    def merge(self, other: ScoreHistogram) -> None:
+        if other.bins != self.bins:
+            raise ValueError(f"cannot merge histograms of {other.bins} and {self.bins} bins")
+        self.pos += other.pos
+        self.neg += other.neg
+
+    @property
+    def pixels(self) -> int:
+        return int(self.pos.sum() + self.neg.sum())
+
+    def metrics(self) -> dict[str, float]:
+        occupied = np.flatnonzero((self.pos + self.neg)[::-1])
+        tp = np.cumsum(self.pos[::-1]).astype(np.float64)[occupied]
+        fp = np.cumsum(self.neg[::-1]).astype(np.float64)[occupied]
+        edges = (self.bins - 1 - occupied) / self.bins
+        return _from_counts(tp, fp, edges)
+
+
+def row_prior(height: int, width: int) -> np.ndarray:
+    """Reference score: the normalised image row (bottom 1, top 0): nearer is more likely
+    ground the vehicle can drive on, which is all a camera-only prior knows."""
+    rows = np.linspace(0.0, 1.0, height) if height > 1 else np.ones(1)
+    return np.repeat(rows[:, None], width, axis=1)

@@ -1,0 +1,58 @@
+"""Heads on top of the encoder and flow: traversability centre, prototypes, view heads."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class CentreHead(nn.Module):
+    """Learned centre C_p; traversability p = (1 + cos(z, C_p)) / 2 per pixel."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.centre = nn.Parameter(F.normalize(torch.randn(dim), dim=0))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        cos = F.cosine_similarity(z, self.centre.view(1, -1, 1, 1), dim=1)
+        return (1.0 + cos) / 2.0
+
+
+class Prototypes(nn.Module):
+    """K learnable prototypes; gives cosine similarities of each pixel to each (B, K, h, w)."""
+
+    def __init__(self, dim: int, count: int):
+        super().__init__()
+        self.weight = nn.Parameter(F.normalize(torch.randn(count, dim), dim=1))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        protos = F.normalize(self.weight, dim=1)
+        return torch.einsum("bchw,kc->bkhw", F.normalize(z, dim=1), protos)
+
+
+class ContrastiveHead(nn.Module):
+    """SimCLR projection: global average pool, two-layer MLP with ReLU, L2-normalised."""
+
+    def __init__(self, dim: int, hidden: int, out_dim: int):
+        super().__init__()
+        self.mlp = nn.Sequential(
+            nn.Linear(dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, out_dim)
+        )
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        pooled = F.adaptive_avg_pool2d(features, 1).flatten(1)
+        return F.normalize(self.mlp(pooled), dim=1)
+
+
+class ReconstructionHead(nn.Module):
+    """Ablation "reconstruction instead of contrastive": decodes the normalised image."""
+
+    def __init__(self, dim: int, hidden: int):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(dim, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(hidden, 3, 1)
+        )
+
+    def forward(self, features: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        return F.interpolate(self.net(features), size=size, mode="bilinear", align_corners=False)

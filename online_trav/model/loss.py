@@ -1,0 +1,91 @@
+"""The paper's objective: L_OCC on positives, L_CE on unlabeled pixels, a view loss.
+
+Labels live at image resolution; losses are taken on feature cells, each labelled by the
+majority code of its pixels (1 positive, 0 unlabeled, 255 ignore), so no threshold is
+needed.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from online_trav.config import ModelConfig
+from online_trav.frames import IGNORE
+
+CODES = (0, 1, IGNORE)
+
+
+def cell_labels(mask: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """B x H x W PU masks -> B x h x w, each cell the most frequent code among its pixels."""
+    votes = torch.stack([(mask == c).float() for c in CODES], dim=1)
+    votes = F.adaptive_avg_pool2d(votes, size)
+    return mask.new_tensor(CODES)[votes.argmax(dim=1)]
+
+
+@torch.no_grad()
+def sinkhorn(scores: torch.Tensor, epsilon: float, iterations: int) -> torch.Tensor:
+    """SwAV's Sinkhorn-Knopp: soft assignments A (N x K) of N samples to K prototypes whose
+    rows sum to 1 and whose columns each sum to N / K (equipartition). No gradient."""
+    q = torch.exp((scores - scores.max()) / epsilon).t()  # K x N
+    q /= q.sum()
+    k, n = q.shape
+    for _ in range(iterations):
+        q /= q.sum(dim=1, keepdim=True)
+        q /= k
+        q /= q.sum(dim=0, keepdim=True)
+        q /= n
+    return (q * n).t()
+
+
+def occ_loss(
+    p: torch.Tensor, logdet: torch.Tensor, positive: torch.Tensor, dim: int, weight: float
+) -> torch.Tensor:
+    """mean(1 - p) over positive cells minus ``weight`` * mean(log|det J|) / d: the log-det
+    term keeps the flow from shrinking everything onto C_p (a constant flow)."""
+    if not positive.any():
+        return p.sum() * 0.0
+    return (1.0 - p[positive]).mean() - weight * logdet[positive].mean() / dim
+
+
+def prototype_loss(logits: torch.Tensor, unlabeled: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """L_CE = -mean(sum_k A log Q) over unlabeled cells, A from Sinkhorn on the detached
+    similarities, Q their temperature softmax."""
+    if not unlabeled.any():
+        return logits.sum() * 0.0
+    sims = logits.permute(0, 2, 3, 1)[unlabeled]  # N x K
+    targets = sinkhorn(sims.detach(), cfg.sinkhorn_epsilon, cfg.sinkhorn_iterations)
+    log_q = F.log_softmax(sims / cfg.prototype_temperature, dim=1)
+    return -(targets * log_q).sum(dim=1).mean()
+
+
+def nt_xent(a: torch.Tensor, b: torch.Tensor, temperature: float) -> torch.Tensor:
+    """SimCLR's NT-Xent over the 2N L2-normalised views; a[i] and b[i] are positives."""
+    z = torch.cat([a, b], dim=0)
+    sim = z @ z.t() / temperature
+    sim.fill_diagonal_(float("-inf"))
+    n = a.shape[0]
+    target = torch.cat([torch.arange(n, 2 * n), torch.arange(0, n)]).to(z.device)
+    return F.cross_entropy(sim, target)
+
+
+def total_loss(
+    out: dict[str, torch.Tensor], masks: torch.Tensor, inputs: torch.Tensor, cfg: ModelConfig
+) -> dict[str, torch.Tensor]:
+    """Sum of the three means for a batch of 2N views (view i and i + N are one image).
+
+    Returns ``total`` and the terms ``occ``, ``ce``, ``view`` (detached copies for logging).
+    """
+    labels = cell_labels(masks, tuple(out["p"].shape[-2:]))
+    occ = occ_loss(out["p"], out["logdet"], labels == 1, cfg.feature_dim, cfg.logdet_weight)
+    ce = occ * 0.0
+    if cfg.unlabeled_loss:
+        ce = prototype_loss(out["prototype_logits"], labels == 0, cfg)
+    view = occ * 0.0
+    if "embedding" in out:
+        a, b = out["embedding"].chunk(2, dim=0)
+        view = nt_xent(a, b, cfg.contrastive_temperature)
+    elif "reconstruction" in out:
+        view = F.mse_loss(out["reconstruction"], inputs)
+    total = occ + ce + view
+    return {"total": total, "occ": occ.detach(), "ce": ce.detach(), "view": view.detach()}

@@ -1,0 +1,41 @@
+"""Image preparation shared by training data and scoring, so both see the same scale."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def working_size(height: int, width: int, target_height: int, multiple: int) -> tuple[int, int]:
+    """(h, w) an image is resized to: ``target_height`` tall, aspect kept, both sides rounded
+    to a multiple of the output stride so feature cells tile the image exactly."""
+    if height <= 0 or width <= 0:
+        raise ValueError(f"image size {height}x{width} is empty")
+    h = max(multiple, round(target_height / multiple) * multiple)
+    w = max(multiple, round(width * target_height / height / multiple) * multiple)
+    return h, w
+
+
+def to_float_batch(images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
+    """RGB images (H x W x 3 uint8, a list of them, or B x 3 x H x W uint8/float in [0, 1])
+    as a B x 3 x H x W float tensor in [0, 1]."""
+    if isinstance(images, list):
+        images = np.stack([np.asarray(im) for im in images])
+    if isinstance(images, np.ndarray):
+        if images.ndim == 3:
+            images = images[None]
+        if images.ndim != 4 or images.shape[-1] != 3:
+            raise ValueError(f"expected H x W x 3 RGB images, got shape {images.shape}")
+        images = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2)
+    if images.ndim != 4 or images.shape[1] != 3:
+        raise ValueError(f"expected B x 3 x H x W images, got shape {tuple(images.shape)}")
+    if images.dtype == torch.uint8:
+        return images.float() / 255.0
+    return images.float()
+
+
+def normalise(images: torch.Tensor, mean: list[float], std: list[float]) -> torch.Tensor:
+    """Per-channel standardisation of [0, 1] images (ImageNet statistics by default)."""
+    m = images.new_tensor(mean).view(1, 3, 1, 1)
+    s = images.new_tensor(std).view(1, 3, 1, 1)
+    return (images - m) / s
