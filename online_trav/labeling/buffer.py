@@ -1,0 +1,95 @@
+"""Trajectory buffer: holds each frame until the future it is labelled from has been driven.
+
+Only frames still waiting for their horizon are kept (with their poses), so memory is
+bounded by the horizon, whatever the length of the stream.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from itertools import islice
+
+import numpy as np
+
+from online_trav.config import LabelingConfig
+from online_trav.frames import Frame
+
+
+@dataclass
+class Pending:
+    """A frame waiting for its future, with its pose and the path length driven up to it."""
+
+    frame: Frame
+    pose: np.ndarray | None
+    odometer: float
+
+
+@dataclass
+class Ready:
+    """A frame whose future is known: ``future`` holds the poses after it (F x 4 x 4)."""
+
+    frame: Frame
+    pose: np.ndarray | None
+    future: np.ndarray
+    complete: bool
+
+
+class TrajectoryBuffer:
+    """Emits frames in order once ``horizon`` later frames (or the time or distance cap) exist.
+
+    Frames without a pose pass through in order; they contribute no future pose to others.
+    """
+
+    def __init__(self, config: LabelingConfig) -> None:
+        self.config = config
+        self._pending: deque[Pending] = deque()
+        self._odometer = 0.0
+        self._last_position: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    def push(self, frame: Frame, pose: np.ndarray | None) -> list[Ready]:
+        """Add the newest frame; return the frames whose horizon it completes, oldest first."""
+        if pose is not None:
+            pose = np.asarray(pose, dtype=np.float64)
+            if pose.shape != (4, 4) or not np.isfinite(pose).all():
+                raise ValueError(f"frame {frame.index}: pose must be a finite 4x4 matrix")
+            if self._last_position is not None:
+                self._odometer += float(np.linalg.norm(pose[:3, 3] - self._last_position))
+            self._last_position = pose[:3, 3].copy()
+        self._pending.append(Pending(frame, pose, self._odometer))
+        ready = []
+        while self._pending and self._head_complete():
+            ready.append(self._emit(complete=True))
+        return ready
+
+    def flush(self) -> list[Ready]:
+        """The frames still waiting at the end of a stream, each with the future it has."""
+        ready = []
+        while self._pending:
+            ready.append(self._emit(complete=False))
+        return ready
+
+    def _beyond_caps(self, head: Pending, later: Pending) -> bool:
+        cfg = self.config
+        elapsed = later.frame.time - head.frame.time
+        too_late = cfg.max_seconds is not None and elapsed > cfg.max_seconds
+        too_far = cfg.max_metres is not None and later.odometer - head.odometer > cfg.max_metres
+        return too_late or too_far
+
+    def _head_complete(self) -> bool:
+        head, newest = self._pending[0], self._pending[-1]
+        return len(self._pending) > self.config.horizon or self._beyond_caps(head, newest)
+
+    def _emit(self, complete: bool) -> Ready:
+        head = self._pending.popleft()
+        future = []
+        for later in islice(self._pending, self.config.horizon):
+            if self._beyond_caps(head, later):
+                break
+            if later.pose is not None:
+                future.append(later.pose)
+        poses = np.array(future).reshape(-1, 4, 4)
+        return Ready(head.frame, head.pose, poses, complete)

@@ -1,0 +1,169 @@
+"""The labeler: PU masks from the vehicle's own future trajectory (paper, Sec. III-A).
+
+``label_frame`` labels one frame from its scan and future poses (pure); ``Labeler`` is the
+streaming form the session uses, built on the trajectory buffer. Bad input (no pose, no
+calibration, an empty scan, a horizon that leaves the image) gives an empty or partial
+label whose ``info["reason"]`` says why, never an exception.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from online_trav.config import Config, LabelingConfig
+from online_trav.frames import IGNORE, Frame, LabeledFrame
+from online_trav.labeling.buffer import Ready, TrajectoryBuffer
+from online_trav.labeling.contacts import wheel_contacts
+from online_trav.labeling.denoise import dror_keep
+from online_trav.labeling.occlusion import Region, occluded, spherical
+from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
+
+
+@dataclass
+class LabelDetail:
+    """What the viewer shows of one label: contacts (A x M x 2 x 3, LiDAR frame), which of
+    them survived occlusion filtering (A x M x 2) and the returns removed as noise (K x 3)."""
+
+    contacts: np.ndarray
+    visible: np.ndarray
+    noise: np.ndarray
+
+
+def _ms(start: float) -> float:
+    return round((time.perf_counter() - start) * 1000.0, 3)
+
+
+def _visibility(
+    scan: np.ndarray, contacts: np.ndarray, config: LabelingConfig, info: dict
+) -> tuple[np.ndarray, np.ndarray]:
+    """Visible-contact mask (M,) and removed noise (K x 3): denoise the returns that could
+    hide a contact, then test each contact against the rest. Fills counts and timings.
+    Only contacts in the image are tested: the camera does not see the others either."""
+    start = time.perf_counter()
+    occ = config.occlusion
+    c_sph = spherical(contacts)
+    region = Region.around(c_sph, occ)
+    idx, returns = region.select(scan)
+    near = scan[idx, :3]
+    info["examined_returns"] = len(idx)
+    noise = np.empty((0, 3), dtype=np.float32)
+    if config.denoise.enabled:
+        t = time.perf_counter()
+        keep = dror_keep(near, config.denoise)
+        noise, returns = near[~keep, :3], returns[keep]
+        info["timing_ms"]["denoise"] = _ms(t)
+    info["denoised"] = len(noise)
+    t = time.perf_counter()
+    hidden = occluded(region.relative(c_sph), returns, region, occ)
+    info["timing_ms"]["occlusion"] = _ms(t)
+    info["timing_ms"]["select"] = round(_ms(start) - sum(info["timing_ms"].values()), 3)
+    return ~hidden, noise
+
+
+def label_frame(
+    frame: Frame,
+    T_world_lidar: np.ndarray | None,
+    future: np.ndarray,
+    config: Config,
+    min_future: int = 1,
+    detail: bool = False,
+) -> LabeledFrame:
+    """Label ``frame`` from its own scan and the poses after it (F x 4 x 4, ``T_world_lidar``).
+
+    Frames with fewer than ``min_future`` future poses get an empty label. With ``detail``,
+    ``info["detail"]`` holds a ``LabelDetail`` for the viewer.
+    """
+    lab = config.labeling
+    future = np.asarray(future, dtype=np.float64).reshape(-1, 4, 4)
+    calib = frame.calibration
+    if calib is not None:
+        size = calib.image_size
+    else:
+        size = frame.image.shape[:2] if frame.image is not None else (0, 0)
+    mask = blank_mask(size, lab)
+    info: dict = {
+        "index": frame.index,
+        "future_poses": len(future),
+        "contacts": 0,
+        "contacts_in_view": 0,
+        "occluded": 0,
+        "examined_returns": 0,
+        "denoised": 0,
+        "positive_pixels": 0,
+        "positive_fraction": 0.0,
+        "reason": None,
+        "timing_ms": {},
+    }
+    labeled = LabeledFrame(frame, mask, T_world_lidar, info)
+    if calib is None:
+        info["reason"] = "no camera calibration"
+    elif T_world_lidar is None:
+        info["reason"] = "no pose for this frame"
+    elif len(future) < min_future:
+        info["reason"] = f"only {len(future)} future poses (fewer than {min_future})"
+    elif lab.occlusion.enabled and not frame.has_scan:
+        info["reason"] = "empty scan: occlusion cannot be checked"
+    if info["reason"] is not None:
+        return labeled
+
+    trajectory = np.concatenate([np.asarray(T_world_lidar, dtype=np.float64)[None], future])
+    contacts = wheel_contacts(T_world_lidar, trajectory, config.vehicle, lab.axles)
+    flat = contacts.reshape(-1, 3)
+    info["contacts"] = len(flat)
+    in_view = np.zeros(len(flat), dtype=bool)
+    in_view[calib.project(flat)[2]] = True
+    info["contacts_in_view"] = int(in_view.sum())
+    visible = np.ones(len(flat), dtype=bool)
+    noise = np.empty((0, 3), dtype=np.float32)
+    if lab.occlusion.enabled and in_view.any():
+        visible[in_view], noise = _visibility(frame.scan, flat[in_view], lab, info)
+    info["occluded"] = int((~visible).sum())
+
+    start = time.perf_counter()
+    quads = strip_quads(contacts, visible.reshape(contacts.shape[:3]))
+    positives = draw_strips(mask, calib, quads, lab.near_m)
+    info["timing_ms"]["projection"] = _ms(start)
+    valid = int((mask != IGNORE).sum())
+    info["positive_pixels"] = positives
+    info["positive_fraction"] = positives / valid if valid else 0.0
+    if positives == 0:
+        if not in_view.any():
+            info["reason"] = "the future trajectory leaves the image: no contact point in view"
+        elif not visible[in_view].any():
+            info["reason"] = "every contact point in view is occluded"
+        else:
+            info["reason"] = "the strip between the visible contacts covers no pixel"
+    if detail:
+        info["detail"] = LabelDetail(contacts, visible.reshape(contacts.shape[:3]), noise)
+    return labeled
+
+
+class Labeler:
+    """Streaming labeler: push frames with their poses, get labels once their horizon is
+    driven (in order); ``flush`` at the end labels the rest from the future they have."""
+
+    def __init__(self, config: Config, detail: bool = False) -> None:
+        self.config = config
+        self.detail = detail
+        self.buffer = TrajectoryBuffer(config.labeling)
+
+    def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
+        return [self._label(ready) for ready in self.buffer.push(frame, T_world_lidar)]
+
+    def flush(self) -> list[LabeledFrame]:
+        return [self._label(ready) for ready in self.buffer.flush()]
+
+    def _label(self, ready: Ready) -> LabeledFrame:
+        horizon = self.config.labeling.horizon
+        min_future = 1 if ready.complete else self.config.labeling.flush_min_future
+        labeled = label_frame(
+            ready.frame, ready.pose, ready.future, self.config, min_future, self.detail
+        )
+        if not ready.complete and labeled.info["reason"] is None:
+            labeled.info["reason"] = (
+                f"partial: end of stream, {len(ready.future)} of {horizon} future poses"
+            )
+        return labeled
