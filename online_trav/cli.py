@@ -1,0 +1,160 @@
+"""The ``online-trav`` command.
+
+Every command takes ``--config FILE`` and ``--set dotted.key=value``; commands that read a
+source take ``--start/--stop/--stride``; commands that produce figures print them and write
+``summary.json`` to ``--out``. User errors end with one ``error:`` line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
+
+from online_trav.config import ConfigError, load_config
+from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Online self-supervised traversability learning for off-road vehicles.",
+)
+
+SOURCE_HELP = (
+    "kitti:DIR | folder:DIR | rellis:DIR | rosbag:BAG?image=T&points=T[&info=T] | "
+    "synthetic:PRESET[,PRESET...]\\[@N]\\[?seed=S]"
+)
+SourceArg = Annotated[str, typer.Argument(help=SOURCE_HELP)]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="YAML preset")]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", "-s", help="override a config key: dotted.key=value (repeatable)"),
+]
+StartOpt = Annotated[int, typer.Option(help="first frame index")]
+StopOpt = Annotated[int | None, typer.Option(help="frame index to stop before")]
+StrideOpt = Annotated[int, typer.Option(help="read every N-th frame")]
+OutOpt = Annotated[Path | None, typer.Option("--out", "-o", help="folder for summary.json")]
+VizOpt = Annotated[str, typer.Option(help="save:PATH.rrd | serve[:PORT] | serve:HOST:PORT | none")]
+
+USER_ERRORS = (ConfigError, SourceError, FrameError, ValueError, FileNotFoundError)
+
+
+def user_errors(command: Callable) -> Callable:
+    """Report user errors as one line and exit 2, instead of a traceback."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        logging.basicConfig(format="%(levelname)s: %(message)s", level=logging.WARNING)
+        try:
+            with logging_redirect_tqdm():
+                return command(*args, **kwargs)
+        except USER_ERRORS as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+def write_summary(summary: dict, out: Path | None) -> None:
+    """Print a summary and, with --out, write it as summary.json."""
+    text = json.dumps(summary, indent=2)
+    typer.echo(text)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(text + "\n")
+
+
+@app.command()
+@user_errors
+def info(
+    source: SourceArg,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    start: StartOpt = 0,
+    stop: StopOpt = None,
+    stride: StrideOpt = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON only")] = False,
+) -> None:
+    """Frames, rate, sensors and calibration of a source."""
+    cfg = load_config(config, set_ or [])
+    details = open_source(source, cfg, start, stop, stride).info()
+    if as_json:
+        typer.echo(json.dumps(details, indent=2))
+        return
+    width_height = details["image_size"]
+    typer.echo(f"source       {details['source']}")
+    typer.echo(f"frames       {details['frames']} of {details['total_frames']}")
+    typer.echo(f"rate         {details['rate_hz']:.2f} Hz")
+    typer.echo(f"image        {'x'.join(map(str, width_height)) if width_height else 'unknown'}")
+    typer.echo(f"lidar        {'yes' if details['has_lidar'] else 'no'}")
+    typer.echo(f"poses        {'yes' if details['has_poses'] else 'no'}")
+    typer.echo(f"ground truth {'yes' if details['has_ground_truth'] else 'no'}")
+    calib = details["calibration"]
+    if calib:
+        typer.echo(
+            f"camera       fx {calib['fx']:.1f} fy {calib['fy']:.1f} "
+            f"cx {calib['cx']:.1f} cy {calib['cy']:.1f}"
+        )
+        typer.echo(
+            "T_cam_lidar  "
+            + "\n             ".join(
+                " ".join(f"{v:9.5f}" for v in row) for row in calib["T_cam_lidar"]
+            )
+        )
+
+
+@app.command()
+@user_errors
+def stream(
+    source: SourceArg = DEFAULT_SOURCE,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    start: StartOpt = 0,
+    stop: StopOpt = None,
+    stride: StrideOpt = 1,
+    out: OutOpt = None,
+    viz: VizOpt = "none",
+    learn: Annotated[
+        bool,
+        typer.Option(
+            "--learn/--no-learn", help="online learning (arrives with the online trainer)"
+        ),
+    ] = False,
+) -> None:
+    """Stream a source through odometry (and the viewer); the default is the synthetic world."""
+    from online_trav.session import Session
+    from online_trav.viz import open_viewer
+
+    if learn:
+        raise ValueError("online learning is not available yet; run with --no-learn")
+    cfg = load_config(config, set_ or [])
+    src = open_source(source, cfg, start, stop, stride)
+    session = Session(cfg, open_viewer(viz, cfg.viz))
+    try:
+        for frame in tqdm(src, total=len(src), desc="stream", unit="frame"):
+            session.push(frame)
+    finally:
+        summary = session.close()
+    summary = {
+        "source": src.spec,
+        **summary,
+        "skipped": src.skipped.count,
+        "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
+    }
+    write_summary(summary, out)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,180 @@
+"""Everything that talks to rerun.
+
+``--viz`` targets: ``save:PATH.rrd`` (a recording file), ``serve[:PORT]`` or
+``serve:HOST:PORT`` (a gRPC proxy that viewers connect to; loopback unless a host is given),
+``none``. ``serve`` runs rerun's own headless server as a child process, because the SDK's
+in-process server always listens on every interface.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import socket
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from online_trav.config import VizConfig
+from online_trav.frames import Frame
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT = 9876
+LOOPBACK = "127.0.0.1"
+SERVER_START_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class VizTarget:
+    kind: str  # "save", "serve" or "none"
+    path: Path | None = None
+    host: str = LOOPBACK
+    port: int = DEFAULT_PORT
+
+
+def parse_viz(spec: str) -> VizTarget:
+    """Parse a ``--viz`` value; errors say what forms are accepted."""
+    kind, _, rest = spec.partition(":")
+    if kind == "none" and not rest:
+        return VizTarget("none")
+    if kind == "save" and rest:
+        return VizTarget("save", path=Path(rest))
+    if kind == "serve":
+        host, _, port = rest.rpartition(":") if ":" in rest else ("", "", rest)
+        try:
+            return VizTarget("serve", host=host or LOOPBACK, port=int(port or DEFAULT_PORT))
+        except ValueError:
+            pass
+    raise ValueError(
+        f"--viz {spec!r}: expected save:PATH.rrd, serve[:PORT], serve:HOST:PORT or none"
+    )
+
+
+def _wait_for_port(host: str, port: int, process: subprocess.Popen) -> None:
+    deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"rerun server exited with code {process.returncode}")
+        with socket.socket() as sock:
+            if sock.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.1)
+    raise RuntimeError(
+        f"rerun server did not listen on {host}:{port} within {SERVER_START_TIMEOUT_S:.0f} s"
+    )
+
+
+def height_colors(z: np.ndarray) -> np.ndarray:
+    """Turbo-like RGB colours by height, spread over the scan's 2nd-98th percentile."""
+    lo, hi = np.percentile(z, [2, 98]) if len(z) else (0.0, 1.0)
+    t = np.clip((z - lo) / max(hi - lo, 1e-6), 0, 1)
+    rgb = np.stack(
+        [
+            np.clip(1.5 - abs(4 * t - 3), 0, 1),
+            np.clip(1.5 - abs(4 * t - 2), 0, 1),
+            np.clip(1.5 - abs(4 * t - 1), 0, 1),
+        ],
+        axis=1,
+    )
+    return (rgb * 255).astype(np.uint8)
+
+
+class Viewer:
+    """Logs frames under ``world/``: LiDAR pose, scan, trajectory, camera pinhole and image."""
+
+    def __init__(self, target: VizTarget, settings: VizConfig, app_id: str = "online-trav"):
+        self.target = target
+        self.settings = settings
+        self.server: subprocess.Popen | None = None
+        self.trajectory: list[np.ndarray] = []
+        self.rec = rr.RecordingStream(app_id)
+        if target.kind == "save":
+            target.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(target.path))
+        elif target.kind == "serve":
+            self._serve(target.host, target.port)
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    @property
+    def enabled(self) -> bool:
+        return self.target.kind != "none"
+
+    def _serve(self, host: str, port: int) -> None:
+        exe = shutil.which("rerun")
+        if exe is None:
+            raise RuntimeError("--viz serve needs the `rerun` command of rerun-sdk on PATH")
+        self.server = subprocess.Popen(
+            [exe, "--serve-grpc", "--bind", host, "--port", str(port)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        _wait_for_port(host if host not in ("0.0.0.0", "::") else LOOPBACK, port, self.server)
+        url = f"rerun+http://{host if host not in ('0.0.0.0', '::') else LOOPBACK}:{port}/proxy"
+        self.rec.connect_grpc(url)
+        log.warning("rerun is serving on %s; open it with: rerun --connect %s", url, url)
+
+    def set_frame(self, frame: Frame) -> None:
+        self.rec.set_time("frame", sequence=frame.index)
+        self.rec.set_time("sensor_time", duration=frame.time)
+
+    def log_frame(self, frame: Frame, T_world_lidar: np.ndarray | None) -> None:
+        """The sensors of one frame, placed in the world by the odometry pose."""
+        if not self.enabled:
+            return
+        self.set_frame(frame)
+        if T_world_lidar is not None:
+            self.rec.log(
+                "world/lidar",
+                rr.Transform3D(translation=T_world_lidar[:3, 3], mat3x3=T_world_lidar[:3, :3]),
+            )
+            self.trajectory.append(T_world_lidar[:3, 3].copy())
+            self.rec.log(
+                "world/trajectory",
+                rr.LineStrips3D([np.array(self.trajectory)], colors=[255, 200, 0]),
+            )
+        if frame.has_scan:
+            self.log_scan(frame.scan)
+        if frame.image is not None:
+            self.log_camera(frame)
+
+    def log_scan(self, scan: np.ndarray) -> None:
+        step = max(1, int(np.ceil(len(scan) / self.settings.max_points)))
+        pts = scan[::step, :3]
+        self.rec.log(
+            "world/lidar/scan", rr.Points3D(pts, colors=height_colors(pts[:, 2]), radii=0.03)
+        )
+
+    def log_camera(self, frame: Frame) -> None:
+        calib = frame.calibration
+        if calib is not None:
+            T_lidar_cam = np.linalg.inv(calib.T_cam_lidar)
+            self.rec.log(
+                "world/lidar/camera",
+                rr.Transform3D(translation=T_lidar_cam[:3, 3], mat3x3=T_lidar_cam[:3, :3]),
+            )
+            self.rec.log(
+                "world/lidar/camera",
+                rr.Pinhole(image_from_camera=calib.K, resolution=[calib.width, calib.height]),
+            )
+        self.rec.log(self.image_path(calib is not None), rr.Image(frame.image))
+
+    @staticmethod
+    def image_path(has_calibration: bool = True) -> str:
+        """Where the camera image lives (under the pinhole when the camera is calibrated)."""
+        return "world/lidar/camera/image" if has_calibration else "camera/image"
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+        if self.server is not None:
+            self.server.terminate()
+            self.server.wait(timeout=5)
+
+
+def open_viewer(spec: str, settings: VizConfig) -> Viewer:
+    return Viewer(parse_viz(spec), settings)
