@@ -1,0 +1,65 @@
+"""Evaluate a trained model on frames with ground truth, next to the row prior.
+
+Both are accumulated in streaming score histograms over the same pixels (gt != 255), overall
+and per ``frame.condition``, so memory stays constant however long the sequence is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from online_trav.config import Config
+from online_trav.eval.metrics import ScoreHistogram, row_prior
+from online_trav.frames import Frame
+from online_trav.learning.checkpoint import load_model
+
+OVERALL = "all"
+
+
+class Accumulator:
+    """Histograms of one scorer, overall and per condition."""
+
+    def __init__(self, bins: int):
+        self.bins = bins
+        self.groups: dict[str, ScoreHistogram] = {}
+
+    def add(self, condition: str | None, scores, gt) -> None:
+        for key in {OVERALL, condition or OVERALL}:
+            self.groups.setdefault(key, ScoreHistogram(self.bins)).add(scores, gt)
+
+    def metrics(self, key: str) -> dict:
+        hist = self.groups[key]
+        return {**hist.metrics(), "pixels": hist.pixels}
+
+
+def evaluate_model(
+    checkpoint: str | Path, frames: Iterable[Frame], config: Config
+) -> dict:
+    """Metrics of the checkpoint's model on ``frames`` (those without gt_mask are skipped).
+
+    Returns auroc, maxf, ap, pre, rec, fpr, fnr, threshold (overall), ``reference`` (the same
+    for the row prior), ``conditions`` {name: {..., reference}} when frames carry conditions,
+    and the frame counts.
+    """
+    model, _ = load_model(checkpoint)
+    ours, prior = Accumulator(config.evaluation.bins), Accumulator(config.evaluation.bins)
+    used = skipped = 0
+    for frame in frames:
+        if frame.gt_mask is None or frame.image is None:
+            skipped += 1
+            continue
+        scores = model.score(frame.image)[0].numpy()
+        ours.add(frame.condition, scores, frame.gt_mask)
+        prior.add(frame.condition, row_prior(*frame.gt_mask.shape), frame.gt_mask)
+        used += 1
+    if not used:
+        raise ValueError("evaluation needs frames with ground truth; none of the frames has one")
+    result = {**ours.metrics(OVERALL), "reference": prior.metrics(OVERALL)}
+    conditions = sorted(k for k in ours.groups if k != OVERALL)
+    if conditions:
+        result["conditions"] = {
+            c: {**ours.metrics(c), "reference": prior.metrics(c)} for c in conditions
+        }
+    result.update(frames=used, frames_without_gt=skipped, checkpoint=str(checkpoint))
+    return result

@@ -1,0 +1,192 @@
+"""A label set on disk: the hand-over from a labeler to the offline trainer.
+
+Layout (one name ``NNNNNN`` per frame, the frame's source index, six digits):
+
+    DIR/images/NNNNNN.png   RGB image
+    DIR/labels/NNNNNN.png   PU mask: 1 positive, 0 unlabeled, 255 ignore
+    DIR/gt/NNNNNN.png       optional ground truth: 1 traversable, 0 not, 255 ignore
+    DIR/poses.txt           optional: ``NNNNNN`` and the 12 row-major numbers of the 3 x 4
+                            top of T_world_lidar, one frame per line
+    DIR/summary.json        per-frame index, time, condition, positive fraction and info,
+                            plus whatever the writer adds (source, labeler settings)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from online_trav.config import ModelConfig
+from online_trav.frames import IGNORE, Frame, LabeledFrame
+from online_trav.model.preprocess import working_size
+from online_trav.sources.io import read_image, read_mask
+
+PU_CODES = (0, 1, IGNORE)
+
+
+def _name(index: int) -> str:
+    return f"{index:06d}"
+
+
+def _write_png(path: Path, array: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), array):
+        raise OSError(f"{path}: could not write the image")
+
+
+class LabelSetWriter:
+    """Writes labeled frames one by one; ``close`` writes poses.txt and summary.json."""
+
+    def __init__(self, root: str | Path, meta: dict | None = None):
+        self.root = Path(root)
+        for sub in ("images", "labels"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+        self.meta = dict(meta or {})
+        self.entries: list[dict] = []
+        self.poses: list[str] = []
+
+    def add(self, labeled: LabeledFrame) -> None:
+        frame, mask = labeled.frame, np.asarray(labeled.pu_mask)
+        if frame.image is None:
+            raise ValueError(f"frame {frame.index}: a labeled frame needs its image")
+        if mask.shape != frame.image.shape[:2] or not np.isin(mask, PU_CODES).all():
+            raise ValueError(
+                f"frame {frame.index}: PU mask of shape {mask.shape} must match the image"
+                f" {frame.image.shape[:2]} and hold only 0, 1, 255"
+            )
+        name = _name(frame.index)
+        _write_png(self.root / "images" / f"{name}.png", frame.image[..., ::-1])
+        _write_png(self.root / "labels" / f"{name}.png", mask.astype(np.uint8))
+        if frame.gt_mask is not None:
+            (self.root / "gt").mkdir(exist_ok=True)
+            _write_png(self.root / "gt" / f"{name}.png", frame.gt_mask.astype(np.uint8))
+        if labeled.pose is not None:
+            top = np.asarray(labeled.pose, dtype=np.float64)[:3].ravel()
+            self.poses.append(name + " " + " ".join(f"{v:.9g}" for v in top))
+        valid = mask != IGNORE
+        self.entries.append(
+            {
+                "name": name,
+                "index": frame.index,
+                "time": frame.time,
+                "condition": frame.condition,
+                "sequence": frame.sequence,
+                "positive_fraction": float((mask == 1).sum() / max(1, valid.sum())),
+                "info": labeled.info,
+            }
+        )
+
+    def close(self) -> dict:
+        if self.poses:
+            (self.root / "poses.txt").write_text("\n".join(self.poses) + "\n")
+        summary = {**self.meta, "count": len(self.entries), "frames": self.entries}
+        (self.root / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+        return summary
+
+    def __enter__(self) -> LabelSetWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_labelset(root: str | Path, frames: Iterable[LabeledFrame], meta: dict | None = None):
+    """Write all ``frames`` to ``root``; returns the summary."""
+    writer = LabelSetWriter(root, meta)
+    for labeled in frames:
+        writer.add(labeled)
+    return writer.close()
+
+
+class LabelSet:
+    """A label set read back: names in order, per-frame summary entries and poses."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        summary_path = self.root / "summary.json"
+        if not summary_path.is_file():
+            raise FileNotFoundError(f"label set {self.root}: summary.json is missing")
+        self.summary = json.loads(summary_path.read_text())
+        self.entries = {e["name"]: e for e in self.summary.get("frames", [])}
+        self.names = sorted(p.stem for p in (self.root / "labels").glob("*.png"))
+        if not self.names:
+            raise FileNotFoundError(f"label set {self.root}: labels/ holds no masks")
+        missing = [n for n in self.names if not (self.root / "images" / f"{n}.png").is_file()]
+        if missing:
+            raise FileNotFoundError(f"label set {self.root}: no image for labels {missing[:5]}")
+        self.poses = self._read_poses(self.root / "poses.txt")
+
+    @staticmethod
+    def _read_poses(path: Path) -> dict[str, np.ndarray]:
+        poses: dict[str, np.ndarray] = {}
+        if not path.is_file():
+            return poses
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            parts = line.split()
+            if not parts:
+                continue
+            if len(parts) != 13:
+                raise ValueError(f"{path}:{number}: expected a name and 12 numbers")
+            pose = np.eye(4)
+            pose[:3] = np.array(parts[1:], dtype=np.float64).reshape(3, 4)
+            poses[parts[0]] = pose
+        return poses
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def image(self, i: int) -> np.ndarray:
+        return read_image(self.root / "images" / f"{self.names[i]}.png")
+
+    def label(self, i: int) -> np.ndarray:
+        return read_mask(self.root / "labels" / f"{self.names[i]}.png")
+
+    def gt(self, i: int) -> np.ndarray | None:
+        path = self.root / "gt" / f"{self.names[i]}.png"
+        return read_mask(path) if path.is_file() else None
+
+    def frame(self, i: int) -> Frame:
+        """The i-th frame with image, ground truth (if any), condition and time."""
+        name = self.names[i]
+        entry = self.entries.get(name, {})
+        return Frame(
+            index=int(entry.get("index", int(name))),
+            time=float(entry.get("time", i)),
+            image=self.image(i),
+            gt_mask=self.gt(i),
+            gt_pose=self.poses.get(name),
+            condition=entry.get("condition"),
+            sequence=entry.get("sequence", ""),
+        )
+
+    def frames(self) -> Iterator[Frame]:
+        return (self.frame(i) for i in range(len(self)))
+
+
+class LabelSetDataset(Dataset):
+    """(image 3 x h x w float in [0, 1], PU mask h x w uint8) at the model's working size."""
+
+    def __init__(self, root: str | Path, cfg: ModelConfig):
+        self.labels = LabelSet(root)
+        self.cfg = cfg
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        image, mask = self.labels.image(i), self.labels.label(i)
+        if mask.shape != image.shape[:2]:
+            raise ValueError(
+                f"label set {self.labels.root} frame {self.labels.names[i]}: mask {mask.shape}"
+                f" and image {image.shape[:2]} differ in size"
+            )
+        h, w = working_size(*image.shape[:2], self.cfg.image_height, self.cfg.output_stride)
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
+        x = torch.from_numpy(image).permute(2, 0, 1).float() / 255.0
+        return x, torch.from_numpy(mask)

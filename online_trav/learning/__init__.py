@@ -1,0 +1,1 @@
+"""Training: the offline trainer and the checkpoints it writes."""

@@ -1,0 +1,60 @@
+"""One-file checkpoints: config, weights, optimiser state, step, and the package version,
+so that a run can resume and a model can be scored without its original config file."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+from pathlib import Path
+
+import torch
+
+from online_trav.config import Config
+from online_trav.model import TravModel
+
+FORMAT = 1
+
+
+def package_version() -> str:
+    try:
+        return importlib.metadata.version("online-trav")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def save_checkpoint(path: str | Path, model: TravModel, config: Config, **state) -> None:
+    """Write atomically (temporary file, then rename) so an interrupted save never leaves a
+    broken checkpoint behind; ``state`` holds step, epoch, optimizer, scheduler, ..."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT,
+        "version": package_version(),
+        "config": config.model_dump(mode="json"),
+        "model": model.state_dict(),
+        **state,
+    }
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """The raw checkpoint dict; raises naming the file when it is missing or foreign."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    payload = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ValueError(f"checkpoint {path} is not an online-trav checkpoint (format {FORMAT})")
+    return payload
+
+
+def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[TravModel, Config]:
+    """The trained model (eval mode) and the config it was trained with."""
+    payload = load_checkpoint(path)
+    config = Config.model_validate(payload["config"])
+    # the weights are in the checkpoint: do not look for the original backbone file
+    model = TravModel(config.model.model_copy(update={"weights": None}))
+    model.load_state_dict(payload["model"])
+    return model.to(device).eval(), config

@@ -1,0 +1,88 @@
+"""Pixel metrics against scikit-learn, the streaming form against the exact one, and the row
+prior's figures on CamVid (the reference the learner has to beat)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.metrics import average_precision_score, precision_recall_curve, roc_auc_score
+
+from online_trav.eval.metrics import ScoreHistogram, exact_metrics, row_prior
+from online_trav.frames import IGNORE
+
+
+def _data(seed: int, quantised: bool) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    gt = (rng.random((6, 40, 50)) < 0.4).astype(np.uint8)
+    scores = np.clip(0.5 * gt + rng.normal(0.25, 0.25, gt.shape), 0, 1)
+    if quantised:  # many ties, as upsampled score maps have
+        scores = np.round(scores * 20) / 20
+    gt[:, :3] = IGNORE
+    return scores, gt
+
+
+def _sklearn(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    keep = gt != IGNORE
+    y, s = gt[keep] == 1, scores[keep]
+    prec, rec, thr = precision_recall_curve(y, s)
+    f1 = 2 * prec * rec / np.maximum(prec + rec, 1e-12)
+    best = int(np.argmax(f1[:-1]))
+    pred = s >= thr[best]
+    tp, fp = (pred & y).sum(), (pred & ~y).sum()
+    fn, tn = (~pred & y).sum(), (~pred & ~y).sum()
+    return {
+        "auroc": roc_auc_score(y, s), "ap": average_precision_score(y, s), "maxf": f1[best],
+        "pre": tp / (tp + fp), "rec": tp / (tp + fn), "fpr": fp / (fp + tn), "fnr": fn / (tp + fn),
+    }
+
+
+@pytest.mark.parametrize("quantised", [False, True])
+def test_exact_and_streaming_agree_with_sklearn(quantised):
+    scores, gt = _data(0, quantised)
+    expected = _sklearn(scores, gt)
+    hist = ScoreHistogram(100_000)
+    for s, g in zip(scores, gt, strict=True):  # streamed frame by frame
+        hist.add(s, g)
+    for got in (exact_metrics(scores, gt), hist.metrics()):
+        for key, value in expected.items():
+            assert got[key] == pytest.approx(value, abs=1e-3), key
+    assert hist.pixels == int((gt != IGNORE).sum())
+
+
+def test_merged_histograms_equal_one_histogram():
+    scores, gt = _data(1, False)
+    whole, a, b = ScoreHistogram(1000), ScoreHistogram(1000), ScoreHistogram(1000)
+    whole.add(scores, gt)
+    a.add(scores[:3], gt[:3])
+    b.add(scores[3:], gt[3:])
+    a.merge(b)
+    assert a.metrics() == whole.metrics()
+
+
+def test_perfect_and_inverted_scores():
+    gt = np.array([[1, 1, 0, 0, IGNORE]], dtype=np.uint8)
+    perfect = exact_metrics(np.array([[0.9, 0.8, 0.2, 0.1, 0.0]]), gt)
+    assert perfect["auroc"] == 1 and perfect["maxf"] == 1 and perfect["fpr"] == 0
+    inverted = exact_metrics(np.array([[0.1, 0.2, 0.8, 0.9, 1.0]]), gt)
+    assert inverted["auroc"] == 0
+
+
+def test_errors_name_the_problem():
+    with pytest.raises(ValueError, match="both classes"):
+        exact_metrics(np.ones((2, 2)), np.ones((2, 2), dtype=np.uint8))
+    with pytest.raises(ValueError, match="shape"):
+        exact_metrics(np.ones((2, 3)), np.ones((2, 2), dtype=np.uint8))
+
+
+def test_row_prior_reference_on_camvid(camvid_dir):
+    import cv2
+
+    hist = ScoreHistogram(100_000)
+    for path in sorted((camvid_dir / "valannot").glob("*.png"))[70:]:
+        classes = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        gt = np.where(classes == 11, IGNORE, classes == 3).astype(np.uint8)
+        hist.add(row_prior(*gt.shape), gt)
+    m = hist.metrics()
+    assert (round(m["auroc"], 3), round(m["maxf"], 3), round(m["ap"], 3)) == (0.976, 0.876, 0.951)
+    prior = row_prior(4, 3)
+    assert prior[-1, 0] == 1 and prior[0, 0] == 0 and prior.shape == (4, 3)

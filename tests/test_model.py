@@ -1,0 +1,218 @@
+"""Model pieces: backbone names and strides, flow invertibility and log-det, Sinkhorn,
+losses of every ablation, scoring, augmentations."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from online_trav.config import AugmentConfig, ModelConfig
+from online_trav.frames import IGNORE
+from online_trav.model import TravModel, total_loss
+from online_trav.model.augment import augment_views
+from online_trav.model.backbone import ResNet, load_weights
+from online_trav.model.fastflow import FastFlow
+from online_trav.model.loss import cell_labels, nt_xent, sinkhorn
+
+torch.set_num_threads(1)
+
+TINY = dict(
+    image_height=32,
+    feature_dim=8,
+    pyramid_channels=8,
+    flow_blocks=2,
+    prototypes=8,
+    contrastive_hidden=8,
+    contrastive_dim=8,
+)
+
+
+def tiny_config(**changes) -> ModelConfig:
+    return ModelConfig(**{**TINY, **changes})
+
+
+# torchvision's own key counts (conv, 5 entries per BatchNorm, fc) and a sample of its names
+TORCHVISION_KEYS = {"resnet18": 122, "resnet34": 218, "resnet50": 320}
+SAMPLE_NAMES = [
+    "conv1.weight",
+    "bn1.running_var",
+    "bn1.num_batches_tracked",
+    "layer1.0.conv1.weight",
+    "layer2.0.downsample.0.weight",
+    "layer2.0.downsample.1.running_mean",
+    "layer4.1.bn2.bias",
+    "fc.weight",
+    "fc.bias",
+]
+
+
+@pytest.mark.parametrize("arch", sorted(TORCHVISION_KEYS))
+def test_backbone_has_torchvision_names(arch):
+    state = ResNet(arch, 32).state_dict()
+    assert len(state) == TORCHVISION_KEYS[arch]
+    assert all(name in state for name in SAMPLE_NAMES)
+    if arch == "resnet50":
+        assert "layer3.5.conv3.weight" in state and state["fc.weight"].shape == (1000, 2048)
+
+
+@pytest.mark.parametrize("stride", [8, 16, 32])
+def test_output_stride_by_dilation(stride):
+    net = ResNet("resnet18", stride).eval()
+    with torch.no_grad():
+        out = net(torch.randn(1, 3, 64, 96))
+    assert out.shape == (1, 512, 64 // stride, 96 // stride)
+
+
+def test_torchvision_state_dict_loads_strictly(tmp_path):
+    donor = ResNet("resnet18", 32)
+    for p in donor.parameters():
+        p.data.normal_()
+    state = donor.state_dict()
+    state["fc.weight"] = torch.zeros(10, 512)  # a fine-tuned classifier is ignored
+    state["fc.bias"] = torch.zeros(10)
+    path = tmp_path / "resnet18.pth"
+    torch.save(state, path)
+    net = ResNet("resnet18", 16)
+    load_weights(net, path)
+    assert torch.equal(net.layer3[1].conv2.weight, donor.layer3[1].conv2.weight)
+    del state["layer1.0.bn1.weight"]
+    torch.save(state, path)
+    with pytest.raises(ValueError, match="resnet18.pth.*layer1.0.bn1.weight"):
+        load_weights(net, path)
+
+
+def _randomised_flow(channels: int) -> FastFlow:
+    flow = FastFlow(channels, blocks=8, hidden_ratio=1.0, clamp=2.0, seed=3).double()
+    for p in flow.parameters():  # leave the identity initialisation
+        p.data.normal_(0.0, 0.3)
+    return flow
+
+
+def test_flow_is_invertible():
+    flow = _randomised_flow(6)
+    x = torch.randn(2, 6, 5, 7, dtype=torch.float64)
+    z, logdet = flow(x)
+    assert logdet.shape == (2, 5, 7)
+    assert (z - x).abs().max() > 0.1  # it is not the identity
+    assert (flow.inverse(z) - x).abs().max() < 1e-4
+
+
+def test_flow_logdet_matches_autograd():
+    flow = _randomised_flow(4)
+    x = torch.randn(1, 4, 3, 3, dtype=torch.float64)
+    jac = torch.autograd.functional.jacobian(lambda v: flow(v.view_as(x))[0].flatten(), x.flatten())
+    sign, logabs = torch.linalg.slogdet(jac)
+    assert sign != 0
+    assert torch.isclose(flow(x)[1].sum(), logabs, atol=1e-6)
+
+
+def test_sinkhorn_meets_equipartition():
+    gen = torch.Generator().manual_seed(0)
+    n, k = 512, 64
+    sims = F.normalize(torch.randn(n, 16, generator=gen), dim=1)
+    sims = sims @ F.normalize(torch.randn(k, 16, generator=gen), dim=1).t()
+
+    def column_error(assign: torch.Tensor) -> float:
+        """Share of the total mass that would have to move to give every prototype n / k."""
+        return float((assign.sum(0) - n / k).abs().sum() / (2 * n))
+
+    a3 = sinkhorn(sims, epsilon=0.05, iterations=3)
+    assert not a3.requires_grad
+    assert torch.allclose(a3.sum(1), torch.ones(n), atol=1e-5)  # each sample: mass 1
+    softmax = torch.softmax(sims / 0.05, dim=1)
+    assert column_error(a3) < column_error(softmax) / 2
+    assert column_error(sinkhorn(sims, 0.05, 10)) < column_error(a3)
+    assert column_error(sinkhorn(sims, 0.05, 100)) < 1e-5  # converges to equal prototypes
+
+
+def test_cell_labels_take_the_majority():
+    mask = torch.zeros(1, 4, 4, dtype=torch.uint8)
+    mask[0, :2, :2] = 1
+    mask[0, 0, 0] = 0
+    mask[0, 2:, 2:] = IGNORE
+    assert cell_labels(mask, (2, 2)).tolist() == [[[1, 0], [0, IGNORE]]]
+
+
+def test_nt_xent_prefers_matching_views():
+    a = F.normalize(torch.randn(4, 8), dim=1)
+    matched = nt_xent(a, a.clone(), 0.1)
+    shuffled = nt_xent(a, a.roll(1, dims=0), 0.1)
+    assert matched < shuffled
+
+
+def _batch(n: int = 4, size: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
+    x = torch.randn(n, 3, size, size)
+    mask = torch.zeros(n, size, size, dtype=torch.uint8)
+    mask[:, size // 2 :] = 1
+    mask[:, :2] = IGNORE
+    return x, mask
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"flow": "mlp"},
+        {"unlabeled_loss": False},
+        {"view_loss": "reconstruction"},
+        {"view_loss": "none", "output_stride": 8},
+    ],
+)
+def test_forward_shapes_and_finite_losses(changes):
+    cfg = tiny_config(**changes)
+    model = TravModel(cfg)
+    x, mask = _batch()
+    out = model(x)
+    h = 32 // cfg.output_stride
+    assert out["p"].shape == (4, h, h) and out["logdet"].shape == (4, h, h)
+    assert out["flow"].shape == (4, cfg.feature_dim, h, h)
+    assert out["prototype_logits"].shape == (4, cfg.prototypes, h, h)
+    losses = total_loss(out, mask, x, cfg)
+    assert all(torch.isfinite(v) for v in losses.values())
+    assert (losses["ce"] > 0) == cfg.unlabeled_loss
+    assert (losses["view"] > 0) == (cfg.view_loss != "none")
+    losses["total"].backward()
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
+
+
+def test_score_is_in_unit_range_at_image_size():
+    model = TravModel(tiny_config())
+    image = torch.randint(0, 256, (45, 70, 3), dtype=torch.uint8).numpy()
+    scores = model.score(image)
+    assert scores.shape == (1, 45, 70)
+    assert scores.min() >= 0 and scores.max() <= 1
+    assert model.training  # score leaves the mode as it found it
+
+
+def _no_photometric(**geometry) -> AugmentConfig:
+    base = dict(jitter_p=0.0, grayscale_p=0.0, blur_p=0.0, rotation_deg=0.0, perspective_p=0.0)
+    return AugmentConfig(**{**base, **geometry})
+
+
+def test_flip_moves_image_and_mask_together():
+    cfg = _no_photometric(crop_size=16, flip_p=1.0)
+    image = torch.rand(3, 16, 16)
+    mask = torch.zeros(16, 16, dtype=torch.uint8)
+    mask[:, :5] = 1
+    x, y = augment_views([image], [mask], cfg, torch.Generator().manual_seed(0))
+    assert torch.allclose(x[0], image.flip(-1), atol=1e-5)
+    assert torch.equal(y[0], mask.flip(-1))
+
+
+def test_geometric_augmentation_keeps_mask_codes():
+    cfg = AugmentConfig(crop_size=24, rotation_deg=30.0, perspective_p=1.0)
+    gen = torch.Generator().manual_seed(1)
+    image = torch.rand(3, 30, 40)
+    mask = torch.zeros(30, 40, dtype=torch.uint8)
+    mask[15:] = 1
+    mask[:, :3] = IGNORE
+    x, y = augment_views([image] * 4, [mask] * 4, cfg, gen)
+    assert x.shape == (4, 3, 24, 24) and y.shape == (4, 24, 24)
+    assert set(y.unique().tolist()) <= {0, 1, IGNORE}
+    assert (y == IGNORE).any() and (y == 1).any()  # borders from outside become ignore
+    assert 0 <= x.min() and x.max() <= 1
+    all_ignore = torch.full((30, 40), IGNORE, dtype=torch.uint8)
+    _, y = augment_views([image], [all_ignore], cfg, gen)
+    assert (y == IGNORE).all()

@@ -1,0 +1,49 @@
+"""CamVid acceptance check (issue 5): corridor labels of the first frames, offline training,
+evaluation on the remaining frames against the human masks, next to the row prior.
+
+    python tools/camvid_check.py ../shared/data/camvid_0016E5 --out runs/camvid [--set k=v]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from online_trav.config import load_config
+from online_trav.eval.evaluate import evaluate_model
+from online_trav.labeling.corridor import label_frame
+from online_trav.labelset import write_labelset
+from online_trav.learning.offline import train_offline
+from online_trav.sources import open_source
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", help="CamVid folder with val/ and valannot/")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--config", default=None)
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--train-frames", type=int, default=70)
+    parser.add_argument("--resume", action="store_true")
+    args = parser.parse_args()
+    config = load_config(args.config, args.overrides)
+    out = Path(args.out)
+    spec = f"folder:{args.folder}"
+    labels = out / "labels"
+    if not (labels / "summary.json").is_file():
+        train = open_source(spec, config, 0, args.train_frames)
+        write_labelset(
+            labels, (label_frame(f, config.corridor) for f in train), {"source": spec}
+        )
+    training = train_offline(labels, config, out / "run", resume=args.resume)
+    test = open_source(spec, config, args.train_frames, None)
+    result = {"train": training, "eval": evaluate_model(training["checkpoint"], test, config)}
+    (out / "summary.json").write_text(json.dumps(result, indent=2))
+    ev = result["eval"]
+    for name, m in (("model", ev), ("row prior", ev["reference"])):
+        print(f"{name:10s} AUROC {m['auroc']:.3f}  MaxF {m['maxf']:.3f}  AP {m['ap']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
