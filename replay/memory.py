@@ -1,0 +1,225 @@
+"""SQLite-backed replay memory (WAL mode): bounded in frames and bytes, thread-safe.
+
+Every insert is its own committed transaction, so a killed process loses nothing that was
+committed; reopening the same file continues where it stopped, reservoir counts included.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from replay.record import (
+    ReplayItem,
+    decode_png,
+    decode_pose,
+    encode_png,
+    encode_pose,
+)
+
+POLICIES = ("fifo", "reservoir")
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS frames (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    time REAL NOT NULL,
+    pose BLOB,
+    sequence TEXT NOT NULL,
+    condition TEXT,
+    frame_index INTEGER NOT NULL,
+    image BLOB NOT NULL,
+    mask BLOB NOT NULL,
+    nbytes INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
+"""
+
+
+class ReplayMemory:
+    """Bounded store of labeled frames with FIFO or reservoir insertion.
+
+    ``sample(n)`` draws ``recent_ratio`` of the batch from the ``recent_window`` newest frames
+    and the rest uniformly from the whole memory, so new conditions are learned quickly
+    while old ones are rehearsed.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        capacity_frames: int = 1000,
+        capacity_bytes: int = 1 << 30,
+        policy: str = "fifo",
+        recent_ratio: float = 0.5,
+        recent_window: int = 50,
+        seed: int = 0,
+    ) -> None:
+        if policy not in POLICIES:
+            raise ValueError(f"replay policy {policy!r}: expected one of {', '.join(POLICIES)}")
+        if capacity_frames < 1 or capacity_bytes < 1:
+            raise ValueError("replay capacities must be positive")
+        if not 0.0 <= recent_ratio <= 1.0:
+            raise ValueError(f"replay recent_ratio {recent_ratio} must lie in [0, 1]")
+        self.path = Path(path)
+        self.capacity_frames = capacity_frames
+        self.capacity_bytes = capacity_bytes
+        self.policy = policy
+        self.recent_ratio = recent_ratio
+        self.recent_window = max(1, recent_window)
+        self.rng = np.random.default_rng(seed)
+        self._lock = threading.RLock()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")  # durable against process crashes
+        self._db.executescript(SCHEMA)
+
+    # -- bookkeeping -------------------------------------------------------------------
+    def _meta(self, key: str) -> int:
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return int(row[0]) if row else 0
+
+    def _set_meta(self, key: str, value: int) -> None:
+        self._db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
+
+    def __len__(self) -> int:
+        with self._lock:
+            return self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
+
+    @property
+    def nbytes(self) -> int:
+        with self._lock:
+            return int(
+                self._db.execute("SELECT COALESCE(SUM(nbytes), 0) FROM frames").fetchone()[0]
+            )
+
+    @property
+    def seen(self) -> int:
+        """Frames offered to the memory over its whole life (reservoir sampling needs it)."""
+        with self._lock:
+            return self._meta("seen")
+
+    def ids(self) -> list[int]:
+        with self._lock:
+            return [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
+
+    # -- insertion ---------------------------------------------------------------------
+    def insert(self, item: ReplayItem) -> int | None:
+        """Store a frame; returns its id, or None when the reservoir declined it."""
+        image = encode_png(item.image, "image")
+        mask = encode_png(item.mask, "mask")
+        nbytes = len(image) + len(mask)
+        if nbytes > self.capacity_bytes:
+            raise ValueError(f"frame {item.frame_index} ({nbytes} B) exceeds the replay capacity")
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                seen = self._meta("seen") + 1
+                self._set_meta("seen", seen)
+                count = self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
+                if (
+                    self.policy == "reservoir"
+                    and count >= self.capacity_frames
+                    and self.rng.random() >= self.capacity_frames / seen
+                ):
+                    self._db.execute("COMMIT")
+                    return None
+                row = self._db.execute(
+                    "INSERT INTO frames (time, pose, sequence, condition, frame_index, image,"
+                    " mask, nbytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        float(item.time),
+                        encode_pose(item.pose),
+                        item.sequence,
+                        item.condition,
+                        int(item.frame_index),
+                        image,
+                        mask,
+                        nbytes,
+                    ),
+                )
+                new_id = row.lastrowid
+                self._evict(keep=new_id)
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+        return new_id
+
+    def _evict(self, keep: int) -> None:
+        """Remove frames until both capacities hold: oldest first (FIFO) or at random."""
+        while True:
+            count, total = self._db.execute(
+                "SELECT COUNT(*), COALESCE(SUM(nbytes), 0) FROM frames"
+            ).fetchone()
+            if count <= self.capacity_frames and total <= self.capacity_bytes:
+                return
+            if self.policy == "fifo":
+                victim = self._db.execute(
+                    "SELECT id FROM frames WHERE id != ? ORDER BY id LIMIT 1", (keep,)
+                ).fetchone()
+            else:
+                ids = [
+                    r[0] for r in self._db.execute("SELECT id FROM frames WHERE id != ?", (keep,))
+                ]
+                victim = (ids[int(self.rng.integers(len(ids)))],) if ids else None
+            if victim is None:
+                return
+            self._db.execute("DELETE FROM frames WHERE id = ?", victim)
+
+    # -- reading -----------------------------------------------------------------------
+    def _rows(self, ids: list[int]) -> dict[int, ReplayItem]:
+        marks = ",".join("?" * len(set(ids)))
+        rows = self._db.execute(
+            "SELECT id, time, pose, sequence, condition, frame_index, image, mask"
+            f" FROM frames WHERE id IN ({marks})",
+            sorted(set(ids)),
+        ).fetchall()
+        return {
+            r[0]: ReplayItem(
+                id=r[0],
+                time=r[1],
+                pose=decode_pose(r[2]),
+                sequence=r[3],
+                condition=r[4],
+                frame_index=r[5],
+                image=decode_png(r[6], color=True),
+                mask=decode_png(r[7], color=False),
+            )
+            for r in rows
+        }
+
+    def get(self, item_id: int) -> ReplayItem:
+        with self._lock:
+            found = self._rows([item_id])
+        if item_id not in found:
+            raise KeyError(f"replay memory {self.path} has no frame with id {item_id}")
+        return found[item_id]
+
+    def sample(self, n: int) -> list[ReplayItem]:
+        """A mixed batch: ``recent_ratio`` of it from the newest frames, the rest from all.
+
+        Ids are drawn and read under one lock, so a concurrent insert cannot evict a frame
+        between the two.
+        """
+        with self._lock:
+            ids = [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
+            if not ids or n < 1:
+                return []
+            n_recent = int(round(n * self.recent_ratio))
+            picks = [int(i) for i in self.rng.choice(ids[-self.recent_window :], size=n_recent)]
+            picks += [int(i) for i in self.rng.choice(ids, size=n - n_recent)]
+            rows = self._rows(picks)
+        return [rows[i] for i in picks]
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def __enter__(self) -> ReplayMemory:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
