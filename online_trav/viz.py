@@ -16,11 +16,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import rerun as rr
 
 from online_trav.config import VizConfig
-from online_trav.frames import Frame
+from online_trav.frames import Frame, LabeledFrame
 
 log = logging.getLogger(__name__)
 
@@ -178,3 +179,58 @@ class Viewer:
 
 def open_viewer(spec: str, settings: VizConfig) -> Viewer:
     return Viewer(parse_viz(spec), settings)
+
+
+LABEL_CLASSES = [
+    rr.AnnotationInfo(0, "unlabeled", (0, 0, 0, 0)),
+    rr.AnnotationInfo(1, "positive", (0, 220, 0, 140)),
+    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 140)),
+]
+CONTACT_KEPT, CONTACT_OCCLUDED, NOISE = (0, 220, 0), (230, 30, 30), (255, 0, 255)
+
+
+def log_label(viewer: Viewer, labeled: LabeledFrame) -> None:
+    """A label at its frame's time: the PU mask over the image and, when the labeler kept its
+    detail, the contact points (kept green, occluded red) and the returns removed as noise."""
+    if not viewer.enabled:
+        return
+    viewer.set_frame(labeled.frame)
+    path = viewer.image_path(labeled.frame.calibration is not None).rsplit("/", 1)[0]
+    viewer.rec.log(f"{path}/label", rr.AnnotationContext(LABEL_CLASSES), static=True)
+    viewer.rec.log(f"{path}/label", rr.SegmentationImage(labeled.pu_mask))
+    detail = labeled.info.get("detail")
+    if detail is None:
+        return
+    points, visible = detail.contacts.reshape(-1, 3), detail.visible.reshape(-1)
+    for name, keep, color in (
+        ("kept", visible, CONTACT_KEPT),
+        ("occluded", ~visible, CONTACT_OCCLUDED),
+    ):
+        viewer.rec.log(
+            f"world/lidar/contacts/{name}", rr.Points3D(points[keep], colors=color, radii=0.08)
+        )
+    viewer.rec.log("world/lidar/noise", rr.Points3D(detail.noise, colors=NOISE, radii=0.05))
+
+
+def log_prediction(viewer: Viewer, frame: Frame, score: np.ndarray, threshold: float) -> None:
+    """The score heatmap and the thresholded traversable mask over the frame's image."""
+    if not viewer.enabled:
+        return
+    viewer.set_frame(frame)
+    path = viewer.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+    heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    viewer.rec.log(f"{path}/score", rr.Image(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
+    viewer.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
+    viewer.rec.log(
+        f"{path}/traversable", rr.SegmentationImage((score >= threshold).astype(np.uint8))
+    )
+
+
+def log_scalars(viewer: Viewer, frame: Frame, values: dict[str, float | None]) -> None:
+    """Time series (losses, replay size, model version, latencies) under ``metrics/``."""
+    if not viewer.enabled:
+        return
+    viewer.set_frame(frame)
+    for name, value in values.items():
+        if value is not None:
+            viewer.rec.log(f"metrics/{name}", rr.Scalars(float(value)))

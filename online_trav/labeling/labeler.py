@@ -103,7 +103,7 @@ def label_frame(
     elif T_world_lidar is None:
         info["reason"] = "no pose for this frame"
     elif len(future) < min_future:
-        info["reason"] = f"only {len(future)} future poses (fewer than {min_future})"
+        info["reason"] = f"fewer than {min_future} future poses"
     elif lab.occlusion.enabled and not frame.has_scan:
         info["reason"] = "empty scan: occlusion cannot be checked"
     if info["reason"] is not None:

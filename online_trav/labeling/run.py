@@ -1,0 +1,120 @@
+"""``online-trav label SOURCE --out DIR``: a whole source labelled into a label set on disk.
+
+Poses come from LiDAR odometry; sources without LiDAR fall back to corridor labels. Frames
+whose label is empty are not written as images but listed, with their reason, in
+``summary.json``, which holds the per-frame entries (``frames``) and the overall figures
+(``overall``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from online_trav.config import Config
+from online_trav.frames import IGNORE, LabeledFrame
+from online_trav.labeling import corridor
+from online_trav.labeling.labeler import Labeler
+from online_trav.labeling.metrics import positive_counts, precision_recall
+from online_trav.labeling.projection import POSITIVE
+from online_trav.labelset import LabelSetWriter
+from online_trav.odometry import Odometry
+from online_trav.sources.base import Source
+
+if TYPE_CHECKING:
+    from online_trav.viz import Viewer
+
+COUNT_KEYS = ("occluded", "denoised")
+
+
+class LabelTally:
+    """Overall figures of a labelling run, accumulated frame by frame."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.fraction_sum = 0.0
+        self.tp = self.fp = self.fn = 0
+        self.counts: Counter[str] = Counter()
+        self.empty: dict[int, str] = {}
+
+    def add(self, labeled: LabeledFrame) -> bool:
+        """Count one label (adding its precision and recall to its info); True when it has
+        positive pixels and belongs in the label set."""
+        info, gt = labeled.info, labeled.frame.gt_mask
+        if gt is not None:
+            tp, fp, fn = positive_counts(labeled.pu_mask, gt)
+            self.tp, self.fp, self.fn = self.tp + tp, self.fp + fp, self.fn + fn
+            info["precision"], info["recall"] = precision_recall(tp, fp, fn)
+        self.counts.update({key: info.get(key, 0) for key in COUNT_KEYS})
+        mask = labeled.pu_mask
+        positives = np.count_nonzero(mask == POSITIVE)
+        if not positives or labeled.frame.image is None:
+            reason = info.get("reason") or ("no image" if positives else "no positive pixel")
+            self.empty[labeled.frame.index] = reason
+            return False
+        self.frames += 1
+        self.fraction_sum += positives / np.count_nonzero(mask != IGNORE)
+        return True
+
+    def summary(self) -> dict:
+        precision, recall = precision_recall(self.tp, self.fp, self.fn)
+        return {
+            "frames": self.frames,
+            "positive_fraction": self.fraction_sum / self.frames if self.frames else 0.0,
+            "precision": precision,
+            "recall": recall,
+            **dict(self.counts),
+            "empty": len(self.empty),
+            "empty_reasons": dict(Counter(self.empty.values())),
+            "empty_frames": {str(k): v for k, v in self.empty.items()},
+        }
+
+
+def label_source(
+    source: Source, config: Config, out_dir: str | Path, viz: Viewer | None = None
+) -> dict:
+    """Label every frame of ``source`` into ``out_dir`` (images/, labels/, gt/, poses.txt,
+    summary.json); returns the overall figures (keys ``frames``, ``positive_fraction``,
+    ``precision``, ``recall``, filtered and denoised counts, empty frames and reasons)."""
+    show = viz is not None and viz.enabled
+    tally = LabelTally()
+    meta = {"source": source.spec, "labeling": config.labeling.model_dump()}
+    with LabelSetWriter(out_dir, meta) as writer:
+
+        def emit(labeled: LabeledFrame) -> None:
+            if show:
+                from online_trav.viz import log_label
+
+                log_label(viz, labeled)
+            labeled.info.pop("detail", None)
+            if tally.add(labeled):
+                writer.add(labeled)
+
+        if source.has_lidar:
+            odometry = Odometry(config.odometry)
+            labeler = Labeler(config, detail=show)
+            for frame in source:
+                pose = odometry.update(frame)
+                if show:
+                    viz.log_frame(frame, pose)
+                for labeled in labeler.push(frame, pose):
+                    emit(labeled)
+            for labeled in labeler.flush():
+                emit(labeled)
+            extra = {"odometry_jumps": odometry.jumps}
+        else:
+            for frame in source:
+                emit(corridor.label_frame(frame, config.corridor))
+            extra = {"labeler": "corridor"}
+        overall = {
+            "source": source.spec,
+            **tally.summary(),
+            **extra,
+            "skipped": source.skipped.count,
+            "skipped_frames": {str(k): v for k, v in source.skipped.reasons.items()},
+        }
+        writer.meta["overall"] = overall
+    return overall

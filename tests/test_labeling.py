@@ -1,0 +1,384 @@
+"""Labeling (issue 4): buffer, contacts, denoising, occlusion, projection, labeler, CLI run.
+
+Toy frames are ray-cast against a flat ground and boxes, so their scans, ground truth and
+camera agree exactly; the KITTI drive checks the labeler on a real scan with a car ahead.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from online_trav.config import Config, load_config
+from online_trav.frames import IGNORE, Calibration, Frame
+from online_trav.labeling import Labeler, label_frame
+from online_trav.labeling.buffer import TrajectoryBuffer
+from online_trav.labeling.contacts import LEFT, RIGHT, wheel_contacts
+from online_trav.labeling.denoise import dror_keep
+from online_trav.labeling.metrics import (
+    above_ground_positives,
+    ground_heights,
+    positive_counts,
+    precision_recall,
+)
+from online_trav.labeling.occlusion import Region, occluded, spherical
+from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
+
+GROUND_Z = -1.73
+TRAIL_HALF_WIDTH = 1.5
+HEIGHT, WIDTH = 240, 320
+# camera at the LiDAR origin looking along x: camera x = -lidar y, y = -lidar z, z = lidar x
+CALIB = Calibration(
+    K=[[200.0, 0, 160.0], [0, 200.0, 120.0], [0, 0, 1]],
+    T_cam_lidar=[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]],
+    image_size=(HEIGHT, WIDTH),
+)
+
+
+def pose(x: float, y: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = x, y
+    return T
+
+
+def _bend() -> np.ndarray:
+    """Straight to x = 12, a left quarter turn of radius 2, then straight along +y."""
+    arc = np.radians(np.linspace(-90, 0, 5)[1:])
+    poses = [pose(x) for x in np.arange(1.0, 13.0)]
+    poses += [pose(12 + 2 * np.cos(a), 2 + 2 * np.sin(a), np.degrees(a) + 90) for a in arc]
+    poses += [pose(14.0, y, 90.0) for y in np.arange(3.0, 17.0)]
+    return np.array(poses)
+
+
+STRAIGHT = np.array([pose(x) for x in np.arange(1.0, 31.0)])
+BEND = _bend()
+ROCK = (9.0, 10.5, 1.5, 8.0, GROUND_Z, 0.5)  # x0, x1, y0, y1, z0, z1: hides the bend's end
+
+
+def raycast(dirs: np.ndarray, boxes) -> tuple[np.ndarray, np.ndarray]:
+    """Range along unit ``dirs`` from the origin to the ground or a box (inf: nothing), and
+    whether the hit is a box."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ground = np.where(dirs[:, 2] < 0, GROUND_Z / dirs[:, 2], np.inf)
+        t_box = np.full(len(dirs), np.inf)
+        for box in boxes:
+            lo, hi = np.array(box[0::2]), np.array(box[1::2])
+            t1, t2 = lo / dirs, hi / dirs
+            near = np.nanmax(np.minimum(t1, t2), axis=1)
+            far = np.nanmin(np.maximum(t1, t2), axis=1)
+            t_box = np.where((near <= far) & (near > 0), np.minimum(t_box, near), t_box)
+    return np.minimum(t_ground, t_box), t_box < t_ground
+
+
+def toy_scan(boxes=(), flakes: int = 0, seed: int = 0) -> np.ndarray:
+    """A 64-beam scan of the toy world, with ``flakes`` airborne returns over the trail."""
+    el, az = np.meshgrid(np.radians(np.linspace(-24, 2, 64)), np.radians(np.arange(-90, 90, 0.2)))
+    el, az = el.ravel(), az.ravel()
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    rng_, _ = raycast(dirs, boxes)
+    keep = rng_ < 60
+    xyz = dirs[keep] * rng_[keep, None]
+    rng = np.random.default_rng(seed)
+    air = rng.uniform([4, -2, GROUND_Z + 0.3], [30, 2, 0.5], size=(flakes, 3))
+    xyz = np.concatenate([xyz, air])
+    return np.column_stack([xyz, np.zeros(len(xyz))]).astype(np.float32)
+
+
+def toy_gt(boxes, path: np.ndarray) -> np.ndarray:
+    """Ground truth of the camera image: ground within the trail's half width of the path
+    traversable, boxes and other ground not, sky ignore."""
+    from scipy.spatial import cKDTree
+
+    v, u = np.mgrid[0:HEIGHT, 0:WIDTH]
+    rays = np.stack([u - 160.0, v - 120.0, np.full(u.shape, 200.0)], -1).reshape(-1, 3)
+    dirs = rays @ CALIB.T_cam_lidar[:3, :3]  # camera -> LiDAR directions
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    t, on_box = raycast(dirs, boxes)
+    gt = np.full(len(dirs), IGNORE, dtype=np.uint8)
+    hit = np.isfinite(t)
+    xy = path[:, :2, 3]
+    dense = np.concatenate([np.linspace(a, b, 20) for a, b in zip(xy[:-1], xy[1:], strict=True)])
+    dist, _ = cKDTree(np.vstack([[0.0, 0.0], dense])).query((dirs[hit] * t[hit, None])[:, :2])
+    gt[hit] = (dist <= TRAIL_HALF_WIDTH) & ~on_box[hit]
+    return gt.reshape(HEIGHT, WIDTH)
+
+
+def toy_frame(
+    index: int = 0, boxes=(), flakes: int = 0, scan: np.ndarray | None = None, path=STRAIGHT
+) -> Frame:
+    return Frame(
+        index=index,
+        time=index * 0.1,
+        image=np.zeros((HEIGHT, WIDTH, 3), np.uint8),
+        scan=toy_scan(boxes, flakes) if scan is None else scan,
+        calibration=CALIB,
+        gt_mask=toy_gt(boxes, path),
+    )
+
+
+def config(*overrides: str) -> Config:
+    return load_config(None, ["labeling.horizon=30", *overrides])
+
+
+def precision_of(labeled) -> float:
+    return precision_recall(*positive_counts(labeled.pu_mask, labeled.frame.gt_mask))[0]
+
+
+# --- contacts --------------------------------------------------------------------------
+
+
+def test_contacts_follow_the_future_pose_into_the_current_frame():
+    cfg = Config()
+    v = cfg.vehicle
+    here, there = pose(2.0, 1.0, 10.0), pose(7.0, 1.0, 10.0)
+    contacts = wheel_contacts(here, np.array([here, there]), v, ["front", "rear"])
+    assert contacts.shape == (2, 2, 2, 3)
+    half = v.track_width / 2
+    np.testing.assert_allclose(contacts[0, 0, LEFT], [v.front_axle_x, half, v.ground_z])
+    np.testing.assert_allclose(contacts[1, 0, RIGHT], [v.rear_axle_x, -half, v.ground_z])
+    # 5 m further along world x is 5 m along the rotated heading, seen from the first pose
+    step = contacts[0, 1, LEFT] - contacts[0, 0, LEFT]
+    np.testing.assert_allclose(step, [5 * np.cos(np.radians(10)), -5 * np.sin(np.radians(10)), 0],
+                               atol=1e-9)
+
+
+def test_unknown_axle_is_named():
+    with pytest.raises(ValueError, match="middle"):
+        wheel_contacts(np.eye(4), np.eye(4)[None], Config().vehicle, ["middle"])
+
+
+# --- buffer ----------------------------------------------------------------------------
+
+
+def _frames(n: int) -> list[Frame]:
+    return [Frame(index=i, time=i * 0.1, image=None) for i in range(n)]
+
+
+def test_buffer_emits_in_order_once_the_horizon_is_driven_and_flushes_the_rest():
+    buf = TrajectoryBuffer(config("labeling.horizon=3").labeling)
+    emitted = []
+    for frame in _frames(6):
+        out = buf.push(frame, pose(frame.index))
+        emitted.append([r.frame.index for r in out])
+    assert emitted == [[], [], [], [0], [1], [2]]
+    rest = buf.flush()
+    assert [r.frame.index for r in rest] == [3, 4, 5]
+    assert [len(r.future) for r in rest] == [2, 1, 0]
+    assert not any(r.complete for r in rest) and len(buf) == 0
+
+
+def test_buffer_caps_in_seconds_and_metres_cut_the_future():
+    buf = TrajectoryBuffer(config("labeling.max_seconds=0.25").labeling)
+    out = [r for f in _frames(5) for r in buf.push(f, pose(f.index))]
+    assert [r.frame.index for r in out] == [0, 1]
+    assert len(out[0].future) == 2  # frames 1, 2 are within 0.25 s
+    buf = TrajectoryBuffer(config("labeling.max_metres=1.5").labeling)
+    out = [r for f in _frames(5) for r in buf.push(f, pose(0.5 * f.index))]
+    assert len(out[0].future) == 3  # 0.5, 1.0, 1.5 m
+
+
+def test_buffer_passes_poseless_frames_in_order_and_stays_bounded():
+    buf = TrajectoryBuffer(config("labeling.horizon=5").labeling)
+    order, sizes = [], []
+    for f in _frames(200):
+        out = buf.push(f, None if f.index % 7 == 3 else pose(f.index))
+        order += [r.frame.index for r in out]
+        sizes.append(len(buf))
+    order += [r.frame.index for r in buf.flush()]
+    assert order == list(range(200))
+    assert max(sizes) == 5  # the horizon: nothing older than it is kept
+
+
+def test_buffer_rejects_a_bad_pose_naming_the_frame():
+    buf = TrajectoryBuffer(config().labeling)
+    with pytest.raises(ValueError, match="frame 4"):
+        buf.push(Frame(index=4, time=0.0, image=None), np.full((4, 4), np.nan))
+
+
+# --- denoising and occlusion -----------------------------------------------------------
+
+
+def test_dror_removes_isolated_airborne_returns_and_keeps_the_ground():
+    cfg = config().labeling.denoise
+    ground = toy_scan()[:, :3]
+    flakes = toy_scan(flakes=300)[len(ground):, :3]
+    keep = dror_keep(np.concatenate([ground, flakes]), cfg)
+    assert keep[: len(ground)].mean() > 0.99
+    assert keep[len(ground):].mean() < 0.2
+    assert not dror_keep(ground[:2], cfg).any()  # too few points for any neighbour
+
+
+def _occluded(contacts: np.ndarray, scan: np.ndarray) -> np.ndarray:
+    cfg = config().labeling.occlusion
+    c = spherical(contacts)
+    region = Region.around(c, cfg)
+    _, returns = region.select(scan)
+    return occluded(region.relative(c), returns, region, cfg)
+
+
+def test_flat_ground_does_not_occlude_itself_but_a_rock_does():
+    ys = np.arange(0.0, 12.0, 0.5)
+    contacts = np.column_stack([np.full(len(ys), 14.0), ys, np.full(len(ys), GROUND_Z)])
+    assert not _occluded(contacts, toy_scan()).any()
+    hidden = _occluded(contacts, toy_scan([ROCK]))
+    # the sight line to (14, y) crosses the rock if y * x / 14 is in [y0, y1] for an x in [x0, x1]
+    behind = (ys * ROCK[1] / 14.0 >= ROCK[2]) & (ys * ROCK[0] / 14.0 <= ROCK[3])
+    assert behind.any() and not behind.all()
+    np.testing.assert_array_equal(hidden, behind)
+
+
+def test_region_selection_matches_the_plain_spherical_test():
+    scan = toy_scan([ROCK], flakes=200)
+    contacts = np.array([[8.0, 0.8, GROUND_Z], [20.0, -0.8, GROUND_Z]])
+    region = Region.around(spherical(contacts), config().labeling.occlusion)
+    idx, _ = region.select(scan)
+    rel = region.relative(spherical(scan))
+    brute = np.flatnonzero(
+        (rel[:, 0] >= region.range_min) & (rel[:, 0] <= region.range_max)
+        & (rel[:, 1] >= region.azimuth[0]) & (rel[:, 1] <= region.azimuth[1])
+        & (rel[:, 2] >= region.elevation[0]) & (rel[:, 2] <= region.elevation[1])
+    )
+    np.testing.assert_array_equal(idx, brute)
+    assert 0 < len(idx) < len(scan)
+
+
+# --- projection ------------------------------------------------------------------------
+
+
+def test_strip_is_broken_at_occluded_points_and_ignore_margins_win():
+    cfg = config("labeling.ignore_bottom=0.1").labeling
+    contacts = wheel_contacts(np.eye(4), STRAIGHT[:20], Config().vehicle, ["front"])
+    visible = np.ones(contacts.shape[:3], bool)
+    visible[0, 5, LEFT] = False
+    quads = strip_quads(contacts, visible)
+    assert len(quads) == 19 - 2  # the two quads touching the hidden point are dropped
+    mask = blank_mask(CALIB.image_size, cfg)
+    assert (mask[-24:] == IGNORE).all() and (mask[:-24] == 0).all()
+    drawn = draw_strips(mask, CALIB, quads, cfg.near_m)
+    assert drawn == np.count_nonzero(mask == 1) > 0
+    assert (mask[-24:] == IGNORE).all()
+    # the centre column is positive near and far, with a gap where the strip is broken
+    column = mask[: HEIGHT - 24, WIDTH // 2]
+    rows = np.flatnonzero(column == 1)
+    assert np.diff(rows).max() > 1
+
+
+def test_clip_near_keeps_only_the_part_in_front():
+    quad = np.array([[-1, 1, -2.0], [1, 1, -2.0], [1, 1, 4.0], [-1, 1, 4.0]])
+    clipped = clip_near(quad, 0.5)
+    assert len(clipped) == 4 and clipped[:, 2].min() == pytest.approx(0.5)
+
+
+# --- labeler ---------------------------------------------------------------------------
+
+
+def test_label_covers_the_trail_ahead_with_high_precision():
+    labeled = label_frame(toy_frame(), pose(0), STRAIGHT, config())
+    info = labeled.info
+    assert info["reason"] is None and info["occluded"] == 0
+    assert 0.01 < info["positive_fraction"] < 0.3
+    assert precision_of(labeled) > 0.99
+    assert labeled.pu_mask[HEIGHT - 5, WIDTH // 2] == 1 and labeled.pu_mask[HEIGHT - 5, 5] == 0
+
+
+def test_occlusion_filter_keeps_the_strip_off_a_rock_the_trail_bends_behind():
+    frame = toy_frame(boxes=[ROCK], path=BEND)
+    on = label_frame(frame, pose(0), BEND, config())
+    off = label_frame(frame, pose(0), BEND, config("labeling.occlusion.enabled=false"))
+    assert on.info["occluded"] > 10 and off.info["occluded"] == 0
+    assert precision_of(on) > 0.99
+    assert precision_of(off) < precision_of(on) - 0.05
+
+
+def test_denoising_keeps_contacts_that_snow_would_hide():
+    frame = toy_frame(flakes=3000)
+    on = label_frame(frame, pose(0), STRAIGHT, config())
+    off = label_frame(frame, pose(0), STRAIGHT, config("labeling.denoise.enabled=false"))
+    assert on.info["denoised"] > 1000 and off.info["denoised"] == 0
+    assert off.info["occluded"] > on.info["occluded"]
+    assert on.info["positive_pixels"] > 1.05 * off.info["positive_pixels"]
+    assert precision_of(on) > 0.99
+
+
+@pytest.mark.parametrize(
+    ("frame", "T", "future", "reason"),
+    [
+        (toy_frame(), None, STRAIGHT, "no pose"),
+        (toy_frame(), pose(0), np.array([pose(-x) for x in range(1, 30)]), "leaves the image"),
+        (toy_frame(scan=np.empty((0, 4), np.float32)), pose(0), STRAIGHT, "empty scan"),
+        (Frame(index=0, time=0.0, image=np.zeros((4, 4, 3), np.uint8)), pose(0), STRAIGHT,
+         "calibration"),
+        (toy_frame(), pose(0), np.empty((0, 4, 4)), "future poses"),
+    ],
+)
+def test_bad_input_gives_an_empty_label_with_a_reason(frame, T, future, reason):
+    labeled = label_frame(frame, T, future, config())
+    assert reason in labeled.info["reason"]
+    assert not (labeled.pu_mask == 1).any()
+    assert labeled.pu_mask.shape == (frame.image.shape[:2])
+
+
+def test_labeler_streams_in_order_and_reports_partial_labels_at_the_end():
+    cfg = config("labeling.horizon=10", "labeling.flush_min_future=3")
+    labeler = Labeler(cfg)
+    scan = toy_scan()
+    out = []
+    for i in range(15):
+        frame = toy_frame(i, scan=scan)
+        out += labeler.push(frame, None if i == 2 else pose(float(i)))
+    assert [lf.frame.index for lf in out] == [0, 1, 2, 3, 4]
+    assert "no pose" in out[2].info["reason"] and out[0].info["reason"] is None
+    out += labeler.flush()
+    assert [lf.frame.index for lf in out] == list(range(15))
+    assert "partial" in out[11].info["reason"] and out[11].info["positive_pixels"] > 0
+    assert "fewer than 3" in out[13].info["reason"]
+
+
+# --- KITTI -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def kitti_labels(kitti_dir):
+    from online_trav.odometry import Odometry
+    from online_trav.sources import open_source
+
+    cfg = load_config("configs/kitti.yaml")
+    odometry, labeler, out = Odometry(cfg.odometry), Labeler(cfg), []
+    for frame in open_source(f"kitti:{kitti_dir}", cfg):
+        out += labeler.push(frame, odometry.update(frame))
+    return cfg, out + labeler.flush()
+
+
+def test_kitti_positives_stay_off_the_car_ahead(kitti_labels):
+    cfg, labels = kitti_labels
+    labeled = [lf for lf in labels if lf.info["positive_pixels"]]
+    assert len(labeled) >= 10
+    assert sum(lf.info["occluded"] for lf in labeled[:3]) > 0  # the car hides the far contacts
+    above = hit = 0
+    for lf in labeled:
+        xyz = lf.frame.scan[:, :3]
+        heights = ground_heights(xyz, cfg.vehicle.ground_z, 0.3, 0.05, 200)
+        a, n = above_ground_positives(lf.pu_mask, lf.frame.calibration, xyz, heights, 0.3)
+        above, hit = above + a, hit + n
+    assert hit > 1000
+    assert above / hit < 0.02
+
+
+def test_label_source_writes_a_label_set(kitti_dir, tmp_path):
+    from online_trav.labeling.run import label_source
+    from online_trav.labelset import LabelSet
+    from online_trav.sources import open_source
+
+    cfg = load_config("configs/kitti.yaml")
+    summary = label_source(open_source(f"kitti:{kitti_dir}", cfg, stop=30), cfg, tmp_path)
+    assert summary["frames"] + summary["empty"] == 30
+    assert summary["frames"] > 5 and summary["precision"] is None
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written["overall"] == summary and len(written["frames"]) == summary["frames"]
+    labels = LabelSet(tmp_path)
+    assert len(labels) == summary["frames"] and (labels.label(0) == 1).any()
+    assert len(labels.poses) == summary["frames"]
