@@ -1,0 +1,155 @@
+"""Label sets, corridor labels, the offline trainer (checkpoints, resume, budget, DDP) and
+evaluation, on a toy world with a tiny model so that everything runs on two cores."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from online_trav.config import Config, CorridorConfig
+from online_trav.eval.evaluate import evaluate_model
+from online_trav.frames import IGNORE, Calibration, Frame
+from online_trav.labeling.corridor import assumed_intrinsics, corridor_mask, label_frame
+from online_trav.labelset import LabelSet, LabelSetDataset
+from online_trav.learning.checkpoint import load_model, save_checkpoint
+from online_trav.learning.offline import train_offline
+from online_trav.model import TravModel
+
+sys.path.insert(0, str(Path(__file__).parent))
+from toy_world import toy_frame, toy_labelset  # noqa: E402
+
+torch.set_num_threads(1)
+
+TINY = {
+    "model": dict(
+        image_height=32,
+        output_stride=8,
+        feature_dim=8,
+        pyramid_channels=8,
+        flow_blocks=2,
+        prototypes=8,
+        contrastive_hidden=8,
+        contrastive_dim=8,
+    ),
+    "augment": {"crop_size": 32},
+    "train": {"epochs": 1, "batch_size": 2, "max_minutes": None},
+}
+OVERRIDES = [f"{s}.{k}={v}" for s in ("model", "augment") for k, v in TINY[s].items()]
+OVERRIDES += ["train.epochs=1", "train.batch_size=2", "train.threads=1"]
+
+
+def tiny_config(**train) -> Config:
+    return Config.model_validate({**TINY, "train": {**TINY["train"], **train}})
+
+
+@pytest.fixture(scope="module")
+def labels(tmp_path_factory) -> Path:
+    return toy_labelset(tmp_path_factory.mktemp("toy") / "labels", count=4, seed=0)
+
+
+def test_labelset_round_trip(labels):
+    rng = np.random.default_rng(0)
+    first = toy_frame(0, rng)
+    ls = LabelSet(labels)
+    assert len(ls) == 4 and ls.names[0] == "000000"
+    assert np.array_equal(ls.image(0), first.frame.image)
+    assert np.array_equal(ls.label(0), first.pu_mask)
+    assert np.array_equal(ls.gt(0), first.frame.gt_mask)
+    assert np.array_equal(ls.poses["000003"], np.eye(4))
+    frame = ls.frame(1)
+    assert frame.index == 1 and frame.time == pytest.approx(0.1)
+    summary = json.loads((labels / "summary.json").read_text())
+    assert summary["count"] == 4 and summary["source"] == "toy"
+    assert 0 < summary["frames"][0]["positive_fraction"] < 1
+    image, mask = LabelSetDataset(labels, tiny_config().model)[0]
+    assert image.shape == (3, 32, 40) and mask.shape == (32, 40)
+    assert set(mask.unique().tolist()) <= {0, 1, IGNORE}
+
+
+def test_labelset_errors_name_the_folder(tmp_path):
+    with pytest.raises(FileNotFoundError, match=str(tmp_path)):
+        LabelSet(tmp_path)
+
+
+def test_corridor_lies_in_front_below_the_horizon():
+    cfg = CorridorConfig()
+    h, w = 120, 160
+    mask = corridor_mask(h, w, cfg, assumed_intrinsics(h, w, cfg))
+    rows, cols = np.nonzero(mask)
+    assert mask.sum() > 0 and set(np.unique(mask)) == {0, 1}
+    assert rows.min() > cfg.horizon_fraction * h  # ground only, never the sky
+    assert abs(cols.mean() - w / 2) < 2  # centred ahead
+    lower = CorridorConfig(pitch_deg=5.0)
+    pitched = corridor_mask(h, w, lower, assumed_intrinsics(h, w, lower))
+    assert np.nonzero(pitched)[0].min() < rows.min()  # looking down raises the strip
+    K = np.array([[100.0, 0, 80], [0, 100, 30], [0, 0, 1]])
+    image = np.zeros((h, w, 3), np.uint8)
+    calib = Calibration(K, np.eye(4), (h, w))
+    labeled = label_frame(Frame(0, 0.0, image, calibration=calib), cfg)
+    assert np.nonzero(labeled.pu_mask)[0].min() > 30 and labeled.info["calibrated"]
+
+
+def test_checkpoint_round_trips_to_identical_scores(tmp_path):
+    config = tiny_config()
+    torch.manual_seed(0)
+    model = TravModel(config.model).eval()
+    image = toy_frame(0, np.random.default_rng(1)).frame.image
+    save_checkpoint(tmp_path / "c.pt", model, config, step=7, epoch=1)
+    loaded, loaded_config = load_model(tmp_path / "c.pt")
+    assert loaded_config == config
+    assert torch.equal(model.score(image), loaded.score(image))
+
+
+def test_train_resume_and_evaluate(labels, tmp_path):
+    first = train_offline(labels, tiny_config(), tmp_path)
+    assert first["epochs_done"] == 1 and first["steps"] == 2 and first["stopped_by"] == "epochs"
+    assert all(np.isfinite(v) for v in first["last_epoch_losses"].values())
+    again = train_offline(labels, tiny_config(epochs=2), tmp_path, resume=True)
+    assert again["epochs_done"] == 2 and again["steps"] == 4
+    frames = list(LabelSet(labels).frames())
+    frames[0].condition, frames[1].condition = "dusk", "dusk"
+    result = evaluate_model(again["checkpoint"], frames, tiny_config())
+    for key in ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr", "threshold"):
+        assert 0 <= result[key] <= 1 and 0 <= result["reference"][key] <= 1
+    assert result["frames"] == 4 and set(result["conditions"]) == {"dusk"}
+    assert result["conditions"]["dusk"]["pixels"] < result["pixels"]
+
+
+def test_budget_ends_with_a_checkpoint(labels, tmp_path):
+    summary = train_offline(labels, tiny_config(epochs=50, max_minutes=1e-6), tmp_path)
+    assert summary["stopped_by"] == "budget" and summary["steps"] == 1
+    assert Path(summary["checkpoint"]).is_file()
+    with pytest.raises(FileNotFoundError, match="resume"):
+        train_offline(labels, tiny_config(), tmp_path / "empty", resume=True)
+
+
+def test_ddp_two_processes_gloo(labels, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        "-m",
+        "online_trav.learning.offline",
+        "--labels",
+        str(labels),
+        "--out",
+        str(tmp_path),
+    ]
+    for o in OVERRIDES:
+        cmd += ["--set", o]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "train_summary.json").read_text())
+    # 4 frames over 2 processes with 2 images each: one step per epoch
+    assert summary["processes"] == 2 and summary["steps"] == 1
+    load_model(tmp_path / "checkpoint.pt")
