@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -147,8 +148,22 @@ def test_ddp_two_processes_gloo(labels, tmp_path):
     ]
     for o in OVERRIDES:
         cmd += ["--set", o]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
+    # own session, so that a hang kills torchrun's workers too, not just torchrun
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        _, stderr = proc.communicate(timeout=180)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    assert proc.returncode == 0, stderr[-2000:]
     summary = json.loads((tmp_path / "train_summary.json").read_text())
     # 4 frames over 2 processes with 2 images each: one step per epoch
     assert summary["processes"] == 2 and summary["steps"] == 1
