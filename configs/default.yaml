@@ -34,12 +34,12 @@ vehicle:
   ground_z: -1.73  # wheel-ground contact height below LiDAR (m)
 viz:
   max_points: 60000  # scan points logged per frame (subsampled)
-  image_scale: 1.0  # downscale of logged images
+  score_threshold: 0.5  # score shown as traversable in the thresholded mask
 model:
   backbone: resnet18  # ResNet trunk (paper: resnet50; resnet18 is the CPU preset)
   weights: null  # local torchvision ResNet state_dict to start from (never downloaded)
   output_stride: 16  # backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)
-  image_height: 160  # images are resized to this height (aspect kept) to learn/score
+  image_height: 112  # images are resized to this height (aspect kept) to learn and score; 112 keeps score() of a 192 x 512 synthetic frame under 100 ms on 2 CPU cores
   pixel_mean: [0.485, 0.456, 0.406]  # input normalisation (ImageNet)
   pixel_std: [0.229, 0.224, 0.225]  # input normalisation (ImageNet)
   feature_dim: 128  # per-pixel feature size d (paper: 128)
@@ -61,7 +61,7 @@ model:
   contrastive_dim: 128  # embedding size of the view head
   contrastive_temperature: 0.1  # NT-Xent temperature (paper)
 augment:
-  crop_size: 128  # square random crop (paper: 256)
+  crop_size: 112  # square random crop (paper: 256)
   flip_p: 0.5  # horizontal flip probability
   brightness: 0.4  # colour jitter strength (SimCLR: 0.8*0.5)
   contrast: 0.4  # colour jitter strength (SimCLR)
@@ -114,7 +114,7 @@ labeling:
     enabled: true  # drop occluded contact points
     azimuth_bin_deg: 0.5  # azimuth cell of the range grid (deg)
     elevation_bin_deg: 0.1  # elevation cell of the range grid
-    elevation_window_deg: 1.0  # returns up to this far above a contact's direction are compared
+    elevation_window_deg: 2.0  # returns up to this far above a contact's direction are compared (more than the LiDAR's ring spacing, so that every observed direction has one)
     tolerance_m: 0.3  # range margin before a point is occluded
     tolerance_rel: 0.03  # extra range margin per metre of the contact point's range
     min_range_m: 2.0  # returns nearer than this (the vehicle itself) never occlude
@@ -133,71 +133,85 @@ synthetic:
       texture_contrast: 0.35
       texture_scale_m: 0.6
       reflectivity: 0.25
+      specular: 0.0
     asphalt:
       color: [0.2, 0.2, 0.21]
       texture_contrast: 0.15
       texture_scale_m: 0.6
       reflectivity: 0.12
+      specular: 0.0
     grass:
       color: [0.28, 0.42, 0.15]
       texture_contrast: 0.3
       texture_scale_m: 0.6
       reflectivity: 0.45
+      specular: 0.0
     tall_grass:
       color: [0.5, 0.48, 0.22]
       texture_contrast: 0.6
       texture_scale_m: 0.25
       reflectivity: 0.4
+      specular: 0.0
     water:
       color: [0.06, 0.09, 0.1]
       texture_contrast: 0.1
       texture_scale_m: 2.0
       reflectivity: 0.02
+      specular: 0.5
     rocks:
-      color: [0.45, 0.43, 0.4]
-      texture_contrast: 0.7
+      color: [0.3, 0.29, 0.27]
+      texture_contrast: 0.6
       texture_scale_m: 0.3
       reflectivity: 0.35
+      specular: 0.0
     bark:
       color: [0.25, 0.17, 0.11]
       texture_contrast: 0.4
       texture_scale_m: 0.2
       reflectivity: 0.3
+      specular: 0.0
     foliage:
       color: [0.12, 0.28, 0.09]
       texture_contrast: 0.6
       texture_scale_m: 0.4
       reflectivity: 0.5
+      specular: 0.0
     stone:
       color: [0.5, 0.48, 0.45]
       texture_contrast: 0.35
       texture_scale_m: 0.3
       reflectivity: 0.35
+      specular: 0.0
     bush:
       color: [0.18, 0.33, 0.1]
       texture_contrast: 0.55
       texture_scale_m: 0.3
       reflectivity: 0.45
+      specular: 0.0
     metal:
       color: [0.55, 0.55, 0.57]
       texture_contrast: 0.1
       texture_scale_m: 0.6
       reflectivity: 0.7
+      specular: 0.0
     wood:
       color: [0.45, 0.32, 0.2]
       texture_contrast: 0.3
       texture_scale_m: 0.15
       reflectivity: 0.3
+      specular: 0.0
     car:
       color: [0.55, 0.08, 0.07]
       texture_contrast: 0.05
       texture_scale_m: 0.6
       reflectivity: 0.8
+      specular: 0.2
     concrete:
       color: [0.62, 0.6, 0.56]
       texture_contrast: 0.2
       texture_scale_m: 0.6
       reflectivity: 0.4
+      specular: 0.0
   presets:
     paved:
       surface: asphalt
@@ -220,6 +234,11 @@ synthetic:
       lens_drops: 0
       flakes: 0
       flake_color: [0.95, 0.95, 0.97]
+      flake_size_px: 1
+      flake_length_px: 0
+      lens_drop_radius_px: [6.0, 16.0]
+      lens_drop_life_frames: 40
+      lens_drop_refraction: 0.6
       airborne_fraction: 0.0
       lidar_dropout: 0.0
       intensity_scale: 1.0
@@ -242,6 +261,11 @@ synthetic:
       lens_drops: 0
       flakes: 0
       flake_color: [0.95, 0.95, 0.97]
+      flake_size_px: 1
+      flake_length_px: 0
+      lens_drop_radius_px: [6.0, 16.0]
+      lens_drop_life_frames: 40
+      lens_drop_refraction: 0.6
       airborne_fraction: 0.0
       lidar_dropout: 0.0
       intensity_scale: 1.0
@@ -271,6 +295,11 @@ synthetic:
       lens_drops: 0
       flakes: 250
       flake_color: [0.95, 0.95, 0.97]
+      flake_size_px: 1
+      flake_length_px: 0
+      lens_drop_radius_px: [6.0, 16.0]
+      lens_drop_life_frames: 40
+      lens_drop_refraction: 0.6
       airborne_fraction: 0.02
       lidar_dropout: 0.02
       intensity_scale: 1.0
@@ -287,14 +316,19 @@ synthetic:
       sky_zenith: [0.36, 0.38, 0.42]
       sky_horizon: [0.5, 0.52, 0.55]
       haze: [0.45, 0.47, 0.5]
-      visibility_m: 70.0
-      exposure: 0.85
-      wetness: 0.6
+      visibility_m: 120.0
+      exposure: 0.9
+      wetness: 0.35
       headlights: 0.0
       sensor_noise: 0.0
       lens_drops: 14
       flakes: 120
       flake_color: [0.7, 0.72, 0.76]
+      flake_size_px: 1
+      flake_length_px: 9
+      lens_drop_radius_px: [6.0, 16.0]
+      lens_drop_life_frames: 40
+      lens_drop_refraction: 0.6
       airborne_fraction: 0.01
       lidar_dropout: 0.05
       intensity_scale: 0.7
@@ -312,11 +346,16 @@ synthetic:
       visibility_m: 150.0
       exposure: 1.4
       wetness: 0.0
-      headlights: 60.0
-      sensor_noise: 0.035
+      headlights: 15.0
+      sensor_noise: 0.025
       lens_drops: 0
       flakes: 0
       flake_color: [0.95, 0.95, 0.97]
+      flake_size_px: 1
+      flake_length_px: 0
+      lens_drop_radius_px: [6.0, 16.0]
+      lens_drop_life_frames: 40
+      lens_drop_refraction: 0.6
       airborne_fraction: 0.0
       lidar_dropout: 0.0
       intensity_scale: 1.0
@@ -347,6 +386,8 @@ synthetic:
     shoulder_bias: 0.35  # extra roughness in the shoulder
     patch_wavelength_m: 9.0
     rough_threshold: 0.55  # noise above this: not grass
+    patch_edge: 0.04  # noise span of a patch's sloped border
+    kind_wavelength_m: 10.0  # size of water / rock / grass zones
     water_share: 0.2  # share of rough ground that is water
     rocks_share: 0.3  # share of rough ground that is rock
     tall_grass_m: 0.6  # height of tall grass and brush
@@ -355,7 +396,7 @@ synthetic:
     rock_wavelength_m: 1.2
     max_slope_deg: 22.0  # steeper ground: non-traversable
   obstacles:
-    scatter_per_100m2: 0.8
+    scatter_per_100m2: 1.6
     clearance_m: 0.6  # scattered obstacles keep off the trail
     edge_spacing_m: 6.0  # mean gap of obstacles at the edge
     edge_probability: 0.7
@@ -384,7 +425,7 @@ synthetic:
     position_m: [0.3, 0.0, -0.15]  # camera centre in the LiDAR frame (x fwd, y left, z up)
     pitch_deg: 6.0  # downward tilt of the optical axis
     shadows: true  # cast shadow rays toward the sun
-    gamma: 2.2
+    gamma: 1.8
   lidar:
     beams: 32
     azimuth_steps: 1024
@@ -402,3 +443,26 @@ synthetic:
     position_m: [1.9, 0.7, -1.0]  # left lamp in the LiDAR frame; the right one is mirrored
     pitch_deg: 6.0  # downward aim
     cone_deg: 30.0  # half angle of the beam
+replay:
+  capacity_frames: 600  # frames kept at most
+  capacity_mb: 512.0  # PNG bytes kept at most (MiB)
+  policy: reservoir  # insertion: fifo keeps the newest, reservoir a uniform sample
+  recent_ratio: 0.5  # share of each batch drawn from the newest frames
+  recent_window: 40  # how many newest frames count as recent
+  seed: 0  # seed of insertion and sampling draws
+online:
+  min_frames: 8  # replay frames before training starts
+  batch_size: 4  # images per online step (two views each)
+  lr: 0.001  # Adam learning rate (paper: 1e-3)
+  snapshot_every_steps: 5  # publish weights every N steps
+  snapshot_every_s: 5.0  # or at least every T seconds
+  checkpoint_every_s: 60.0  # write a checkpoint this often
+  lockstep: null  # trainer steps per frame of sensor time (reproducible mode)
+  trainer_threads: 1  # torch threads of the trainer
+  foreground_threads: 1  # torch threads of the predictor
+  realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
+  eval_window: 50  # frames of the running prequential metrics
+  eval_window_bins: 1000  # score bins of per-frame histograms
+  eval_tail: 100  # last frames of a segment reported apart
+  recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
+  seed: 0  # seed of initialisation and augmentation

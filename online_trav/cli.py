@@ -10,6 +10,8 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import signal
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
@@ -111,6 +113,10 @@ def info(
         )
 
 
+def _terminate_as_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 @app.command()
 @user_errors
 def stream(
@@ -120,36 +126,76 @@ def stream(
     start: StartOpt = 0,
     stop: StopOpt = None,
     stride: StrideOpt = 1,
-    out: OutOpt = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="run folder: replay memory, checkpoints, summary.json, plot "
+            "(default runs/stream-DATE-TIME)",
+        ),
+    ] = None,
     viz: VizOpt = "none",
     learn: Annotated[
         bool,
         typer.Option(
-            "--learn/--no-learn", help="online learning (arrives with the online trainer)"
+            "--learn/--no-learn", help="online learning (off: odometry, labels and viewer only)"
         ),
+    ] = True,
+    lockstep: Annotated[
+        int | None,
+        typer.Option(
+            help="reproducible mode: exactly N trainer steps per frame, in the foreground"
+        ),
+    ] = None,
+    realtime: Annotated[
+        bool,
+        typer.Option("--realtime", help="pace to the sensor clock; stale frames are not scored"),
     ] = False,
+    resume: Annotated[
+        Path | None,
+        typer.Option(help="continue a run: reopen its replay memory and newest checkpoint"),
+    ] = None,
 ) -> None:
-    """Stream a source through odometry (and the viewer); the default is the synthetic world."""
+    """Stream a source (default: the synthetic world), predicting and learning as it drives."""
+    from online_trav.pacing import RealtimePacer
     from online_trav.session import Session
     from online_trav.viz import open_viewer
 
-    if learn:
-        raise ValueError("online learning is not available yet; run with --no-learn")
-    cfg = load_config(config, set_ or [])
+    if resume is not None and out is not None and resume != out:
+        raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
+    overrides = list(set_ or [])
+    if lockstep is not None:
+        overrides.append(f"online.lockstep={lockstep}")
+    cfg = load_config(config, overrides)
+    run_dir = resume or out
+    if run_dir is None and learn:
+        run_dir = Path("runs") / time.strftime("stream-%Y%m%d-%H%M%S")
+    if resume is not None and not resume.is_dir():
+        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
     src = open_source(source, cfg, start, stop, stride)
-    session = Session(cfg, open_viewer(viz, cfg.viz))
+    session = Session(
+        cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None
+    )
+    pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
+    interrupted = None
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         for frame in tqdm(src, total=len(src), desc="stream", unit="frame"):
-            session.push(frame)
+            session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
+    except KeyboardInterrupt as exc:
+        interrupted = str(exc) or "SIGINT"
     finally:
         summary = session.close()
     summary = {
         "source": src.spec,
         **summary,
-        "skipped": src.skipped.count,
+        "skipped": src.skipped.count + summary["skipped_predictions"],
+        "skipped_bad_frames": src.skipped.count,
         "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
+        "interrupted": interrupted,
     }
-    write_summary(summary, out)
+    write_summary(summary, run_dir)
 
 
 def main() -> None:

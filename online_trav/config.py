@@ -94,7 +94,9 @@ class VehicleConfig(Section):
 
 class VizConfig(Section):
     max_points: int = Field(60000, gt=0, description="scan points logged per frame (subsampled)")
-    image_scale: float = Field(1.0, gt=0, le=1.0, description="downscale of logged images")
+    score_threshold: float = Field(
+        0.5, ge=0, le=1, description="score shown as traversable in the thresholded mask"
+    )
 
 
 IMAGENET_MEAN = [0.485, 0.456, 0.406]
@@ -114,7 +116,10 @@ class ModelConfig(Section):
         16, description="backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)"
     )
     image_height: int = Field(
-        160, gt=0, description="images are resized to this height (aspect kept) to learn/score"
+        112,
+        gt=0,
+        description="images are resized to this height (aspect kept) to learn and score;"
+        " 112 keeps score() of a 192 x 512 synthetic frame under 100 ms on 2 CPU cores",
     )
     pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
     pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")
@@ -147,7 +152,7 @@ class ModelConfig(Section):
 class AugmentConfig(Section):
     """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md)."""
 
-    crop_size: int = Field(128, gt=0, description="square random crop (paper: 256)")
+    crop_size: int = Field(112, gt=0, description="square random crop (paper: 256)")
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
     contrast: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
@@ -222,7 +227,8 @@ class OcclusionConfig(Section):
     azimuth_bin_deg: float = Field(0.5, gt=0, description="azimuth cell of the range grid (deg)")
     elevation_bin_deg: float = Field(0.1, gt=0, description="elevation cell of the range grid")
     elevation_window_deg: float = Field(
-        1.0, gt=0, description="returns up to this far above a contact's direction are compared"
+        2.0, gt=0, description="returns up to this far above a contact's direction are compared"
+        " (more than the LiDAR's ring spacing, so that every observed direction has one)"
     )
     tolerance_m: float = Field(0.3, ge=0, description="range margin before a point is occluded")
     tolerance_rel: float = Field(
@@ -267,6 +273,7 @@ class SynthMaterialConfig(Section):
     texture_contrast: float = Field(0.3, ge=0, description="albedo variation of the noise")
     texture_scale_m: float = Field(0.6, gt=0, description="wavelength of the texture noise")
     reflectivity: float = Field(0.3, ge=0, le=1, description="LiDAR intensity at normal incidence")
+    specular: float = Field(0.0, ge=0, le=1, description="share of sky colour it reflects")
 
 
 def _materials() -> dict[str, SynthMaterialConfig]:
@@ -278,8 +285,8 @@ def _materials() -> dict[str, SynthMaterialConfig]:
         "tall_grass": m(color=(0.5, 0.48, 0.22), texture_contrast=0.6, texture_scale_m=0.25,
                         reflectivity=0.4),
         "water": m(color=(0.06, 0.09, 0.1), texture_contrast=0.1, texture_scale_m=2.0,
-                   reflectivity=0.02),
-        "rocks": m(color=(0.45, 0.43, 0.4), texture_contrast=0.7, texture_scale_m=0.3,
+                   reflectivity=0.02, specular=0.5),
+        "rocks": m(color=(0.3, 0.29, 0.27), texture_contrast=0.6, texture_scale_m=0.3,
                    reflectivity=0.35),
         "bark": m(color=(0.25, 0.17, 0.11), texture_contrast=0.4, texture_scale_m=0.2,
                   reflectivity=0.3),
@@ -292,7 +299,8 @@ def _materials() -> dict[str, SynthMaterialConfig]:
         "metal": m(color=(0.55, 0.55, 0.57), texture_contrast=0.1, reflectivity=0.7),
         "wood": m(color=(0.45, 0.32, 0.2), texture_contrast=0.3, texture_scale_m=0.15,
                   reflectivity=0.3),
-        "car": m(color=(0.55, 0.08, 0.07), texture_contrast=0.05, reflectivity=0.8),
+        "car": m(color=(0.55, 0.08, 0.07), texture_contrast=0.05, reflectivity=0.8,
+                 specular=0.2),
         "concrete": m(color=(0.62, 0.6, 0.56), texture_contrast=0.2, reflectivity=0.4),
     }
 
@@ -323,6 +331,13 @@ class SynthPresetConfig(Section):
     lens_drops: int = Field(0, ge=0, description="water drops on the lens")
     flakes: int = Field(0, ge=0, description="falling flakes or streaks drawn in the image")
     flake_color: tuple[float, float, float] = (0.95, 0.95, 0.97)
+    flake_size_px: int = Field(1, ge=1, description="radius of a flake (thickness of a streak)")
+    flake_length_px: int = Field(0, ge=0, description="streak length (0: round flakes)")
+    lens_drop_radius_px: tuple[float, float] = (6.0, 16.0)
+    lens_drop_life_frames: int = Field(40, gt=0, description="frames a lens drop stays")
+    lens_drop_refraction: float = Field(
+        0.6, ge=0, description="how far a drop inverts the view behind it"
+    )
     airborne_fraction: float = Field(
         0.0, ge=0, le=0.1, description="LiDAR beams returned by snow or rain in the air"
     )
@@ -355,15 +370,15 @@ def _presets() -> dict[str, SynthPresetConfig]:
             palette={"dirt": (0.3, 0.22, 0.15), "grass": (0.2, 0.3, 0.12)},
             sun_elevation_deg=50.0, sun_intensity=0.15, ambient=0.45,
             sky_zenith=(0.36, 0.38, 0.42), sky_horizon=(0.5, 0.52, 0.55),
-            haze=(0.45, 0.47, 0.5), visibility_m=70.0, exposure=0.85, wetness=0.6,
-            lens_drops=14, flakes=120, flake_color=(0.7, 0.72, 0.76),
+            haze=(0.45, 0.47, 0.5), visibility_m=120.0, exposure=0.9, wetness=0.35,
+            lens_drops=14, flakes=120, flake_color=(0.7, 0.72, 0.76), flake_length_px=9,
             airborne_fraction=0.01, lidar_dropout=0.05, intensity_scale=0.7,
         ),
         "night": p(
             sun_elevation_deg=30.0, sun_intensity=0.0, ambient=0.02,
             sky_zenith=(0.005, 0.007, 0.02), sky_horizon=(0.02, 0.025, 0.04),
             haze=(0.01, 0.012, 0.02), visibility_m=150.0, exposure=1.4,
-            headlights=60.0, sensor_noise=0.035,
+            headlights=15.0, sensor_noise=0.025,
         ),
     }
 
@@ -407,6 +422,8 @@ class SynthGroundConfig(Section):
     shoulder_bias: float = Field(0.35, ge=0, le=1, description="extra roughness in the shoulder")
     patch_wavelength_m: float = Field(9.0, gt=0)
     rough_threshold: float = Field(0.55, ge=0, le=1, description="noise above this: not grass")
+    patch_edge: float = Field(0.04, gt=0, description="noise span of a patch's sloped border")
+    kind_wavelength_m: float = Field(10.0, gt=0, description="size of water / rock / grass zones")
     water_share: float = Field(0.2, ge=0, le=1, description="share of rough ground that is water")
     rocks_share: float = Field(0.3, ge=0, le=1, description="share of rough ground that is rock")
     tall_grass_m: float = Field(0.6, ge=0, description="height of tall grass and brush")
@@ -419,7 +436,7 @@ class SynthGroundConfig(Section):
 class SynthObstacleConfig(Section):
     """Obstacle placement (per tile and along the trail edge) and sizes (min, max)."""
 
-    scatter_per_100m2: float = Field(0.8, ge=0)
+    scatter_per_100m2: float = Field(1.6, ge=0)
     clearance_m: float = Field(0.6, ge=0, description="scattered obstacles keep off the trail")
     edge_spacing_m: float = Field(6.0, gt=0, description="mean gap of obstacles at the edge")
     edge_probability: float = Field(0.7, ge=0, le=1)
@@ -452,7 +469,7 @@ class SynthCameraConfig(Section):
     )
     pitch_deg: float = Field(6.0, description="downward tilt of the optical axis")
     shadows: bool = Field(True, description="cast shadow rays toward the sun")
-    gamma: float = Field(2.2, gt=0)
+    gamma: float = Field(1.8, gt=0)
 
 
 class SynthLidarConfig(Section):
@@ -500,6 +517,47 @@ class SyntheticConfig(Section):
     headlights: SynthHeadlightConfig = SynthHeadlightConfig()
 
 
+class ReplayConfig(Section):
+    """The replay memory of online learning (a SQLite file in the run folder)."""
+
+    capacity_frames: int = Field(600, gt=0, description="frames kept at most")
+    capacity_mb: float = Field(512.0, gt=0, description="PNG bytes kept at most (MiB)")
+    policy: Literal["fifo", "reservoir"] = Field(
+        "reservoir", description="insertion: fifo keeps the newest, reservoir a uniform sample"
+    )
+    recent_ratio: float = Field(
+        0.5, ge=0, le=1, description="share of each batch drawn from the newest frames"
+    )
+    recent_window: int = Field(40, gt=0, description="how many newest frames count as recent")
+    seed: int = Field(0, description="seed of insertion and sampling draws")
+
+
+class OnlineConfig(Section):
+    """Background trainer and predictor of `online-trav stream`."""
+
+    min_frames: int = Field(8, gt=0, description="replay frames before training starts")
+    batch_size: int = Field(4, gt=0, description="images per online step (two views each)")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    snapshot_every_steps: int = Field(5, gt=0, description="publish weights every N steps")
+    snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
+    checkpoint_every_s: float = Field(60.0, gt=0, description="write a checkpoint this often")
+    lockstep: int | None = Field(
+        None, gt=0, description="trainer steps per frame of sensor time (reproducible mode)"
+    )
+    trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
+    foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
+    realtime_stale_s: float = Field(
+        0.15, gt=0, description="--realtime: a frame this far behind the clock is not scored"
+    )
+    eval_window: int = Field(50, gt=1, description="frames of the running prequential metrics")
+    eval_window_bins: int = Field(1000, gt=1, description="score bins of per-frame histograms")
+    eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
+    recovery_auroc: float = Field(
+        0.9, gt=0, le=1, description="running AUROC that counts as recovered after a change"
+    )
+    seed: int = Field(0, description="seed of initialisation and augmentation")
+
+
 class Config(Section):
     sources: SourcesConfig = SourcesConfig()
     odometry: OdometryConfig = OdometryConfig()
@@ -512,6 +570,8 @@ class Config(Section):
     evaluation: EvalConfig = EvalConfig()
     labeling: LabelingConfig = LabelingConfig()
     synthetic: SyntheticConfig = SyntheticConfig()
+    replay: ReplayConfig = ReplayConfig()
+    online: OnlineConfig = OnlineConfig()
 
 
 class ConfigError(ValueError):

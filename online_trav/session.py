@@ -1,35 +1,57 @@
-"""The live session a vehicle driver pushes frames into.
+"""The live session a vehicle driver pushes frames into: ``push(frame) -> prediction``.
 
-It owns the odometry and the viewer (the labeler, replay memory, trainer and predictor join
-it with online learning); ``online-trav stream`` is a thin loop over it.
+It owns odometry, the labeler, the replay memory, the background trainer and the
+predictor (and the viewer when one is given); ``online-trav stream`` is a thin loop over
+it. The order inside ``push`` is the prequential contract: the frame is scored first, with
+the newest published weights, and only then can its label (which needs the future anyway)
+reach the replay memory.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
 import numpy as np
+import torch
 
 from online_trav.config import Config
-from online_trav.frames import Frame
+from online_trav.eval.prequential import Prequential
+from online_trav.frames import Frame, LabeledFrame
+from online_trav.labeling import corridor
+from online_trav.labeling.labeler import Labeler
+from online_trav.learning.online import OnlineTrainer
+from online_trav.learning.predictor import Predictor
+from online_trav.model.preprocess import working_size
 from online_trav.odometry import Odometry
-from online_trav.viz import Viewer
+from online_trav.viz import Viewer, log_label, log_prediction, log_scalars
+from replay import ReplayItem, ReplayMemory
+
+REPLAY_NAME = "replay.db"
+PLOT_NAME = "prequential.png"
 
 
 @dataclass
-class FrameResult:
+class Prediction:
     """What the session made of one pushed frame."""
 
     index: int
+    score: np.ndarray | None
+    model_version: int | None
     pose: np.ndarray | None
     latency_ms: float
+    labeled: int = 0
 
 
 @dataclass
 class SessionStats:
     frames: int = 0
     posed: int = 0
+    labeled: int = 0
+    skipped_predictions: int = 0
+    replay_frames: int = 0
     distance_m: float = 0.0
     first_time: float | None = None
     last_time: float | None = None
@@ -37,44 +59,163 @@ class SessionStats:
 
 
 class Session:
-    def __init__(self, config: Config, viewer: Viewer | None = None) -> None:
+    """One drive (or the continuation of one, with ``resume``) of a vehicle."""
+
+    def __init__(
+        self,
+        config: Config,
+        run_dir: Path | None = None,
+        viewer: Viewer | None = None,
+        learn: bool = True,
+        resume: bool = False,
+    ) -> None:
+        if learn and run_dir is None:
+            raise ValueError("online learning needs a run folder (--out RUN)")
         self.config = config
+        self.run_dir = Path(run_dir) if run_dir is not None else None
         self.viewer = viewer
+        self.learn = learn
         self.odometry = Odometry(config.odometry)
+        self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
+        self.prequential = Prequential(config)
         self.stats = SessionStats()
         self._last_position: np.ndarray | None = None
         self._started = time.perf_counter()
+        self.replay: ReplayMemory | None = None
+        self.trainer: OnlineTrainer | None = None
+        self.predictor: Predictor | None = None
+        if learn:
+            torch.set_num_threads(config.online.foreground_threads)
+            rc = config.replay
+            self.replay = ReplayMemory(
+                self.run_dir / REPLAY_NAME,
+                rc.capacity_frames,
+                int(rc.capacity_mb * 2**20),
+                rc.policy,
+                rc.recent_ratio,
+                rc.recent_window,
+                rc.seed,
+            )
+            self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume)
+            self.predictor = Predictor(config.model, self.trainer.board)
+            if config.online.lockstep is None:
+                self.trainer.start()
 
-    def push(self, frame: Frame) -> FrameResult:
+    # -- per frame -----------------------------------------------------------------------
+    def push(self, frame: Frame, predict: bool = True) -> Prediction:
+        """Score the frame, then odometry, labels, replay; ``predict=False`` skips scoring
+        (a stale frame in real-time mode) but still labels it."""
         start = time.perf_counter()
+        score = version = None
+        if self.trainer is not None:
+            self.trainer.raise_if_failed()
+        if self.predictor is not None and frame.image is not None:
+            if predict:
+                score, version = self.predictor.predict(frame.image)
+            else:
+                self.stats.skipped_predictions += 1
+        latency = (time.perf_counter() - start) * 1e3
+        if score is not None and frame.gt_mask is not None:
+            self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
         pose = self.odometry.update(frame)
-        if self.viewer is not None:
-            self.viewer.log_frame(frame, pose)
+        labeled = self._labels(frame, pose)
+        self._remember(labeled)
+        if self.trainer is not None and self.config.online.lockstep is not None:
+            for _ in range(self.config.online.lockstep):
+                self.trainer.step()
+        self._count(frame, pose, latency, len(labeled))
+        self._show(frame, pose, score, labeled, latency)
+        return Prediction(frame.index, score, version, pose, latency, len(labeled))
+
+    def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
+        """LiDAR labels once the horizon is driven; image-only frames get corridor labels."""
+        if frame.has_scan:
+            return self.labeler.push(frame, pose)
+        if frame.image is None:
+            return []
+        return [corridor.label_frame(frame, self.config.corridor)]
+
+    def _remember(self, labeled: list[LabeledFrame]) -> None:
+        """Labeled frames into the replay memory, at the model's working size."""
+        if self.replay is None:
+            return
+        model = self.config.model
+        for item in labeled:
+            frame = item.frame
+            h, w = working_size(*frame.image.shape[:2], model.image_height, model.output_stride)
+            self.replay.insert(
+                ReplayItem(
+                    image=cv2.resize(frame.image, (w, h), interpolation=cv2.INTER_AREA),
+                    mask=cv2.resize(item.pu_mask, (w, h), interpolation=cv2.INTER_NEAREST),
+                    time=frame.time,
+                    pose=item.pose,
+                    sequence=frame.sequence,
+                    condition=frame.condition,
+                    frame_index=frame.index,
+                )
+            )
+
+    def _count(self, frame: Frame, pose: np.ndarray | None, latency: float, labeled: int) -> None:
         stats = self.stats
         stats.frames += 1
+        stats.labeled += labeled
         stats.first_time = frame.time if stats.first_time is None else stats.first_time
         stats.last_time = frame.time
+        stats.latencies_ms.append(latency)
         if pose is not None:
             stats.posed += 1
             if self._last_position is not None:
                 stats.distance_m += float(np.linalg.norm(pose[:3, 3] - self._last_position))
             self._last_position = pose[:3, 3].copy()
-        latency = (time.perf_counter() - start) * 1e3
-        stats.latencies_ms.append(latency)
-        return FrameResult(frame.index, pose, latency)
 
+    def _show(self, frame: Frame, pose, score, labeled: list[LabeledFrame], latency: float) -> None:
+        viewer = self.viewer
+        if viewer is None or not viewer.enabled:
+            return
+        viewer.log_frame(frame, pose)
+        for item in labeled:
+            log_label(viewer, item)
+        if score is not None:
+            log_prediction(viewer, frame, score, self.config.viz.score_threshold)
+        scalars = {"latency_ms": latency}
+        if self.trainer is not None:
+            scalars |= {f"loss/{k}": v for k, v in self.trainer.losses.items()}
+            scalars |= {
+                "replay_frames": len(self.replay),
+                "model_version": self.predictor.version,
+                "trainer_steps": self.trainer.steps,
+            }
+        log_scalars(viewer, frame, scalars)
+
+    # -- end -----------------------------------------------------------------------------
     def close(self) -> dict:
-        """Stop everything the session owns and return its summary."""
-        if self.viewer is not None:
-            self.viewer.close()
+        """Label what the buffer still holds, stop the trainer with a final checkpoint, close
+        the replay memory and the viewer; returns the summary."""
+        try:
+            flushed = self.labeler.flush()
+            self._remember(flushed)
+            self.stats.labeled += len(flushed)
+            if self.trainer is not None:
+                self.trainer.stop()
+        finally:
+            if self.replay is not None:
+                self.stats.replay_frames = len(self.replay)
+                self.replay.close()
+            if self.viewer is not None:
+                self.viewer.close()
+        return self.summary()
+
+    def summary(self) -> dict:
         stats = self.stats
         wall = time.perf_counter() - self._started
         sensor = (stats.last_time - stats.first_time) if stats.frames > 1 else 0.0
         lat = np.array(stats.latencies_ms) if stats.latencies_ms else np.zeros(1)
         final = self.odometry.icp.last_pose
-        return {
+        out = {
             "frames": stats.frames,
             "posed": stats.posed,
+            "labeled": stats.labeled,
+            "skipped_predictions": stats.skipped_predictions,
             "distance_m": round(stats.distance_m, 3),
             "final_position_m": final[:3, 3].round(3).tolist(),
             "final_heading_deg": round(float(np.degrees(np.arctan2(final[1, 0], final[0, 0]))), 3),
@@ -86,3 +227,19 @@ class Session:
             "wall_s": round(wall, 3),
             "realtime_factor": round(sensor / wall, 3) if wall > 0 and sensor > 0 else None,
         }
+        if self.trainer is not None:
+            sps = self.trainer.steps_per_second()
+            out |= {
+                "trainer_steps": self.trainer.steps,
+                "trainer_steps_per_s": round(sps, 3) if sps else None,
+                "model_version": self.trainer.version,
+                "replay_frames": stats.replay_frames,
+                "checkpoint": str(self.trainer.checkpoint_path),
+                "lockstep": self.config.online.lockstep,
+            }
+        if self.prequential.segments:
+            out["prequential"] = self.prequential.summary()
+            if self.run_dir is not None:
+                self.prequential.plot(self.run_dir / PLOT_NAME)
+                out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
+        return out

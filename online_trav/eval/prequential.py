@@ -1,0 +1,175 @@
+"""Prequential evaluation of online learning: every frame is scored before its own label
+can have been trained on, and the scores are compared with ground truth as they come.
+
+Metrics are kept per condition segment (a new segment starts whenever the condition
+changes), for the last ``tail`` frames of each segment, and as a running window inside the
+segment, all beside the row prior on the same pixels. Memory is bounded: per-frame
+histograms live only in the window and tail queues.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from online_trav.config import Config
+from online_trav.eval.metrics import ScoreHistogram, row_prior
+
+SUMMARY_KEYS = ("auroc", "maxf", "ap")
+
+
+def _metrics(hist: ScoreHistogram) -> dict[str, float] | None:
+    """auroc, maxf, ap of a histogram, or None while it lacks one of the classes."""
+    if hist.pos.sum() == 0 or hist.neg.sum() == 0:
+        return None
+    full = hist.metrics()
+    return {k: round(full[k], 4) for k in SUMMARY_KEYS}
+
+
+def _merged(hists, bins: int) -> ScoreHistogram:
+    total = ScoreHistogram(bins)
+    for h in hists:
+        total.merge(h)
+    return total
+
+
+@dataclass
+class Segment:
+    condition: str
+    start: int
+    bins: int
+    window_bins: int
+    window: int
+    tail: int
+    end: int = 0
+    frames: int = 0
+    model: ScoreHistogram = None
+    prior: ScoreHistogram = None
+    recent: deque = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self.model, self.prior = ScoreHistogram(self.bins), ScoreHistogram(self.bins)
+        self.recent = deque(maxlen=max(self.window, self.tail))
+
+
+class Prequential:
+    def __init__(self, config: Config) -> None:
+        online = config.online
+        self.bins = config.evaluation.bins
+        self.window_bins = online.eval_window_bins
+        self.window = online.eval_window
+        self.tail = online.eval_tail
+        self.recovery_auroc = online.recovery_auroc
+        self.segments: list[Segment] = []
+        self.overall = (ScoreHistogram(self.bins), ScoreHistogram(self.bins))
+        self.series: list[dict] = []
+
+    def add(
+        self, index: int, condition: str | None, score: np.ndarray, gt: np.ndarray, version: int
+    ) -> None:
+        condition = condition or "all"
+        if not self.segments or self.segments[-1].condition != condition:
+            self.segments.append(
+                Segment(condition, index, self.bins, self.window_bins, self.window, self.tail)
+            )
+        seg = self.segments[-1]
+        prior = row_prior(*gt.shape)
+        small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
+        for hist, values in (
+            (seg.model, score),
+            (seg.prior, prior),
+            (self.overall[0], score),
+            (self.overall[1], prior),
+            (small[0], score),
+            (small[1], prior),
+        ):
+            hist.add(values, gt)
+        seg.recent.append(small)
+        seg.frames += 1
+        seg.end = index
+        window = list(seg.recent)[-self.window :]
+        run = _metrics(_merged((w[0] for w in window), self.window_bins))
+        run_prior = _metrics(_merged((w[1] for w in window), self.window_bins))
+        self.series.append(
+            {
+                "frame": index,
+                "condition": condition,
+                "version": version,
+                "auroc": run and run["auroc"],
+                "reference_auroc": run_prior and run_prior["auroc"],
+                "window_frames": len(window),
+            }
+        )
+
+    def _recovery(self, seg: Segment) -> int | None:
+        """Frames from the segment's start until the running AUROC reaches the target
+        (with at least a tenth of the window filled, so one frame cannot decide it)."""
+        need = max(1, self.window // 10)
+        for row in self.series:
+            if (
+                row["condition"] == seg.condition
+                and seg.start <= row["frame"] <= seg.end
+                and row["window_frames"] >= need
+                and (row["auroc"] or 0) >= self.recovery_auroc
+            ):
+                return row["frame"] - seg.start
+        return None
+
+    def summary(self) -> dict:
+        segments = []
+        for seg in self.segments:
+            tail = list(seg.recent)[-self.tail :]
+            segments.append(
+                {
+                    "condition": seg.condition,
+                    "start": seg.start,
+                    "end": seg.end,
+                    "frames": seg.frames,
+                    **(_metrics(seg.model) or {}),
+                    "reference": _metrics(seg.prior),
+                    "tail": {
+                        "frames": len(tail),
+                        **(_metrics(_merged((w[0] for w in tail), self.window_bins)) or {}),
+                        "reference": _metrics(_merged((w[1] for w in tail), self.window_bins)),
+                    },
+                    "recovery_frames": self._recovery(seg),
+                }
+            )
+        return {
+            "overall": {
+                **(_metrics(self.overall[0]) or {}),
+                "reference": _metrics(self.overall[1]),
+            },
+            "segments": segments,
+            "recovery_auroc": self.recovery_auroc,
+        }
+
+    def plot(self, path: Path, title: str = "prequential AUROC") -> None:
+        """Running AUROC over frames, the row prior dashed, condition changes marked."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        frames = [r["frame"] for r in self.series]
+        fig, ax = plt.subplots(figsize=(10, 4))
+        ax.plot(frames, [r["auroc"] for r in self.series], label="online model")
+        ax.plot(frames, [r["reference_auroc"] for r in self.series], "--", label="row prior")
+        ax.axhline(self.recovery_auroc, color="grey", lw=0.8)
+        for seg in self.segments:
+            ax.axvline(seg.start, color="k", lw=0.8)
+            ax.text(seg.start, 1.0, f" {seg.condition}", va="top", fontsize=9)
+        ax.set(
+            xlabel="frame",
+            ylabel=f"AUROC (running, {self.window} frames)",
+            ylim=(0.3, 1.02),
+            title=title,
+        )
+        ax.legend(loc="lower right")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)

@@ -1,0 +1,178 @@
+"""Online learning: the session pushed frames from a source, lockstep reproducibility,
+trainer failure, SIGTERM and SIGKILL of a streaming process, --resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from online_trav.config import load_config
+from online_trav.learning.online import TrainerError
+from online_trav.session import Session
+from online_trav.sources import open_source
+from replay import ReplayMemory
+
+TINY = [
+    "model.image_height=32",
+    "model.output_stride=8",
+    "model.feature_dim=8",
+    "model.pyramid_channels=8",
+    "model.flow_blocks=2",
+    "model.prototypes=8",
+    "model.contrastive_hidden=8",
+    "model.contrastive_dim=8",
+    "augment.crop_size=32",
+    "online.batch_size=2",
+    "online.min_frames=2",
+    "online.snapshot_every_steps=1",
+    "labeling.horizon=8",
+    "synthetic.camera.height=48",
+    "synthetic.camera.width=128",
+    "synthetic.lidar.beams=16",
+    "synthetic.lidar.azimuth_steps=512",
+]
+SOURCE = "synthetic:unpaved,snowy@12"
+
+
+def tiny(*extra: str):
+    return load_config(None, [*TINY, *extra])
+
+
+def _stream(config, run_dir, frames=24, **session_args):
+    session = Session(config, run_dir, **session_args)
+    predictions = [session.push(f) for f in open_source(SOURCE, config, stop=frames)]
+    return predictions, session.close()
+
+
+def test_session_predicts_labels_and_learns_in_lockstep(tmp_path):
+    predictions, summary = _stream(tiny("online.lockstep=1"), tmp_path / "run")
+    assert summary["frames"] == 24 and summary["labeled"] == 24
+    # labels start after the horizon (8 frames); training once 2 are in: frames 9..23
+    assert summary["trainer_steps"] == 15 and summary["model_version"] == 15
+    first, last = predictions[0], predictions[-1]
+    assert first.score.shape == (48, 128) and 0 <= first.score.min() <= first.score.max() <= 1
+    assert first.model_version == 0 and last.model_version > 0
+    versions = [p.model_version for p in predictions]
+    assert versions == sorted(versions)  # each frame records the weights that scored it
+    pre = summary["prequential"]
+    assert [s["condition"] for s in pre["segments"]] == ["unpaved", "snowy"]
+    assert pre["segments"][1]["start"] == 12 and "auroc" in pre["overall"]
+    assert Path(summary["prequential_plot"]).stat().st_size > 5000
+    with ReplayMemory(tmp_path / "run" / "replay.db") as memory:
+        assert len(memory) == 24
+        item = memory.get(memory.ids()[0])
+        assert item.image.shape[0] == 32 and set(np.unique(item.mask)) <= {0, 1, 255}
+
+
+def test_lockstep_runs_are_reproducible(tmp_path):
+    config = tiny("online.lockstep=2")
+    a, _ = _stream(config, tmp_path / "a", frames=14)
+    b, _ = _stream(config, tmp_path / "b", frames=14)
+    np.testing.assert_array_equal(a[-1].score, b[-1].score)
+    assert a[-1].model_version == b[-1].model_version > 0
+
+
+def test_background_trainer_runs_beside_the_foreground(tmp_path):
+    config = tiny()
+    session = Session(config, tmp_path / "run")
+    for frame in open_source(SOURCE, config, stop=20):
+        session.push(frame)
+        time.sleep(0.05)  # give the trainer thread time, as a sensor rate would
+    summary = session.close()
+    assert summary["trainer_steps"] > 0 and summary["lockstep"] is None
+    assert (tmp_path / "run" / "online_checkpoint.pt").is_file()
+
+
+def test_trainer_exception_stops_the_stream_with_that_error(tmp_path, monkeypatch):
+    config = tiny()
+    session = Session(config, tmp_path / "run")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr("online_trav.learning.online.train_step", broken)
+    with pytest.raises(TrainerError, match="disk on fire"):
+        for frame in open_source(SOURCE, config, stop=30):
+            session.push(frame)
+            time.sleep(0.05)
+    session.trainer._stop.set()
+
+
+def test_image_only_sources_learn_from_corridor_labels(tmp_path):
+    config = tiny("online.lockstep=1")
+    session = Session(config, tmp_path / "run")
+    for frame in open_source(SOURCE, config, stop=6):
+        frame.scan = None  # as an image folder would give
+        session.push(frame)
+    summary = session.close()
+    assert summary["labeled"] == 6 and summary["trainer_steps"] >= 4
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "online_trav.cli", *args]
+
+
+def _wait_for(path: Path, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert path.exists(), f"{path} did not appear within {timeout} s"
+
+
+def test_sigterm_ends_cleanly_with_a_final_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    sets = [a for s in TINY for a in ("--set", s)]
+    proc = subprocess.Popen(
+        _cli("stream", SOURCE.replace("@12", "@400"), "--out", str(run), *sets),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for(run / "replay.db")
+    time.sleep(8)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["interrupted"] == "SIGTERM" and summary["frames"] > 0
+    assert (run / "online_checkpoint.pt").is_file()
+
+
+def test_sigkill_keeps_committed_frames_and_resume_continues(tmp_path):
+    run = tmp_path / "run"
+    sets = [a for s in [*TINY, "online.checkpoint_every_s=1"] for a in ("--set", s)]
+    proc = subprocess.Popen(
+        _cli("stream", SOURCE.replace("@12", "@400"), "--out", str(run), "--lockstep", "1", *sets),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    _wait_for(run / "online_checkpoint.pt")
+    time.sleep(2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with ReplayMemory(run / "replay.db") as memory:
+        committed = len(memory)
+        ids = memory.ids()
+        assert committed > 0 and all(memory.get(i).image.shape[0] == 32 for i in ids)
+    steps_before = torch.load(run / "online_checkpoint.pt", weights_only=False)["step"]
+    resumed = subprocess.run(
+        _cli("stream", SOURCE, "--resume", str(run), "--stop", "6", "--lockstep", "1", *sets),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["trainer_steps"] >= steps_before + 6
+    with ReplayMemory(run / "replay.db") as memory:
+        assert len(memory) >= min(committed + 6, 600)
+        assert set(ids) <= set(memory.ids()) or len(memory) == 600
