@@ -198,6 +198,71 @@ def stream(
     write_summary(summary, run_dir)
 
 
+@app.command()
+@user_errors
+def compare(
+    source: SourceArg,
+    online: Annotated[Path, typer.Option(help="run folder of `online-trav stream`")],
+    offline: Annotated[Path, typer.Option(help="checkpoint of `online-trav train`")],
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    start: StartOpt = 0,
+    stop: StopOpt = None,
+    stride: StrideOpt = 1,
+    out: OutOpt = None,
+) -> None:
+    """Online run versus offline model on the same frames: a table per condition and a plot."""
+    from online_trav.eval.compare import compare_runs, format_table, plot_comparison
+
+    cfg = load_config(config, set_ or [])
+    result = compare_runs(
+        online, offline, lambda: open_source(source, cfg, start, stop, stride), cfg
+    )
+    typer.echo(format_table(result))
+    if out is not None:
+        plot_comparison(result, out / "compare.png")
+        result["plot"] = str(out / "compare.png")
+    write_summary(result, out)
+
+
+@app.command()
+@user_errors
+def train(
+    labels: Annotated[Path, typer.Option(help="label set folder (images/, labels/, ...)")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="run folder for the checkpoint")],
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    resume: Annotated[bool, typer.Option(help="continue from RUN/checkpoint.pt")] = False,
+) -> None:
+    """Train offline on a finished label set (torchrun: python -m online_trav.learning.offline)."""
+    from online_trav.learning.offline import train_offline
+
+    cfg = load_config(config, set_ or [])
+    write_summary(train_offline(labels, cfg, out, resume=resume), out)
+
+
+@app.command("eval")
+@user_errors
+def evaluate(
+    source: SourceArg,
+    model: Annotated[Path, typer.Option("--model", "-m", help="checkpoint to evaluate")],
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    start: StartOpt = 0,
+    stop: StopOpt = None,
+    stride: StrideOpt = 1,
+    out: OutOpt = None,
+) -> None:
+    """AUROC, MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to
+    the row prior, overall and per condition."""
+    from online_trav.eval.evaluate import evaluate_model
+
+    cfg = load_config(config, set_ or [])
+    src = open_source(source, cfg, start, stop, stride)
+    result = evaluate_model(model, tqdm(src, total=len(src), desc="eval", unit="frame"), cfg)
+    write_summary({"source": src.spec, **result}, out)
+
+
 def main() -> None:
     app()
 

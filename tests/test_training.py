@@ -168,3 +168,26 @@ def test_ddp_two_processes_gloo(labels, tmp_path):
     # 4 frames over 2 processes with 2 images each: one step per epoch
     assert summary["processes"] == 2 and summary["steps"] == 1
     load_model(tmp_path / "checkpoint.pt")
+
+
+def test_cli_train_and_eval(labels, tmp_path):
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+
+    sets = [a for o in OVERRIDES for a in ("--set", o)]
+    run = CliRunner().invoke(app, ["train", "--labels", str(labels), "--out", str(tmp_path), *sets])
+    assert run.exit_code == 0, run.output
+    assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 2
+    source = f"folder:{labels}?images=images&masks=gt"
+    gt_codes = ["--set", "sources.folder.traversable_classes=[1]"]
+    gt_codes += ["--set", "sources.folder.ignore_classes=[255]"]
+    ckpt = str(tmp_path / "checkpoint.pt")
+    ev = CliRunner().invoke(
+        app, ["eval", source, "--model", ckpt, "--out", str(tmp_path), *gt_codes]
+    )
+    assert ev.exit_code == 0, ev.output
+    result = json.loads((tmp_path / "summary.json").read_text())
+    assert result["frames"] == 4 and 0 <= result["auroc"] <= 1 and "reference" in result
+    missing = CliRunner().invoke(app, ["eval", source, "--model", str(tmp_path / "no.pt")])
+    assert missing.exit_code == 2 and "no.pt" in missing.output
