@@ -1,0 +1,204 @@
+"""Obstacles: trees, rocks, bushes, poles, fences, parked cars and walls.
+
+Two populations. Edge obstacles stand just beside the trail, mostly on the inside of bends,
+so that the wheel tracks of later frames pass behind them as seen from earlier frames (the
+occlusion case the labeler must handle); fences and walls follow the trail's curve. Scattered
+obstacles fill each tile away from the trail and give KISS-ICP vertical structure. Both are
+drawn from generators seeded by position, so a tile looks the same whenever it is built.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from online_trav.config import SyntheticConfig, SynthObstacleConfig
+from online_trav.sources.synthetic import materials as mat
+from online_trav.sources.synthetic.meshes import MeshBuilder, box, cylinder, ellipsoid, jitter
+from online_trav.sources.synthetic.terrain import Terrain
+
+COMPACT = ("tree", "rock", "bush", "pole")
+"""Kinds that may stand anywhere; the others only stand along the trail."""
+KINDS = COMPACT + ("fence", "car", "wall")
+
+
+def _uniform(rng: np.random.Generator, bounds: tuple[float, ...]) -> float:
+    return float(rng.uniform(bounds[0], bounds[1]))
+
+
+class ObstacleField:
+    """Obstacle meshes per tile for one world; ``mix_at(s)`` gives the kind weights
+    (a dict kind -> weight) of the condition that owns arc length ``s``."""
+
+    def __init__(
+        self, cfg: SyntheticConfig, terrain: Terrain, seed: int, mix_at: Callable[[float], dict]
+    ) -> None:
+        self.cfg = cfg
+        self.ocfg: SynthObstacleConfig = cfg.obstacles
+        self.terrain = terrain
+        self.trail = trail = terrain.trail
+        self.seed = seed
+        self.mix_at = mix_at
+        for name, mix in ((n, p.obstacle_mix) for n, p in cfg.presets.items()):
+            bad = [k for k in mix if k not in KINDS]
+            if bad:
+                raise ValueError(f"synthetic.presets.{name}.obstacle_mix: unknown kinds {bad}")
+        self._edge = self._edge_anchors()
+        self._edge_xy = np.array(
+            [trail.point(s)[0] + lat * trail.normal[trail.index(s)] for s, lat, _, _ in self._edge]
+        ).reshape(-1, 2)
+
+    def _edge_anchors(self) -> list[tuple[float, float, str, int]]:
+        """(s, lateral, kind, rng seed) of every edge obstacle along the whole trail."""
+        o = self.ocfg
+        rng = np.random.default_rng([self.seed, 101])
+        trail = self.trail
+        hw = self.cfg.trail.half_width_m
+        anchors = []
+        s = float(trail.s[0])
+        while s < trail.s[-1]:
+            s += float(rng.exponential(o.edge_spacing_m))
+            keep = rng.random() < o.edge_probability
+            inside = rng.random() < o.inside_bend_probability
+            gap = _uniform(rng, o.edge_gap_m)
+            pick = rng.random()
+            sub = int(rng.integers(1 << 31))
+            if not keep or s >= trail.s[-1]:
+                continue
+            k = trail.index(s)
+            bend = np.sign(trail.curvature[k]) or 1.0
+            side = bend if inside else -bend
+            kind = self._choose(self.mix_at(s), pick, KINDS)
+            if kind is not None:
+                anchors.append((s, side * (hw + gap), kind, sub))
+        return anchors
+
+    @staticmethod
+    def _choose(mix: dict, u: float, allowed: tuple[str, ...]) -> str | None:
+        kinds = [k for k in allowed if mix.get(k, 0) > 0]
+        if not kinds:
+            return None
+        w = np.cumsum([mix[k] for k in kinds])
+        return kinds[int(np.searchsorted(w, u * w[-1], side="right").clip(0, len(kinds) - 1))]
+
+    def tile(self, tx: int, ty: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vertices, triangles and per-triangle material of the obstacles anchored in a tile."""
+        size = self.cfg.terrain.tile_size_m
+        lo = np.array([tx, ty], dtype=np.float64) * size
+        builder = MeshBuilder()
+        inside = np.flatnonzero(np.all((self._edge_xy >= lo) & (self._edge_xy < lo + size), axis=1))
+        base = self.terrain.height(self._edge_xy[inside])
+        for i, z in zip(inside, base, strict=True):
+            s, lateral, kind, sub = self._edge[i]
+            heading = self.trail.point(s)[1]
+            pos = np.append(self._edge_xy[i], z)
+            self._place(builder, kind, pos, heading, lateral, s, np.random.default_rng(sub))
+        rng = np.random.default_rng([self.seed, 202, tx & 0xFFFFFFFF, ty & 0xFFFFFFFF])
+        count = rng.poisson(self.ocfg.scatter_per_100m2 * size * size / 100.0)
+        xy = lo + rng.uniform(0, size, (count, 2))
+        yaw = rng.uniform(0, 2 * np.pi, count)
+        picks = rng.random(count)
+        subs = rng.integers(1 << 31, size=count)
+        q = self.trail.query(xy)
+        kinds = [self._choose(self.mix_at(float(q.s[i])), picks[i], COMPACT) for i in range(count)]
+        hw = self.cfg.trail.half_width_m
+        keep = [
+            i
+            for i in range(count)
+            if kinds[i] is not None
+            and abs(q.lateral[i]) > hw + self.ocfg.clearance_m + self._footprint(kinds[i])
+        ]
+        base = self.terrain.height(xy[keep])
+        for i, z in zip(keep, base, strict=True):
+            pos = np.append(xy[i], z)
+            sub = np.random.default_rng(int(subs[i]))
+            self._place(builder, kinds[i], pos, yaw[i], q.lateral[i], q.s[i], sub)
+        return builder.build()
+
+    def _footprint(self, kind: str) -> float:
+        o = self.ocfg
+        return {
+            "tree": o.trunk_radius_m[1],
+            "rock": o.rock_size_m[1],
+            "bush": o.bush_size_m[1],
+            "pole": o.pole_radius_m,
+        }[kind]
+
+    def _place(
+        self,
+        b: MeshBuilder,
+        kind: str,
+        base: np.ndarray,
+        yaw: float,
+        lateral: float,
+        s: float,
+        rng: np.random.Generator,
+    ) -> None:
+        o = self.ocfg
+        n = o.segments
+        m = mat.ID
+        if kind == "tree":
+            height = _uniform(rng, o.tree_height_m)
+            trunk = _uniform(rng, o.trunk_radius_m)
+            canopy = _uniform(rng, o.canopy_radius_m)
+            base = base - [0, 0, 0.2 * trunk]
+            b.add(cylinder(trunk, 0.7 * trunk, height, n), m["bark"], yaw, base)
+            crown = base + [0, 0, 0.35 * height]
+            if rng.random() < 0.5:  # conifer
+                b.add(cylinder(canopy, 0.0, 0.7 * height, n), m["foliage"], yaw, crown)
+            else:
+                v, t = ellipsoid((canopy, canopy, 0.35 * height), n)
+                b.add((jitter(v, o.jitter, rng), t), m["foliage"], yaw, crown)
+        elif kind == "rock":
+            size = _uniform(rng, o.rock_size_m)
+            v, t = ellipsoid((size, 0.8 * size, 0.6 * size), n)
+            b.add((jitter(v, o.jitter, rng), t), m["stone"], yaw, base - [0, 0, 0.2 * size])
+        elif kind == "bush":
+            size = _uniform(rng, o.bush_size_m)
+            v, t = ellipsoid((size, size, 0.7 * size), n)
+            b.add((jitter(v, o.jitter, rng), t), m["bush"], yaw, base - [0, 0, 0.1 * size])
+        elif kind == "pole":
+            height = _uniform(rng, o.pole_height_m)
+            b.add(cylinder(o.pole_radius_m, o.pole_radius_m, height, n), m["metal"], yaw, base)
+        elif kind == "car":
+            length, width, height = o.car_size_m
+            heading = self.trail.point(s)[1]
+            b.add(box(length, width, 0.55 * height), m["car"], heading, base + [0, 0, 0.25])
+            b.add(
+                box(0.55 * length, 0.9 * width, 0.45 * height),
+                m["car"],
+                heading,
+                base + [0, 0, 0.25 + 0.55 * height],
+            )
+        else:  # fence or wall: segments along the trail at this lateral offset
+            wall = kind == "wall"
+            length = _uniform(rng, o.wall_length_m if wall else o.fence_length_m)
+            height = _uniform(rng, o.wall_height_m) if wall else o.fence_height_m
+            steps = max(int(np.ceil(length / o.fence_post_spacing_m)), 1)
+            arc = s + np.linspace(0.0, length, steps + 1)
+            k = self.trail.index(arc)
+            xy = np.array([self.trail.point(a)[0] for a in arc]) + lateral * self.trail.normal[k]
+            points = np.concatenate([xy, self.terrain.height(xy)[:, None]], 1)
+            for p0, p1 in zip(points[:-1], points[1:], strict=True):
+                seg = p1[:2] - p0[:2]
+                seg_len = float(np.hypot(*seg))
+                yaw_seg = float(np.arctan2(seg[1], seg[0]))
+                mid = (p0 + p1) / 2
+                if wall:
+                    b.add(
+                        box(seg_len + o.wall_thickness_m, o.wall_thickness_m, height),
+                        m["concrete"],
+                        yaw_seg,
+                        mid - [0, 0, 0.2],
+                    )
+                else:
+                    r = o.pole_radius_m
+                    b.add(cylinder(r, r, height, n), m["wood"], 0.0, p0)
+                    for frac in (0.45, 0.85):
+                        b.add(
+                            box(seg_len, r, 2 * r), m["wood"], yaw_seg, mid + [0, 0, frac * height]
+                        )
+            if not wall:
+                r = o.pole_radius_m
+                b.add(cylinder(r, r, height, n), m["wood"], 0.0, points[-1])

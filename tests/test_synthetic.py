@@ -1,0 +1,273 @@
+"""The synthetic world (issue 3): spec, determinism, ground truth, odometry, presets, KITTI.
+
+Sources are cached per (preset, config) because building the tile window costs seconds.
+The 200-frame odometry checks use a reduced LiDAR (512 azimuth steps instead of 1024) and a
+5-tile window so that they run in seconds on two shared cores; the full-resolution figures
+are in the issue note.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.metrics import roc_auc_score
+
+from online_trav.config import Config
+from online_trav.odometry import Odometry
+from online_trav.sources import SourceError, open_source
+from online_trav.sources.synthetic import materials as mat
+
+REPO = Path(__file__).resolve().parents[1]
+PRESETS = ("paved", "unpaved", "snowy", "rainy", "night")
+ROW_PRIOR_MAX = 0.85
+GT_CONSISTENCY_MIN = 0.98
+DRIFT_MAX = 0.02
+STAT_MARGIN = 8.0
+"""Smallest distance (0-255 units) between any two presets' (mean R, G, B, brightness,
+contrast) vectors."""
+SAMPLE_FRAMES = range(0, 300, 60)
+
+
+def small_config() -> Config:
+    cfg = Config()
+    cfg.synthetic.camera.height = 48
+    cfg.synthetic.camera.width = 128
+    cfg.synthetic.lidar.azimuth_steps = 256
+    cfg.synthetic.terrain.window_tiles = 3
+    return cfg
+
+
+def drift_config() -> Config:
+    cfg = Config()
+    cfg.synthetic.lidar.azimuth_steps = 512
+    cfg.synthetic.terrain.window_tiles = 5
+    return cfg
+
+
+@functools.cache
+def source(spec: str, kind: str = "default"):
+    cfg = {"default": Config, "small": small_config, "drift": drift_config}[kind]()
+    return open_source(spec, cfg)
+
+
+@functools.cache
+def samples(preset: str) -> list:
+    src = source(f"synthetic:{preset}@300")
+    return [src.simulate(i) for i in SAMPLE_FRAMES]
+
+
+def test_default_source_is_synthetic_unpaved():
+    src = source("synthetic:unpaved", "small")
+    assert open_source(None, small_config()).spec == "synthetic:unpaved"
+    assert len(src) == Config().synthetic.frames
+    assert src.has_lidar and src.has_poses and src.has_ground_truth
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("synthetic:muddy", "unknown preset muddy"),
+        ("synthetic:unpaved@x", "@x is not a frame count"),
+        ("synthetic:unpaved@0", "positive frame count"),
+        ("synthetic:unpaved?seed=abc", "seed='abc' is not an integer"),
+        ("synthetic:unpaved?speed=3", "unknown parameter speed"),
+    ],
+)
+def test_bad_specs_name_the_input(spec, message):
+    with pytest.raises(SourceError, match=message):
+        open_source(spec, small_config())
+
+
+def test_frame_fields():
+    src = source("synthetic:unpaved@20", "small")
+    f = src.read(3)
+    cal = src.calibration
+    assert f.image.shape == (*cal.image_size, 3) and f.image.dtype == np.uint8
+    assert f.gt_mask.shape == cal.image_size
+    assert set(np.unique(f.gt_mask)) <= {0, 1, 255}
+    assert f.scan.dtype == np.float32 and f.scan.shape[1] == 4
+    assert len(f.point_times) == len(f.scan)
+    sweep = src.cfg.lidar.sweep_s
+    assert f.point_times.min() >= 0 and f.point_times.max() < sweep
+    assert f.condition == "unpaved" and f.sequence == "synthetic:unpaved@20"
+    assert f.time == pytest.approx(0.3)
+    np.testing.assert_allclose(src.read(0).gt_pose, np.eye(4), atol=1e-12)
+    step = np.linalg.norm(f.gt_pose[:3, 3] - src.read(2).gt_pose[:3, 3])
+    assert step == pytest.approx(Config().synthetic.speed_mps / src.rate_hz, rel=0.05)
+
+
+def test_calibration_is_the_one_rendered_with():
+    """Camera-ray hit points project back into the pixel they were cast through."""
+    src = source("synthetic:unpaved@20", "small")
+    sample = src.simulate(5, lidar=False)
+    origin, dirs = src.camera.rays(sample.pose_sim)
+    hits = src.world.cast(origin, dirs)
+    pix = np.flatnonzero(hits.hit)
+    pts_lidar = (np.linalg.inv(sample.pose_sim) @ np.c_[hits.points[pix], np.ones(len(pix))].T).T
+    uv, _, idx = src.calibration.project(pts_lidar)
+    w = src.calibration.width
+    expect = np.stack([pix[idx] % w, pix[idx] // w], 1)
+    assert len(idx) > 0.95 * len(pix)
+    assert np.mean(np.all(np.floor(uv).astype(int) == expect, axis=1)) > 0.99
+
+
+def test_wheels_rest_on_the_ground():
+    """The labeler's wheel contact points (config.vehicle) lie on the rendered terrain."""
+    src = source("synthetic:unpaved@400", "small")
+    v = Config().vehicle
+    wheels = np.array(
+        [
+            [x, y, v.ground_z, 1.0]
+            for x in (v.front_axle_x, v.rear_axle_x)
+            for y in (v.track_width / 2, -v.track_width / 2)
+        ]
+    )
+    for t in (0.0, 7.3, 21.0, 33.3):
+        pose = src.route.poses(np.array([t]))[0]
+        contact = (pose @ wheels.T).T
+        ground = src.terrain.height(contact[:, :2])
+        assert np.abs(contact[:, 2] - ground).max() < 0.05
+
+
+def test_same_seed_same_frames_different_seed_different_world():
+    a = source("synthetic:unpaved@30?seed=7", "small")
+    b = open_source("synthetic:unpaved@30?seed=7", small_config())
+    c = source("synthetic:unpaved@30?seed=8", "small")
+    for i in (12, 3):  # out of order on purpose: frames do not depend on reading order
+        fa, fb, fc = a.read(i), b.read(i), c.read(i)
+        assert np.array_equal(fa.image, fb.image) and np.array_equal(fa.gt_mask, fb.gt_mask)
+        assert np.array_equal(fa.scan, fb.scan) and np.array_equal(fa.gt_pose, fb.gt_pose)
+        assert not np.array_equal(fa.image, fc.image)
+        assert not np.allclose(fa.gt_pose, fc.gt_pose) or i == 0
+    assert not np.allclose(a.trail.xy[-1], c.trail.xy[-1])
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_row_prior_does_not_solve_it(preset):
+    scores, labels = [], []
+    for s in samples(preset):
+        ok = s.mask != 255
+        rows = np.broadcast_to(np.arange(s.mask.shape[0])[:, None] / s.mask.shape[0], s.mask.shape)
+        scores.append(rows[ok])
+        labels.append(s.mask[ok])
+    labels = np.concatenate(labels)
+    assert 0.05 < labels.mean() < 0.95
+    assert roc_auc_score(labels, np.concatenate(scores)) <= ROW_PRIOR_MAX
+
+
+@pytest.mark.parametrize("preset", ["unpaved", "snowy"])
+def test_lidar_ground_hits_land_on_traversable_pixels(preset):
+    src = source(f"synthetic:{preset}@300")
+    on, total = 0, 0
+    for s in samples(preset):
+        sc = s.scan
+        trav = src.traversable[sc.material] & sc.slope_ok
+        uv, _, _ = src.calibration.project(sc.points[trav])
+        m = s.mask[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+        on += int((m == 1).sum())
+        total += int((m != 255).sum())
+    assert total > 1000
+    assert on / total >= GT_CONSISTENCY_MIN
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_kiss_icp_drift_within_two_percent(preset):
+    n = 200
+    src = source(f"synthetic:{preset}@{n}", "drift")
+    odo = Odometry(Config().odometry)
+    path, worst, previous = 0.0, 0.0, None
+    for i in range(n):
+        f = src.frame(i, camera=False)
+        est = odo.update(f)
+        if previous is not None:
+            path += float(np.linalg.norm(f.gt_pose[:3, 3] - previous))
+        previous = f.gt_pose[:3, 3]
+        worst = max(worst, float(np.linalg.norm(est[:3, 3] - f.gt_pose[:3, 3])))
+    assert path > 50
+    assert worst / path <= DRIFT_MAX
+
+
+def image_stats(preset: str) -> np.ndarray:
+    imgs = np.stack([s.image for s in samples(preset)]).astype(np.float64)
+    gray = imgs.mean(axis=-1)
+    return np.array([*imgs.mean(axis=(0, 1, 2)), gray.mean(), gray.std(axis=(1, 2)).mean()])
+
+
+def test_presets_look_different():
+    stats = {p: image_stats(p) for p in PRESETS}
+    for a, b in itertools.combinations(PRESETS, 2):
+        assert np.linalg.norm(stats[a] - stats[b]) > STAT_MARGIN, (a, b)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_airborne_returns_only_in_snow_and_rain(preset):
+    fractions, ranges = [], []
+    for s in samples(preset):
+        air = s.scan.material == mat.AIR
+        fractions.append(air.mean())
+        ranges.append(np.linalg.norm(s.scan.points[air, :3], axis=1))
+    fraction = float(np.mean(fractions))
+    if preset in ("snowy", "rainy"):
+        r = np.concatenate(ranges)
+        assert 0.005 <= fraction <= 0.03
+        assert r.min() >= 0.9 and r.max() <= 10.1
+    else:
+        assert fraction == 0.0
+
+
+def test_schedule_changes_condition_on_one_route():
+    src = source("synthetic:unpaved,snowy,night@5", "small")
+    assert len(src) == 15
+    frames = [src.read(i) for i in (4, 5, 10)]
+    assert [f.condition for f in frames] == ["unpaved", "snowy", "night"]
+    step = np.linalg.norm(frames[1].gt_pose[:3, 3] - frames[0].gt_pose[:3, 3])
+    assert step == pytest.approx(Config().synthetic.speed_mps / src.rate_hz, rel=0.05)
+    assert frames[2].image.mean() < frames[0].image.mean() < frames[1].image.mean()
+
+
+def test_window_stays_bounded():
+    src = source("synthetic:unpaved@3000", "small")
+    for i in (0, 600, 1500):
+        src.simulate(i, camera=False)
+    assert len(src.world._tiles) == src.cfg.terrain.window_tiles**2
+
+
+def test_kitti_layout_round_trip(tmp_path):
+    pytest.importorskip("online_trav.sources.kitti")
+    out = tmp_path / "drive"
+    sets = [
+        "synthetic.camera.height=48",
+        "synthetic.camera.width=128",
+        "synthetic.lidar.azimuth_steps=256",
+        "synthetic.terrain.window_tiles=3",
+    ]
+    cmd = [
+        sys.executable,
+        str(REPO / "tools" / "make_synthetic.py"),
+        str(out),
+        "--source",
+        "synthetic:rainy@20",
+        "--frames",
+        "3",
+    ]
+    subprocess.run(cmd + [a for s in sets for a in ("--set", s)], check=True, cwd=REPO)
+    direct = source("synthetic:rainy@20", "small")
+    kitti = open_source(f"kitti:{out}", small_config())
+    assert len(kitti) == 3
+    np.testing.assert_allclose(kitti.calibration.K, direct.calibration.K)
+    np.testing.assert_allclose(
+        kitti.calibration.T_cam_lidar, direct.calibration.T_cam_lidar, atol=1e-12
+    )
+    for i in range(3):
+        a, b = direct.read(i), kitti.read(i)
+        assert np.array_equal(a.image, b.image)
+        assert np.array_equal(a.scan, b.scan)
+        assert b.time == pytest.approx(a.time, abs=1e-6)
+    poses = np.loadtxt(out / "poses.txt").reshape(-1, 3, 4)
+    np.testing.assert_allclose(poses[2], direct.read(2).gt_pose[:3], atol=1e-12)
