@@ -54,6 +54,12 @@ def strip_quads(strips: np.ndarray, visible: np.ndarray) -> np.ndarray:
     return np.concatenate(quads).reshape(-1, 4, 3)
 
 
+def _pixels(polygons: np.ndarray, calibration: Calibration) -> np.ndarray:
+    """Integer pixel corners (P x K x 2) of camera-frame polygons (P x K x 3), all in front."""
+    pix = polygons @ calibration.K.T
+    return np.round(pix[..., :2] / pix[..., 2:3]).astype(np.int32)
+
+
 def draw_strips(
     mask: np.ndarray, calibration: Calibration, quads: np.ndarray, near: float
 ) -> int:
@@ -62,12 +68,16 @@ def draw_strips(
     cam = calibration.to_camera(quads.reshape(-1, 3)).reshape(-1, 4, 3)
     depth_ok = cam[:, :, 2] >= near
     front = depth_ok.all(axis=1)
-    polygons = list(cam[front])
-    polygons += [clip_near(quad, near) for quad in cam[depth_ok.any(axis=1) & ~front]]
+    corners = _pixels(cam[front], calibration)
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    seen = (hi[:, 0] >= 0) & (lo[:, 0] < calibration.width)
+    seen &= (hi[:, 1] >= 0) & (lo[:, 1] < calibration.height)
+    polygons = list(corners[seen])
+    for quad in cam[depth_ok.any(axis=1) & ~front]:
+        polygons.append(_pixels(clip_near(quad, near)[None], calibration)[0])
     layer = np.zeros_like(mask)
     for polygon in polygons:
-        pix = polygon @ calibration.K.T
-        cv2.fillPoly(layer, [np.round(pix[:, :2] / pix[:, 2:3]).astype(np.int32)], POSITIVE)
+        cv2.fillPoly(layer, [polygon], POSITIVE)
     drawn = (layer == POSITIVE) & (mask != IGNORE)
     mask[drawn] = POSITIVE
     return int(np.count_nonzero(drawn))

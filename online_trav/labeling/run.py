@@ -36,6 +36,7 @@ class LabelTally:
     def __init__(self) -> None:
         self.frames = 0
         self.fraction_sum = 0.0
+        self.positives = 0
         self.tp = self.fp = self.fn = 0
         self.counts: Counter[str] = Counter()
         self.empty: dict[int, str] = {}
@@ -50,12 +51,13 @@ class LabelTally:
             info["precision"], info["recall"] = precision_recall(tp, fp, fn)
         self.counts.update({key: info.get(key, 0) for key in COUNT_KEYS})
         mask = labeled.pu_mask
-        positives = np.count_nonzero(mask == POSITIVE)
+        positives = int(np.count_nonzero(mask == POSITIVE))
         if not positives or labeled.frame.image is None:
             reason = info.get("reason") or ("no image" if positives else "no positive pixel")
             self.empty[labeled.frame.index] = reason
             return False
         self.frames += 1
+        self.positives += positives
         self.fraction_sum += positives / np.count_nonzero(mask != IGNORE)
         return True
 
@@ -66,6 +68,7 @@ class LabelTally:
             "positive_fraction": self.fraction_sum / self.frames if self.frames else 0.0,
             "precision": precision,
             "recall": recall,
+            "positive_pixels": self.positives,
             **dict(self.counts),
             "empty": len(self.empty),
             "empty_reasons": dict(Counter(self.empty.values())),
