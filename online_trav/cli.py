@@ -186,16 +186,16 @@ def stream(
     except KeyboardInterrupt as exc:
         interrupted = str(exc) or "SIGINT"
     finally:
-        summary = session.close()
-    summary = {
-        "source": src.spec,
-        **summary,
-        "skipped": src.skipped.count + summary["skipped_predictions"],
-        "skipped_bad_frames": src.skipped.count,
-        "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
-        "interrupted": interrupted,
-    }
-    write_summary(summary, run_dir)
+        summary = session.close(
+            extra={
+                "source": src.spec,
+                "skipped": src.skipped.count + session.stats.skipped_predictions,
+                "skipped_bad_frames": src.skipped.count,
+                "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
+                "interrupted": interrupted,
+            }
+        )
+    write_summary(summary, None)  # the session wrote it to the run folder
 
 
 @app.command()
@@ -223,6 +223,34 @@ def compare(
         plot_comparison(result, out / "compare.png")
         result["plot"] = str(out / "compare.png")
     write_summary(result, out)
+
+
+@app.command()
+@user_errors
+def label(
+    source: SourceArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="label set folder to write")],
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    start: StartOpt = 0,
+    stop: StopOpt = None,
+    stride: StrideOpt = 1,
+    viz: VizOpt = "none",
+) -> None:
+    """Self-supervised labels from the vehicle's own trajectory: images, PU masks, poses and
+    summary.json (precision and recall against ground truth where the source has it)."""
+    from online_trav.labeling.run import label_source
+    from online_trav.viz import open_viewer
+
+    cfg = load_config(config, set_ or [])
+    src = open_source(source, cfg, start, stop, stride)
+    viewer = open_viewer(viz, cfg.viz)
+    try:
+        summary = label_source(src, cfg, out, viewer)
+    finally:
+        viewer.close()
+    summary.pop("empty_frames")
+    write_summary(summary, None)  # label_source wrote summary.json into the label set
 
 
 @app.command()

@@ -9,6 +9,7 @@ reach the replay memory.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ from replay import ReplayItem, ReplayMemory
 
 REPLAY_NAME = "replay.db"
 PLOT_NAME = "prequential.png"
+SUMMARY_NAME = "summary.json"
 
 
 @dataclass
@@ -188,9 +190,10 @@ class Session:
         log_scalars(viewer, frame, scalars)
 
     # -- end -----------------------------------------------------------------------------
-    def close(self) -> dict:
+    def close(self, extra: dict | None = None) -> dict:
         """Label what the buffer still holds, stop the trainer with a final checkpoint, close
-        the replay memory and the viewer; returns the summary."""
+        the replay memory and the viewer; returns the summary (with ``extra`` merged in),
+        also written to the run folder's summary.json."""
         try:
             flushed = self.labeler.flush()
             self._remember(flushed)
@@ -203,7 +206,11 @@ class Session:
                 self.replay.close()
             if self.viewer is not None:
                 self.viewer.close()
-        return self.summary()
+        summary = {**self.summary(), **(extra or {})}
+        if self.run_dir is not None:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
 
     def summary(self) -> dict:
         stats = self.stats

@@ -47,9 +47,9 @@ def tiny(*extra: str):
     return load_config(None, [*TINY, *extra])
 
 
-def _stream(config, run_dir, frames=24, **session_args):
-    session = Session(config, run_dir, **session_args)
-    predictions = [session.push(f) for f in open_source(SOURCE, config, stop=frames)]
+def _stream(config, run_dir, frames=24, source=SOURCE):
+    session = Session(config, run_dir)
+    predictions = [session.push(f) for f in open_source(source, config, stop=frames)]
     return predictions, session.close()
 
 
@@ -121,11 +121,21 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "online_trav.cli", *args]
 
 
-def _wait_for(path: Path, timeout: float = 120) -> None:
+def _wait_for(path: Path, timeout: float = 180) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists() and time.monotonic() < deadline:
         time.sleep(0.2)
     assert path.exists(), f"{path} did not appear within {timeout} s"
+
+
+def _wait_for_replay(run: Path, frames: int, timeout: float = 180) -> None:
+    """Until the streaming process has committed ``frames`` labeled frames."""
+    _wait_for(run / "replay.db", timeout)
+    deadline = time.monotonic() + timeout
+    with ReplayMemory(run / "replay.db") as memory:
+        while len(memory) < frames and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert len(memory) >= frames, f"the stream committed {len(memory)} of {frames} frames"
 
 
 def test_sigterm_ends_cleanly_with_a_final_checkpoint(tmp_path):
@@ -137,8 +147,7 @@ def test_sigterm_ends_cleanly_with_a_final_checkpoint(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    _wait_for(run / "replay.db")
-    time.sleep(8)
+    _wait_for_replay(run, 3)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
@@ -156,7 +165,7 @@ def test_sigkill_keeps_committed_frames_and_resume_continues(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     _wait_for(run / "online_checkpoint.pt")
-    time.sleep(2)
+    _wait_for_replay(run, 5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     with ReplayMemory(run / "replay.db") as memory:
@@ -176,3 +185,45 @@ def test_sigkill_keeps_committed_frames_and_resume_continues(tmp_path):
     with ReplayMemory(run / "replay.db") as memory:
         assert len(memory) >= min(committed + 6, 600)
         assert set(ids) <= set(memory.ids()) or len(memory) == 600
+
+
+def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+    from online_trav.learning.offline import train_offline
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from toy_world import toy_labelset
+
+    config = tiny(
+        "online.lockstep=1", "train.epochs=1", "train.batch_size=2", "train.max_minutes=null"
+    )
+    _stream(config, tmp_path / "run", frames=12, source="synthetic:unpaved,snowy@6")
+    labels = toy_labelset(tmp_path / "labels", count=4, seed=0)
+    offline = train_offline(labels, config, tmp_path / "offline")["checkpoint"]
+    sets = [a for s in TINY for a in ("--set", s)]
+    result = CliRunner().invoke(
+        app,
+        [
+            "compare",
+            "synthetic:unpaved,snowy@6",
+            "--stop",
+            "12",
+            "--online",
+            str(tmp_path / "run"),
+            "--offline",
+            offline,
+            "--out",
+            str(tmp_path / "cmp"),
+            *sets,
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "cmp" / "summary.json").read_text())
+    assert set(summary["conditions"]) == {"all", "unpaved", "snowy"}
+    row = summary["conditions"]["snowy"]
+    assert {"online", "offline", "reference", "online_prequential"} <= set(row)
+    assert 0 <= row["online"]["auroc"] <= 1 and row["online"]["auroc"] != row["offline"]["auroc"]
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
+    assert "online_prequential" in result.output
