@@ -14,11 +14,12 @@ def flakes(img: np.ndarray, preset: SynthPresetConfig, rng: np.random.Generator)
     h, w = img.shape[:2]
     xs = rng.uniform(0, w, preset.flakes)
     ys = rng.uniform(0, h, preset.flakes)
-    alpha = rng.uniform(0.3, 1.0, preset.flakes)
+    alpha = rng.uniform(*preset.flake_opacity, preset.flakes)
     layer = np.zeros((h, w), dtype=np.float32)
     for x, y, a in zip(xs, ys, alpha, strict=True):
         if preset.flake_length_px:
-            end = (int(x + 0.2 * preset.flake_length_px), int(y + preset.flake_length_px))
+            run = preset.flake_slant * preset.flake_length_px
+            end = (int(x + run), int(y + preset.flake_length_px))
             cv2.line(layer, (int(x), int(y)), end, float(a), preset.flake_size_px)
         else:
             cv2.circle(layer, (int(x), int(y)), preset.flake_size_px, float(a), -1)
@@ -30,7 +31,7 @@ def flakes(img: np.ndarray, preset: SynthPresetConfig, rng: np.random.Generator)
 def lens_drops(img: np.ndarray, preset: SynthPresetConfig, index: int, seed: int) -> None:
     """Water drops that stay on the lens for a while: each shows a blurred, inverted view."""
     h, w = img.shape[:2]
-    blurred = cv2.GaussianBlur(img, (0, 0), 2.0)
+    blurred = cv2.GaussianBlur(img, (0, 0), preset.lens_drop_blur_px)
     life = preset.lens_drop_life_frames
     for j in range(preset.lens_drops):
         phase = (j * life) // max(preset.lens_drops, 1)

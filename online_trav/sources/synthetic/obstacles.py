@@ -10,6 +10,7 @@ drawn from generators seeded by position, so a tile looks the same whenever it i
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,6 +22,28 @@ from online_trav.sources.synthetic.terrain import Terrain
 COMPACT = ("tree", "rock", "bush", "pole")
 """Kinds that may stand anywhere; the others only stand along the trail."""
 KINDS = COMPACT + ("fence", "car", "wall")
+
+
+@dataclass(frozen=True)
+class Proportions:
+    """Fixed proportions of the primitives (their sizes are in ``synthetic.obstacles``)."""
+
+    sink: float = 0.2
+    """Share of a trunk's radius, a rock's size or a wall's thickness below the ground."""
+    trunk_taper: float = 0.7
+    crown_base: float = 0.35
+    """The crown starts at this share of the tree height (and a round crown is this tall)."""
+    rock: tuple[float, float, float] = (1.0, 0.8, 0.6)
+    bush: tuple[float, float, float] = (1.0, 1.0, 0.7)
+    car_body: float = 0.55
+    car_clearance_m: float = 0.25
+    cabin_length: float = 0.55
+    cabin_width: float = 0.9
+    rails: tuple[float, ...] = (0.45, 0.85)
+    """Heights of the fence rails as shares of the fence height."""
+
+
+SHAPE = Proportions()
 
 
 def _uniform(rng: np.random.Generator, bounds: tuple[float, ...]) -> float:
@@ -135,70 +158,77 @@ class ObstacleField:
         s: float,
         rng: np.random.Generator,
     ) -> None:
-        o = self.ocfg
-        n = o.segments
-        m = mat.ID
-        if kind == "tree":
-            height = _uniform(rng, o.tree_height_m)
-            trunk = _uniform(rng, o.trunk_radius_m)
-            canopy = _uniform(rng, o.canopy_radius_m)
-            base = base - [0, 0, 0.2 * trunk]
-            b.add(cylinder(trunk, 0.7 * trunk, height, n), m["bark"], yaw, base)
-            crown = base + [0, 0, 0.35 * height]
-            if rng.random() < 0.5:  # conifer
-                b.add(cylinder(canopy, 0.0, 0.7 * height, n), m["foliage"], yaw, crown)
-            else:
-                v, t = ellipsoid((canopy, canopy, 0.35 * height), n)
-                b.add((jitter(v, o.jitter, rng), t), m["foliage"], yaw, crown)
-        elif kind == "rock":
-            size = _uniform(rng, o.rock_size_m)
-            v, t = ellipsoid((size, 0.8 * size, 0.6 * size), n)
-            b.add((jitter(v, o.jitter, rng), t), m["stone"], yaw, base - [0, 0, 0.2 * size])
-        elif kind == "bush":
-            size = _uniform(rng, o.bush_size_m)
-            v, t = ellipsoid((size, size, 0.7 * size), n)
-            b.add((jitter(v, o.jitter, rng), t), m["bush"], yaw, base - [0, 0, 0.1 * size])
-        elif kind == "pole":
-            height = _uniform(rng, o.pole_height_m)
-            b.add(cylinder(o.pole_radius_m, o.pole_radius_m, height, n), m["metal"], yaw, base)
+        if kind in ("fence", "wall"):
+            self._along_trail(b, kind == "wall", lateral, s, rng)
         elif kind == "car":
-            length, width, height = o.car_size_m
-            heading = self.trail.point(s)[1]
-            b.add(box(length, width, 0.55 * height), m["car"], heading, base + [0, 0, 0.25])
-            b.add(
-                box(0.55 * length, 0.9 * width, 0.45 * height),
-                m["car"],
-                heading,
-                base + [0, 0, 0.25 + 0.55 * height],
-            )
-        else:  # fence or wall: segments along the trail at this lateral offset
-            wall = kind == "wall"
-            length = _uniform(rng, o.wall_length_m if wall else o.fence_length_m)
-            height = _uniform(rng, o.wall_height_m) if wall else o.fence_height_m
-            steps = max(int(np.ceil(length / o.fence_post_spacing_m)), 1)
-            arc = s + np.linspace(0.0, length, steps + 1)
-            k = self.trail.index(arc)
-            xy = np.array([self.trail.point(a)[0] for a in arc]) + lateral * self.trail.normal[k]
-            points = np.concatenate([xy, self.terrain.height(xy)[:, None]], 1)
-            for p0, p1 in zip(points[:-1], points[1:], strict=True):
-                seg = p1[:2] - p0[:2]
-                seg_len = float(np.hypot(*seg))
-                yaw_seg = float(np.arctan2(seg[1], seg[0]))
-                mid = (p0 + p1) / 2
-                if wall:
-                    b.add(
-                        box(seg_len + o.wall_thickness_m, o.wall_thickness_m, height),
-                        m["concrete"],
-                        yaw_seg,
-                        mid - [0, 0, 0.2],
-                    )
-                else:
-                    r = o.pole_radius_m
-                    b.add(cylinder(r, r, height, n), m["wood"], 0.0, p0)
-                    for frac in (0.45, 0.85):
-                        b.add(
-                            box(seg_len, r, 2 * r), m["wood"], yaw_seg, mid + [0, 0, frac * height]
-                        )
-            if not wall:
-                r = o.pole_radius_m
-                b.add(cylinder(r, r, height, n), m["wood"], 0.0, points[-1])
+            self._car(b, base, self.trail.point(s)[1])
+        else:
+            getattr(self, f"_{kind}")(b, base, yaw, rng)
+
+    def _tree(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
+        o, n = self.ocfg, self.ocfg.segments
+        height = _uniform(rng, o.tree_height_m)
+        trunk = _uniform(rng, o.trunk_radius_m)
+        canopy = _uniform(rng, o.canopy_radius_m)
+        base = base - [0, 0, SHAPE.sink * trunk]
+        b.add(cylinder(trunk, SHAPE.trunk_taper * trunk, height, n), mat.ID["bark"], yaw, base)
+        crown = base + [0, 0, SHAPE.crown_base * height]
+        if rng.random() < o.conifer_share:
+            cone = cylinder(canopy, 0.0, (1 - SHAPE.crown_base) * height, n)
+            b.add(cone, mat.ID["foliage"], yaw, crown)
+        else:
+            v, t = ellipsoid((canopy, canopy, SHAPE.crown_base * height), n)
+            b.add((jitter(v, o.jitter, rng), t), mat.ID["foliage"], yaw, crown)
+
+    def _rock(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
+        o = self.ocfg
+        size = _uniform(rng, o.rock_size_m)
+        v, t = ellipsoid(tuple(size * np.array(SHAPE.rock)), o.segments)
+        b.add((jitter(v, o.jitter, rng), t), mat.ID["stone"], yaw, base - [0, 0, SHAPE.sink * size])
+
+    def _bush(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
+        o = self.ocfg
+        size = _uniform(rng, o.bush_size_m)
+        v, t = ellipsoid(tuple(size * np.array(SHAPE.bush)), o.segments)
+        sunk = base - [0, 0, SHAPE.sink / 2 * size]
+        b.add((jitter(v, o.jitter, rng), t), mat.ID["bush"], yaw, sunk)
+
+    def _pole(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
+        o = self.ocfg
+        height = _uniform(rng, o.pole_height_m)
+        pole = cylinder(o.pole_radius_m, o.pole_radius_m, height, o.segments)
+        b.add(pole, mat.ID["metal"], yaw, base)
+
+    def _car(self, b: MeshBuilder, base: np.ndarray, heading: float) -> None:
+        length, width, height = self.ocfg.car_size_m
+        body = SHAPE.car_body * height
+        lift = base + [0, 0, SHAPE.car_clearance_m]
+        b.add(box(length, width, body), mat.ID["car"], heading, lift)
+        cabin = box(SHAPE.cabin_length * length, SHAPE.cabin_width * width, height - body)
+        b.add(cabin, mat.ID["car"], heading, lift + [0, 0, body])
+
+    def _along_trail(self, b: MeshBuilder, wall: bool, lateral: float, s: float, rng) -> None:
+        """A fence or wall: straight segments between points at ``lateral`` off the trail."""
+        o = self.ocfg
+        length = _uniform(rng, o.wall_length_m if wall else o.fence_length_m)
+        height = _uniform(rng, o.wall_height_m) if wall else o.fence_height_m
+        steps = max(int(np.ceil(length / o.fence_post_spacing_m)), 1)
+        arc = s + np.linspace(0.0, length, steps + 1)
+        k = self.trail.index(arc)
+        xy = np.array([self.trail.point(a)[0] for a in arc]) + lateral * self.trail.normal[k]
+        points = np.concatenate([xy, self.terrain.height(xy)[:, None]], 1)
+        r = o.pole_radius_m
+        for p0, p1 in zip(points[:-1], points[1:], strict=True):
+            seg = p1[:2] - p0[:2]
+            seg_len = float(np.hypot(*seg))
+            yaw = float(np.arctan2(seg[1], seg[0]))
+            mid = (p0 + p1) / 2
+            if wall:
+                slab = box(seg_len + o.wall_thickness_m, o.wall_thickness_m, height)
+                b.add(slab, mat.ID["concrete"], yaw, mid - [0, 0, SHAPE.sink * o.wall_thickness_m])
+                continue
+            b.add(cylinder(r, r, height, o.segments), mat.ID["wood"], 0.0, p0)
+            for frac in SHAPE.rails:
+                b.add(box(seg_len, r, 2 * r), mat.ID["wood"], yaw, mid + [0, 0, frac * height])
+        if not wall:
+            b.add(cylinder(r, r, height, o.segments), mat.ID["wood"], 0.0, points[-1])

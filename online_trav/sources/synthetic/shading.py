@@ -13,7 +13,9 @@ from online_trav.sources.synthetic.noise import smoothstep, value_noise
 from online_trav.sources.synthetic.world import Hits
 
 _LARGE_SCALE = 8.0
-"""The second texture octave is this many times coarser than the first (a shape constant)."""
+"""The second texture octave is this many times coarser than the first."""
+_SLANT = (0.5, 1.3)
+"""Texture coordinates are x + a z and y + b z, so vertical faces are textured too."""
 
 
 def sun_direction(preset: SynthPresetConfig) -> np.ndarray:
@@ -64,8 +66,8 @@ class Look:
         pts = hits.points[idx]
         n = hits.normal[idx]
         scale = self.scale[m]
-        u = (pts[:, 0] + 0.5 * pts[:, 2]) / scale
-        v = (pts[:, 1] + 1.3 * pts[:, 2]) / scale
+        u = (pts[:, 0] + _SLANT[0] * pts[:, 2]) / scale
+        v = (pts[:, 1] + _SLANT[1] * pts[:, 2]) / scale
         fine = value_noise(u, v, 1.0, self.seed + 31)
         coarse = value_noise(u, v, _LARGE_SCALE, self.seed + 37)
         tex = 1.0 + self.contrast[m] * (fine + coarse - 1.0)
@@ -78,7 +80,7 @@ class Look:
         ground = hits.ground[idx]
         albedo[ground] *= 1.0 - p.wetness
 
-        light = p.ambient * (0.5 + 0.5 * n[:, 2])
+        light = p.ambient * (1.0 + n[:, 2]) / 2  # sky light: full facing up, none facing down
         if p.sun_intensity > 0:
             direct = np.clip(n @ self.sun, 0.0, None)
             lit = direct > 0

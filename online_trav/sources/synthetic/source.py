@@ -9,6 +9,14 @@ traversable``: dirt and asphalt trail, short grass; snow-covered in ``snowy``) n
 than ``ground.max_slope_deg``; 0 = obstacles, sky, tall grass and brush (hedges in
 ``paved``), water, rock fields and steep banks; 255 = a band of ``edge_ignore_px`` pixels
 at every border between the two.
+
+Presets (``synthetic.presets``; the rule above holds in each, only looks and content change):
+``paved`` asphalt road, lawns, hedges, parked cars, walls and poles, clear midday sun;
+``unpaved`` dirt trail through meadow, brush, ponds and rock fields with trees and fences;
+``snowy`` the same world snow-covered (grass, brush and rocks white, trail packed grey),
+low sun, short visibility, falling flakes and airborne LiDAR returns; ``rainy`` wet and
+dark ground, overcast sky, haze, rain streaks, drops on the lens, airborne returns and
+weaker LiDAR intensity; ``night`` no sun, headlights only, dark sky, image noise.
 """
 
 from __future__ import annotations
@@ -135,7 +143,7 @@ class SyntheticSource(Source):
             far = cfg.terrain.tile_size_m * cfg.terrain.window_tiles
 
             def shadowed(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-                start = points + normals * cfg.terrain.grid_step_m * 0.05
+                start = points + normals * cfg.camera.shadow_bias_m
                 return self.world.occluded(start, np.broadcast_to(look.sun, start.shape), far)
 
         lamps = []
