@@ -333,6 +333,9 @@ class SynthPresetConfig(Section):
     flake_color: tuple[float, float, float] = (0.95, 0.95, 0.97)
     flake_size_px: int = Field(1, ge=1, description="radius of a flake (thickness of a streak)")
     flake_length_px: int = Field(0, ge=0, description="streak length (0: round flakes)")
+    flake_slant: float = Field(0.2, description="sideways run of a streak per pixel of length")
+    flake_opacity: tuple[float, float] = (0.3, 1.0)
+    lens_drop_blur_px: float = Field(2.0, gt=0, description="blur of the view through a drop")
     lens_drop_radius_px: tuple[float, float] = (6.0, 16.0)
     lens_drop_life_frames: int = Field(40, gt=0, description="frames a lens drop stays")
     lens_drop_refraction: float = Field(
@@ -378,7 +381,7 @@ def _presets() -> dict[str, SynthPresetConfig]:
             sun_elevation_deg=30.0, sun_intensity=0.0, ambient=0.02,
             sky_zenith=(0.005, 0.007, 0.02), sky_horizon=(0.02, 0.025, 0.04),
             haze=(0.01, 0.012, 0.02), visibility_m=150.0, exposure=1.4,
-            headlights=15.0, sensor_noise=0.025,
+            headlights=20.0, sensor_noise=0.025,
         ),
     }
 
@@ -456,6 +459,7 @@ class SynthObstacleConfig(Section):
     wall_length_m: tuple[float, float] = (6.0, 18.0)
     wall_height_m: tuple[float, float] = (1.2, 3.0)
     wall_thickness_m: float = Field(0.3, gt=0)
+    conifer_share: float = Field(0.5, ge=0, le=1, description="share of trees that are conifers")
     segments: int = Field(10, ge=3, description="facets around round shapes")
     jitter: float = Field(0.25, ge=0, description="relative shape noise of rocks and bushes")
 
@@ -469,6 +473,7 @@ class SynthCameraConfig(Section):
     )
     pitch_deg: float = Field(6.0, description="downward tilt of the optical axis")
     shadows: bool = Field(True, description="cast shadow rays toward the sun")
+    shadow_bias_m: float = Field(0.02, gt=0, description="shadow rays start this far off")
     gamma: float = Field(1.8, gt=0)
 
 
@@ -491,8 +496,8 @@ class SynthHeadlightConfig(Section):
     position_m: tuple[float, float, float] = Field(
         (1.9, 0.7, -1.0), description="left lamp in the LiDAR frame; the right one is mirrored"
     )
-    pitch_deg: float = Field(6.0, description="downward aim")
-    cone_deg: float = Field(30.0, gt=0, lt=90, description="half angle of the beam")
+    pitch_deg: float = Field(3.0, description="downward aim")
+    cone_deg: float = Field(45.0, gt=0, lt=90, description="half angle of the beam")
 
 
 class SyntheticConfig(Section):
