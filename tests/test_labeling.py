@@ -368,17 +368,91 @@ def test_kitti_positives_stay_off_the_car_ahead(kitti_labels):
     assert above / hit < 0.02
 
 
-def test_label_source_writes_a_label_set(kitti_dir, tmp_path):
-    from online_trav.labeling.run import label_source
-    from online_trav.labelset import LabelSet
-    from online_trav.sources import open_source
+def test_label_command_writes_a_label_set_and_a_recording(kitti_dir, tmp_path):
+    import shutil
+    import subprocess
 
-    cfg = load_config("configs/kitti.yaml")
-    summary = label_source(open_source(f"kitti:{kitti_dir}", cfg, stop=30), cfg, tmp_path)
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+    from online_trav.labelset import LabelSet
+
+    rrd, out = tmp_path / "label.rrd", tmp_path / "labels"
+    args = ["label", f"kitti:{kitti_dir}", "--out", str(out), "-c", "configs/kitti.yaml",
+            "--stop", "30", "--viz", f"save:{rrd}", "--set", "viz.max_points=5000"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output[result.output.index("{"):])
     assert summary["frames"] + summary["empty"] == 30
     assert summary["frames"] > 5 and summary["precision"] is None
-    written = json.loads((tmp_path / "summary.json").read_text())
-    assert written["overall"] == summary and len(written["frames"]) == summary["frames"]
-    labels = LabelSet(tmp_path)
+    written = json.loads((out / "summary.json").read_text())
+    assert len(written["frames"]) == summary["frames"] == written["overall"]["frames"]
+    labels = LabelSet(out)
     assert len(labels) == summary["frames"] and (labels.label(0) == 1).any()
     assert len(labels.poses) == summary["frames"]
+    verify = subprocess.run([shutil.which("rerun"), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
+
+
+# --- synthetic world -------------------------------------------------------------------
+
+PRESETS = ("unpaved", "snowy", "rainy", "paved", "night")
+VARIANTS = {
+    "on": [],
+    "occlusion_off": ["labeling.occlusion.enabled=false"],
+    "denoise_off": ["labeling.denoise.enabled=false"],
+}
+
+
+def _label_variants(spec: str, start: int, stop: int | None, horizon: int, stride: int = 1) -> dict:
+    """Per variant and condition: [tp, fp, positive pixels] over the frames of ``spec``,
+    labelled from the world's true poses so that only the filters differ."""
+    from online_trav.sources import open_source
+
+    overrides = [f"labeling.horizon={horizon}"]
+    labelers = {n: Labeler(load_config(None, overrides + o)) for n, o in VARIANTS.items()}
+    counts = {n: {} for n in VARIANTS}
+
+    def add(name, labeled):
+        tp, fp, _ = positive_counts(labeled.pu_mask, labeled.frame.gt_mask)
+        row = counts[name].setdefault(labeled.frame.condition, [0, 0, 0])
+        row[0], row[1], row[2] = row[0] + tp, row[1] + fp, row[2] + labeled.info["positive_pixels"]
+
+    for frame in open_source(spec, load_config(None, overrides), start, stop, stride):
+        for name, labeler in labelers.items():
+            for labeled in labeler.push(frame, frame.gt_pose):
+                add(name, labeled)
+    for name, labeler in labelers.items():
+        for labeled in labeler.flush():
+            add(name, labeled)
+    return counts
+
+
+@pytest.fixture(scope="module")
+def five_presets() -> dict:
+    return _label_variants("synthetic:" + ",".join(PRESETS) + "@30", 0, None, 30)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_synthetic_precision_with_filters_on(five_presets, preset):
+    tp, fp, positives = five_presets["on"][preset]
+    assert positives > 10_000
+    assert tp / (tp + fp) >= 0.99
+
+
+@pytest.mark.parametrize("preset", ["snowy", "rainy"])
+def test_synthetic_airborne_returns_cost_positives_without_denoising(five_presets, preset):
+    with_denoise = five_presets["on"][preset][2]
+    without = five_presets["denoise_off"][preset][2]
+    assert without < 0.99 * with_denoise
+
+
+def test_synthetic_trail_bending_behind_a_bush_needs_the_occlusion_filter():
+    # frames 200-245 look at a bend behind a bush 20-30 m ahead: every 3rd frame, 34 of them
+    # span the paper's 100-frame horizon
+    counts = _label_variants("synthetic:unpaved", 200, 350, 34, stride=3)
+    (tp_on, fp_on, _), = counts["on"].values()
+    (tp_off, fp_off, _), = counts["occlusion_off"].values()
+    assert fp_off > 1.3 * fp_on
+    assert tp_on / (tp_on + fp_on) > tp_off / (tp_off + fp_off)
