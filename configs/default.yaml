@@ -109,7 +109,7 @@ labeling:
     enabled: true  # remove airborne returns before occlusion filtering
     min_neighbours: 3  # neighbours a return needs within its radius
     radius_min_m: 0.1  # search radius close to the sensor (m)
-    radius_per_m: 0.02  # radius growth per metre of range (multiplier x angular step)
+    radius_per_m: 0.03  # radius growth per metre of range (multiplier x angular step; above a 32-beam LiDAR's ring spacing, so thin poles and canopies keep neighbours)
   occlusion:
     enabled: true  # drop occluded contact points
     azimuth_bin_deg: 0.5  # azimuth cell of the range grid (deg)
@@ -236,6 +236,9 @@ synthetic:
       flake_color: [0.95, 0.95, 0.97]
       flake_size_px: 1
       flake_length_px: 0
+      flake_slant: 0.2
+      flake_opacity: [0.3, 1.0]
+      lens_drop_blur_px: 2.0
       lens_drop_radius_px: [6.0, 16.0]
       lens_drop_life_frames: 40
       lens_drop_refraction: 0.6
@@ -263,6 +266,9 @@ synthetic:
       flake_color: [0.95, 0.95, 0.97]
       flake_size_px: 1
       flake_length_px: 0
+      flake_slant: 0.2
+      flake_opacity: [0.3, 1.0]
+      lens_drop_blur_px: 2.0
       lens_drop_radius_px: [6.0, 16.0]
       lens_drop_life_frames: 40
       lens_drop_refraction: 0.6
@@ -297,6 +303,9 @@ synthetic:
       flake_color: [0.95, 0.95, 0.97]
       flake_size_px: 1
       flake_length_px: 0
+      flake_slant: 0.2
+      flake_opacity: [0.3, 1.0]
+      lens_drop_blur_px: 2.0
       lens_drop_radius_px: [6.0, 16.0]
       lens_drop_life_frames: 40
       lens_drop_refraction: 0.6
@@ -326,6 +335,9 @@ synthetic:
       flake_color: [0.7, 0.72, 0.76]
       flake_size_px: 1
       flake_length_px: 9
+      flake_slant: 0.2
+      flake_opacity: [0.3, 1.0]
+      lens_drop_blur_px: 2.0
       lens_drop_radius_px: [6.0, 16.0]
       lens_drop_life_frames: 40
       lens_drop_refraction: 0.6
@@ -346,13 +358,16 @@ synthetic:
       visibility_m: 150.0
       exposure: 1.4
       wetness: 0.0
-      headlights: 15.0
+      headlights: 20.0
       sensor_noise: 0.025
       lens_drops: 0
       flakes: 0
       flake_color: [0.95, 0.95, 0.97]
       flake_size_px: 1
       flake_length_px: 0
+      flake_slant: 0.2
+      flake_opacity: [0.3, 1.0]
+      lens_drop_blur_px: 2.0
       lens_drop_radius_px: [6.0, 16.0]
       lens_drop_life_frames: 40
       lens_drop_refraction: 0.6
@@ -416,6 +431,7 @@ synthetic:
     wall_length_m: [6.0, 18.0]
     wall_height_m: [1.2, 3.0]
     wall_thickness_m: 0.3
+    conifer_share: 0.5  # share of trees that are conifers
     segments: 10  # facets around round shapes
     jitter: 0.25  # relative shape noise of rocks and bushes
   camera:
@@ -425,6 +441,7 @@ synthetic:
     position_m: [0.3, 0.0, -0.15]  # camera centre in the LiDAR frame (x fwd, y left, z up)
     pitch_deg: 6.0  # downward tilt of the optical axis
     shadows: true  # cast shadow rays toward the sun
+    shadow_bias_m: 0.02  # shadow rays start this far off
     gamma: 1.8
   lidar:
     beams: 32
@@ -441,8 +458,8 @@ synthetic:
     airborne_intensity: 0.05
   headlights:
     position_m: [1.9, 0.7, -1.0]  # left lamp in the LiDAR frame; the right one is mirrored
-    pitch_deg: 6.0  # downward aim
-    cone_deg: 30.0  # half angle of the beam
+    pitch_deg: 3.0  # downward aim
+    cone_deg: 45.0  # half angle of the beam
 replay:
   capacity_frames: 600  # frames kept at most
   capacity_mb: 512.0  # PNG bytes kept at most (MiB)

@@ -215,7 +215,8 @@ class DenoiseConfig(Section):
     min_neighbours: int = Field(3, ge=1, description="neighbours a return needs within its radius")
     radius_min_m: float = Field(0.1, gt=0, description="search radius close to the sensor (m)")
     radius_per_m: float = Field(
-        0.02, ge=0, description="radius growth per metre of range (multiplier x angular step)"
+        0.03, ge=0, description="radius growth per metre of range (multiplier x angular step;"
+        " above a 32-beam LiDAR's ring spacing, so thin poles and canopies keep neighbours)"
     )
 
 
