@@ -53,7 +53,9 @@ class TravModel(nn.Module):
             "flow": z,
             "logdet": logdet,
             "p": self.centre(z),
-            "prototype_logits": self.prototypes(z),
+            # clustering the encoder's features keeps f from collapsing; the flow's log-det
+            # keeps g from collapsing f; together p cannot become constant
+            "prototype_logits": self.prototypes(features),
         }
         if isinstance(self.view_head, ContrastiveHead):
             out["embedding"] = self.view_head(features)
