@@ -17,12 +17,7 @@ from online_trav.labeling import Labeler, label_frame
 from online_trav.labeling.buffer import TrajectoryBuffer
 from online_trav.labeling.contacts import LEFT, RIGHT, wheel_contacts
 from online_trav.labeling.denoise import dror_keep
-from online_trav.labeling.metrics import (
-    above_ground_positives,
-    ground_heights,
-    positive_counts,
-    precision_recall,
-)
+from online_trav.labeling.metrics import above_ground_share, positive_counts, precision_recall
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
 
@@ -358,14 +353,9 @@ def test_kitti_positives_stay_off_the_car_ahead(kitti_labels):
     labeled = [lf for lf in labels if lf.info["positive_pixels"]]
     assert len(labeled) >= 10
     assert sum(lf.info["occluded"] for lf in labeled[:3]) > 0  # the car hides the far contacts
-    above = hit = 0
-    for lf in labeled:
-        xyz = lf.frame.scan[:, :3]
-        heights = ground_heights(xyz, cfg.vehicle.ground_z, 0.3, 0.05, 200)
-        a, n = above_ground_positives(lf.pu_mask, lf.frame.calibration, xyz, heights, 0.3)
-        above, hit = above + a, hit + n
-    assert hit > 1000
-    assert above / hit < 0.02
+    result = above_ground_share(labels, cfg.vehicle.ground_z)
+    assert result["frames"] == len(labeled) and result["hit_positive_pixels"] > 1000
+    assert result["share"] < 0.02
 
 
 def test_label_command_writes_a_label_set_and_a_recording(kitti_dir, tmp_path):

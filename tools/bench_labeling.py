@@ -9,6 +9,8 @@ medians per stage (denoising, occlusion, selection of the returns near the conta
 projection) and in total, after one warm-up frame (open3d's first call), over all frames
 and over those with contact points in the image (the others skip denoising and occlusion).
 
+KITTI check: the share of LiDAR-hit positive pixels more than 0.3 m above the ground.
+
 Memory: a long synthetic stream (``--synthetic-frames`` rendered frames replayed with fresh
 copies of their arrays and their trajectory continued, ``--stream-frames`` in all) goes
 through a ``Labeler``; Python-traced memory is sampled as it runs and must stay flat.
@@ -27,19 +29,35 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config, load_config
+from online_trav.frames import Frame
 from online_trav.labeling import Labeler, label_frame
+from online_trav.labeling.metrics import above_ground_share
 from online_trav.odometry import Odometry
 from online_trav.sources import open_source
 
 STAGES = ("denoise", "occlusion", "select", "projection")
 
 
-def bench_time(drive: str, cfg: Config) -> dict:
+def kitti_drive(drive: str, cfg: Config) -> tuple[list[Frame], list[np.ndarray]]:
+    """The drive's frames and their odometry poses (computed before any timing)."""
     frames, poses = [], []
     odometry = Odometry(cfg.odometry)
     for frame in open_source(f"kitti:{drive}", cfg):
         frames.append(frame)
         poses.append(odometry.update(frame))
+    return frames, poses
+
+
+def kitti_above_ground(frames: list[Frame], poses: list[np.ndarray], cfg: Config) -> dict:
+    """Streamed labels of the drive (flushed with the future it has): the share of LiDAR-hit
+    positive pixels more than 0.3 m above the ground (the car ahead), ground by RANSAC."""
+    labeler = Labeler(cfg)
+    labels = [lf for f, p in zip(frames, poses, strict=True) for lf in labeler.push(f, p)]
+    labels += labeler.flush()
+    return above_ground_share(labels, cfg.vehicle.ground_z)
+
+
+def bench_time(frames: list[Frame], poses: list[np.ndarray], cfg: Config) -> dict:
     horizon = cfg.labeling.horizon
     totals, in_view, stages = [], [], {s: [] for s in STAGES}
     for i, frame in enumerate(frames):
@@ -106,7 +124,12 @@ def main() -> None:
     parser.add_argument("--skip-memory", action="store_true")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    result = {"time": bench_time(args.kitti, load_config(args.kitti_config))}
+    kitti_cfg = load_config(args.kitti_config)
+    frames, poses = kitti_drive(args.kitti, kitti_cfg)
+    result = {
+        "time": bench_time(frames, poses, kitti_cfg),
+        "kitti_above_ground": kitti_above_ground(frames, poses, kitti_cfg),
+    }
     if not args.skip_memory:
         result["memory"] = bench_memory(
             Config(), args.synthetic_frames, args.stream_frames, args.every

@@ -73,7 +73,11 @@ def label_frame(
 ) -> LabeledFrame:
     """Label ``frame`` from its own scan and the poses after it (F x 4 x 4, ``T_world_lidar``).
 
-    Frames with fewer than ``min_future`` future poses get an empty label. With ``detail``,
+    Frames with fewer than ``min_future`` future poses get an empty label. ``info`` counts
+    contact points (``contacts``, ``contacts_in_view``, ``occluded``), the returns near them
+    (``examined_returns``) and those removed as noise (``denoised``), the positive pixels
+    (``positive_pixels``, ``positive_fraction`` of the valid area), stage times in
+    ``timing_ms``, and ``reason`` (None for a full label). With ``detail``,
     ``info["detail"]`` holds a ``LabelDetail`` for the viewer.
     """
     lab = config.labeling

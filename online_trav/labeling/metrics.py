@@ -3,10 +3,12 @@ has them, and the LiDAR's own height above the ground where it has not (KITTI)."
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from online_trav._open3d import import_open3d
-from online_trav.frames import Calibration
+from online_trav.frames import Calibration, LabeledFrame
 from online_trav.labeling.projection import POSITIVE
 
 TRAVERSABLE, NON_TRAVERSABLE = 1, 0
@@ -59,3 +61,24 @@ def above_ground_positives(
     nearest, pixels = idx[order][first], pixel[order][first]
     positive = pu_mask.ravel()[pixels] == POSITIVE
     return int(np.count_nonzero(heights[nearest][positive] > threshold_m)), int(positive.sum())
+
+
+def above_ground_share(
+    labels: Iterable[LabeledFrame], ground_z: float, threshold_m: float = 0.3,
+    band_m: float = 0.3, distance_m: float = 0.05, iterations: int = 200,
+) -> dict:
+    """Over labels with scans: the share of LiDAR-hit positive pixels whose nearest point is
+    more than ``threshold_m`` above the frame's fitted ground plane (0: nothing on obstacles).
+    The defaults are the issue's acceptance check: "clearly above" is 0.3 m; the plane is
+    fitted to returns within 0.3 m of the expected ground, 5 cm RANSAC inliers."""
+    above = hit = frames = 0
+    for labeled in labels:
+        frame = labeled.frame
+        if not frame.has_scan or not (labeled.pu_mask == POSITIVE).any():
+            continue
+        xyz = frame.scan[:, :3]
+        heights = ground_heights(xyz, ground_z, band_m, distance_m, iterations)
+        a, n = above_ground_positives(labeled.pu_mask, frame.calibration, xyz, heights, threshold_m)
+        above, hit, frames = above + a, hit + n, frames + 1
+    return {"frames": frames, "hit_positive_pixels": hit, "above_ground": above,
+            "share": above / hit if hit else None}
