@@ -28,7 +28,7 @@ PRESETS = ("paved", "unpaved", "snowy", "rainy", "night")
 ROW_PRIOR_MAX = 0.85
 GT_CONSISTENCY_MIN = 0.98
 DRIFT_MAX = 0.02
-STAT_MARGIN = 8.0
+STAT_MARGIN = 10.0
 """Smallest distance (0-255 units) between any two presets' (mean R, G, B, brightness,
 contrast) vectors."""
 SAMPLE_FRAMES = range(0, 300, 60)
@@ -133,6 +133,15 @@ def test_wheels_rest_on_the_ground():
         contact = (pose @ wheels.T).T
         ground = src.terrain.height(contact[:, :2])
         assert np.abs(contact[:, 2] - ground).max() < 0.05
+
+
+def test_terrain_is_uneven_along_the_route():
+    src = source("synthetic:unpaved@400", "small")
+    poses = src.route.poses(np.arange(0, 40, 0.5))
+    assert np.ptp(poses[:, 2, 3]) > 0.2  # the vehicle climbs and descends
+    xy = poses[::10, :2, 3][:, None, :] + np.random.default_rng(0).uniform(-30, 30, (1, 200, 2))
+    local = src.terrain.height(xy.reshape(-1, 2)).reshape(len(xy), -1)
+    assert np.all(np.ptp(local, axis=1) > 0.2)
 
 
 def test_same_seed_same_frames_different_seed_different_world():

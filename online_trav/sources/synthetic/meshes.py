@@ -64,36 +64,10 @@ def ellipsoid(radii: tuple[float, float, float], n: int) -> tuple[np.ndarray, np
 def box(length: float, width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned box centred on the origin in x and y, base at z = 0."""
     x, y = length / 2, width / 2
-    v = np.array(
-        [
-            [-x, -y, 0],
-            [x, -y, 0],
-            [x, y, 0],
-            [-x, y, 0],
-            [-x, -y, height],
-            [x, -y, height],
-            [x, y, height],
-            [-x, y, height],
-        ],
-        dtype=np.float64,
-    )
-    tris = np.array(
-        [
-            [0, 2, 1],
-            [0, 3, 2],
-            [4, 5, 6],
-            [4, 6, 7],
-            [0, 1, 5],
-            [0, 5, 4],
-            [1, 2, 6],
-            [1, 6, 5],
-            [2, 3, 7],
-            [2, 7, 6],
-            [3, 0, 4],
-            [3, 4, 7],
-        ]
-    )
-    return v, tris
+    corners = np.array([[-x, -y], [x, -y], [x, y], [-x, y]])
+    v = np.concatenate([np.c_[corners, np.zeros(4)], np.c_[corners, np.full(4, height)]])
+    caps = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7]])
+    return v, np.concatenate([caps, _band(0, 4, 4)])
 
 
 def jitter(v: np.ndarray, amount: float, rng: np.random.Generator) -> np.ndarray:

@@ -139,8 +139,10 @@ class SyntheticSource(Source):
         origin, dirs = self.camera.rays(pose)
         hits = self.world.cast(origin, dirs)
         shadowed = None
-        if cfg.camera.shadows and preset.sun_intensity > 0:
-            far = cfg.terrain.tile_size_m * cfg.terrain.window_tiles
+        if cfg.camera.shadows and preset.sun_intensity > 0 and look.sun[2] > 0:
+            # nothing stands higher above a point than the hills' span plus the tallest tree
+            tallest = 2 * (cfg.terrain.hill_m + cfg.terrain.bump_m) + cfg.obstacles.tree_height_m[1]
+            far = tallest / look.sun[2]
 
             def shadowed(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
                 start = points + normals * cfg.camera.shadow_bias_m
