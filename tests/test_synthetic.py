@@ -144,6 +144,19 @@ def test_terrain_is_uneven_along_the_route():
     assert np.all(np.ptp(local, axis=1) > 0.2)
 
 
+def test_obstacles_stand_at_the_edge_mostly_inside_bends():
+    src = source("synthetic:unpaved@400", "small")
+    hw = src.cfg.trail.half_width_m
+    trail = src.trail
+    anchors = [(s, lat) for s, lat, _, _ in src.obstacles._edge if 0 <= s <= 120]
+    assert len(anchors) >= 10
+    gaps = np.abs([lat for _, lat in anchors]) - hw
+    assert gaps.min() >= src.cfg.obstacles.edge_gap_m[0] - 1e-9 and gaps.max() <= 1.5
+    bends = [(lat, trail.curvature[trail.index(s)]) for s, lat in anchors]
+    inside = [np.sign(lat) == np.sign(k) for lat, k in bends if abs(k) > 0.01]
+    assert np.mean(inside) >= 0.6
+
+
 def test_same_seed_same_frames_different_seed_different_world():
     a = source("synthetic:unpaved@30?seed=7", "small")
     b = open_source("synthetic:unpaved@30?seed=7", small_config())
