@@ -1,7 +1,9 @@
 """The winding trail: a centreline sampled finely, with nearest-point queries.
 
 The heading stays within ``max_heading_deg`` of the +x axis, so the trail never turns back
-on itself and ``x`` grows monotonically; bends come from smooth 1-D noise.
+on itself and ``x`` grows monotonically; bends come from smooth 1-D noise. Monotone ``x``
+also makes nearest-point queries cheap: only samples within the query's distance bound in
+``x`` can be nearest.
 """
 
 from __future__ import annotations
@@ -9,11 +11,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
-from scipy.spatial import cKDTree
 
 from online_trav.config import SynthTrailConfig
 from online_trav.sources.synthetic.noise import noise_1d
+
+_TRUNCATE = 4.0
+"""The grade's smoothing kernel reaches this many standard deviations."""
+_CHUNK = 4096
+"""Query rows handled at once (bounds the candidate matrix)."""
+
+
+def _smooth(values: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing with the end values held beyond both ends."""
+    radius = max(int(_TRUNCATE * sigma + 0.5), 1)
+    k = np.arange(-radius, radius + 1)
+    kernel = np.exp(-0.5 * (k / sigma) ** 2)
+    return np.convolve(np.pad(values, radius, mode="edge"), kernel / kernel.sum(), mode="valid")
 
 
 @dataclass
@@ -43,15 +56,12 @@ class Trail:
         self.tangent = dxy / step
         self.normal = np.stack([-self.tangent[:, 1], self.tangent[:, 0]], axis=1)
         self.curvature = np.gradient(self.heading, step)
-        self._tree = cKDTree(self.xy)
         self.grade: np.ndarray | None = None
 
     def set_grade(self, terrain_height: np.ndarray) -> None:
         """Trail surface height per sample: the terrain under it, smoothed along the trail."""
         cfg = self.cfg
-        smooth = gaussian_filter1d(
-            terrain_height, cfg.grade_smoothing_m / cfg.sample_step_m, mode="nearest"
-        )
+        smooth = _smooth(terrain_height, cfg.grade_smoothing_m / cfg.sample_step_m)
         mean = terrain_height.mean()
         self.grade = mean + cfg.grade_follow * (smooth - mean)
 
@@ -62,8 +72,15 @@ class Trail:
         lateral offset, zero curvature and the arc length of the trail point at their x.
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        dist, k = self._tree.query(xy, distance_upper_bound=reach)
-        near = np.isfinite(dist)
+        dist, k = np.full(len(xy), np.inf), np.zeros(len(xy), dtype=np.int64)
+        # the trail is a graph y(x) of slope <= tan(max_heading): no point of it is nearer
+        # than the vertical gap times cos(max_heading)
+        gap = np.abs(xy[:, 1] - np.interp(xy[:, 0], self.xy[:, 0], self.xy[:, 1]))
+        todo = np.flatnonzero(gap * np.cos(np.radians(self.cfg.max_heading_deg)) <= reach)
+        for lo in range(0, len(todo), _CHUNK):
+            rows = todo[lo : lo + _CHUNK]
+            dist[rows], k[rows] = self._nearest(xy[rows], reach)
+        near = dist <= reach
         s = np.interp(xy[:, 0], self.xy[:, 0], self.s)
         lateral = np.full(len(xy), reach)
         curvature = np.zeros(len(xy))
@@ -73,6 +90,22 @@ class Trail:
         lateral[near] = np.einsum("ij,ij->i", rel, self.normal[kn])
         curvature[near] = self.curvature[kn]
         return TrailQuery(s, lateral, curvature)
+
+    def _nearest(self, xy: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """Distance to and index of the nearest sample (inf where none is within reach)."""
+        xs = self.xy[:, 0]
+        last = len(xs) - 1
+        rows = np.arange(len(xy))
+        same_x = np.clip(np.searchsorted(xs, xy[:, 0]), 0, last)
+        bound = np.minimum(np.linalg.norm(xy - self.xy[same_x], axis=1), reach)
+        lo = np.searchsorted(xs, xy[:, 0] - bound, side="left")
+        hi = np.searchsorted(xs, xy[:, 0] + bound, side="right")
+        width = max(int((hi - lo).max(initial=1)), 1)
+        cand = lo[:, None] + np.arange(width)
+        d2 = ((xy[:, None, :] - self.xy[np.minimum(cand, last)]) ** 2).sum(axis=-1)
+        d2[cand >= hi[:, None]] = np.inf
+        best = d2.argmin(axis=1)
+        return np.sqrt(d2[rows, best]), np.minimum(cand[rows, best], last)
 
     def index(self, s: np.ndarray | float) -> np.ndarray:
         """Sample index nearest to arc length ``s``."""
