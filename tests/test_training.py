@@ -191,3 +191,33 @@ def test_cli_train_and_eval(labels, tmp_path):
     assert result["frames"] == 4 and 0 <= result["auroc"] <= 1 and "reference" in result
     missing = CliRunner().invoke(app, ["eval", source, "--model", str(tmp_path / "no.pt")])
     assert missing.exit_code == 2 and "no.pt" in missing.output
+
+
+def _toy_run(root: Path, name: str, **model) -> tuple[float, float]:
+    """Train a tiny model on the toy world; (AUROC, mean p on ground - mean p off it)."""
+    from online_trav.eval.metrics import exact_metrics
+
+    config = Config.model_validate(
+        {**TINY, "model": {**TINY["model"], **model}, "train": {"epochs": 15, "batch_size": 4}}
+    )
+    summary = train_offline(root / "train", config, root / name)
+    net, _ = load_model(summary["checkpoint"])
+    test = LabelSet(root / "test")
+    scores = np.stack([net.score(test.image(i))[0].numpy() for i in range(len(test))])
+    gt = np.stack([test.gt(i) for i in range(len(test))])
+    contrast = scores[gt == 1].mean() - scores[gt == 0].mean()
+    return exact_metrics(scores, gt)["auroc"], float(contrast)
+
+
+def test_flow_beats_the_mlp_ablation(tmp_path):
+    """The paper's ablation 'MLP instead of flow': without the flow's volume term the head
+    maps every pixel close to C_p, so its scores barely separate ground from obstacles."""
+    toy_labelset(tmp_path / "train", count=8, seed=0)
+    toy_labelset(tmp_path / "test", count=4, seed=1)
+    flow_auroc, flow_contrast = _toy_run(tmp_path, "flow")
+    mlp_auroc, mlp_contrast = _toy_run(tmp_path, "mlp", flow="mlp")
+    figures = (
+        f"flow {flow_auroc:.3f} / {flow_contrast:.3f}, mlp {mlp_auroc:.3f} / {mlp_contrast:.3f}"
+    )
+    assert flow_auroc > mlp_auroc + 0.05, figures
+    assert flow_contrast > 3 * mlp_contrast, figures
