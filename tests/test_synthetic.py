@@ -84,6 +84,17 @@ def test_bad_specs_name_the_input(spec, message):
         open_source(spec, small_config())
 
 
+def test_bad_config_names_the_key():
+    cfg = small_config()
+    cfg.synthetic.presets["unpaved"].obstacle_mix = {"tree": 1, "dragon": 2}
+    with pytest.raises(SourceError, match="unpaved.obstacle_mix: unknown kinds"):
+        open_source("synthetic:unpaved", cfg)
+    cfg = small_config()
+    cfg.synthetic.traversable = ["dirt", "bark"]
+    with pytest.raises(SourceError, match="synthetic.traversable"):
+        open_source("synthetic:unpaved", cfg)
+
+
 def test_frame_fields():
     src = source("synthetic:unpaved@20", "small")
     f = src.read(3)

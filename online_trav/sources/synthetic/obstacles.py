@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from online_trav.config import SyntheticConfig, SynthObstacleConfig
+from online_trav.sources.base import SourceError
 from online_trav.sources.synthetic import materials as mat
 from online_trav.sources.synthetic.meshes import MeshBuilder, box, cylinder, ellipsoid, jitter
 from online_trav.sources.synthetic.terrain import Terrain
@@ -66,7 +67,9 @@ class ObstacleField:
         for name, mix in ((n, p.obstacle_mix) for n, p in cfg.presets.items()):
             bad = [k for k in mix if k not in KINDS]
             if bad:
-                raise ValueError(f"synthetic.presets.{name}.obstacle_mix: unknown kinds {bad}")
+                raise SourceError(
+                    f"synthetic.presets.{name}.obstacle_mix: unknown kinds {bad}; known: {KINDS}"
+                )
         self._edge = self._edge_anchors()
         self._edge_xy = np.array(
             [trail.point(s)[0] + lat * trail.normal[trail.index(s)] for s, lat, _, _ in self._edge]
