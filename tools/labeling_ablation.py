@@ -1,17 +1,16 @@
 """Label figures for issue 4: precision and recall of the positive pixels against ground
 truth, with the filters on and with each switched off, in one pass over a source.
 
-    python tools/labeling_ablation.py synthetic:snowy --stop 400 --out ablation_snowy.json
+    python tools/labeling_ablation.py synthetic:snowy --stop 520 > ablation_snowy.json
 
 Every variant gets the same frames and poses (odometry, or ``--poses gt``), so differences
-are the filters' alone. Prints and writes JSON.
+are the filters' alone. Prints JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from online_trav.config import load_config
 from online_trav.labeling import Labeler
@@ -34,7 +33,6 @@ def main() -> None:
     parser.add_argument("--start", type=int, default=0)
     parser.add_argument("--stop", type=int, default=None)
     parser.add_argument("--poses", choices=["odometry", "gt"], default="odometry")
-    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
     base = load_config(args.config, args.set)
@@ -55,10 +53,7 @@ def main() -> None:
         summary = tally.summary()
         summary.pop("empty_frames")
         result[name] = summary
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    print(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":
