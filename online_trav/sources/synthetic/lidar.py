@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from online_trav.config import SyntheticConfig, SynthLidarConfig, SynthPresetConfig
+from online_trav.config import SyntheticConfig, SynthPresetConfig
 from online_trav.sources.synthetic import materials as mat
 from online_trav.sources.synthetic.world import Hits, World
 
@@ -32,8 +32,11 @@ class Scan:
 
 
 class Lidar:
-    def __init__(self, cfg: SynthLidarConfig) -> None:
-        self.cfg = cfg
+    def __init__(self, full_cfg: SyntheticConfig) -> None:
+        self.cfg = cfg = full_cfg.lidar
+        self.reflectivity = np.zeros(256)
+        """Per material code (SKY and AIR included, at 0)."""
+        self.reflectivity[: len(mat.NAMES)] = mat.table(full_cfg, "reflectivity")
         elev = np.radians(np.linspace(cfg.fov_down_deg, cfg.fov_up_deg, cfg.beams))
         az = np.pi - 2 * np.pi * np.arange(cfg.azimuth_steps) / cfg.azimuth_steps
         ce = np.cos(elev)[None, :]
@@ -53,7 +56,6 @@ class Lidar:
         world: World,
         poses_at: Callable[[np.ndarray], np.ndarray],
         frame_time: float,
-        full_cfg: SyntheticConfig,
         preset: SynthPresetConfig,
         rng: np.random.Generator,
         max_slope_cos: float,
@@ -77,10 +79,8 @@ class Lidar:
         r = np.where(air, air_r, r)
         material[air] = mat.AIR
         keep |= air
-        reflect = np.append(mat.table(full_cfg, "reflectivity"), 0.0)
-        refl_idx = np.where(air, len(reflect) - 1, np.minimum(material, len(reflect) - 1))
         cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal, dirs))
-        intensity = reflect[refl_idx] * cos_inc * preset.intensity_scale
+        intensity = self.reflectivity[material] * cos_inc * preset.intensity_scale
         intensity = np.where(air, c.airborne_intensity, intensity)
         intensity += rng.normal(0.0, c.intensity_noise, len(r))
         xyz = local[keep] * r[keep, None]

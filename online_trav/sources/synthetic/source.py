@@ -92,7 +92,7 @@ class SyntheticSource(Source):
         self.world = World(cfg, self.terrain, self.obstacles)
         self.route = Route(config.vehicle, self.terrain, cfg.speed_mps)
         self.camera = Camera(cfg.camera)
-        self.lidar = Lidar(cfg.lidar)
+        self.lidar = Lidar(cfg)
         self.looks = {p: Look(cfg, cfg.presets[p], seed) for p in schedule.presets}
         self.traversable = mat.traversable_table(cfg)
         self.max_slope_cos = float(np.cos(np.radians(cfg.ground.max_slope_deg)))
@@ -124,9 +124,7 @@ class SyntheticSource(Source):
             image, mask = self._render(index, pose, condition)
         if lidar:
             rng = np.random.default_rng([self.seed, index, 2])
-            scan = self.lidar.scan(
-                self.world, self.route.poses, t, self.cfg, preset, rng, self.max_slope_cos
-            )
+            scan = self.lidar.scan(self.world, self.route.poses, t, preset, rng, self.max_slope_cos)
         return Sample(index, condition, pose, image, mask, scan)
 
     def _render(
