@@ -181,8 +181,10 @@ def stream(
     interrupted = None
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
-        for frame in tqdm(src, total=len(src), desc="stream", unit="frame"):
-            session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
+        bar = tqdm(src, total=len(src), desc="stream", unit="frame")
+        for frame in bar:
+            prediction = session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
+            bar.set_postfix(session.progress(prediction), refresh=False)
     except KeyboardInterrupt as exc:
         interrupted = str(exc) or "SIGINT"
     finally:

@@ -189,6 +189,16 @@ class Session:
             }
         log_scalars(viewer, frame, scalars)
 
+    def progress(self, prediction: Prediction) -> dict[str, str]:
+        """A few live figures for a progress bar: latency, model version, running AUROC."""
+        shown = {"ms": f"{prediction.latency_ms:.0f}"}
+        if self.trainer is not None:
+            shown |= {"v": str(prediction.model_version), "steps": str(self.trainer.steps)}
+        series = self.prequential.series
+        if series and series[-1]["frame"] == prediction.index and series[-1]["auroc"]:
+            shown["auroc"] = f"{series[-1]['auroc']:.3f}"
+        return shown
+
     # -- end -----------------------------------------------------------------------------
     def close(self, extra: dict | None = None) -> dict:
         """Label what the buffer still holds, stop the trainer with a final checkpoint, close
