@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from tqdm import tqdm
 
 from online_trav.config import Config
 from online_trav.frames import IGNORE, LabeledFrame
@@ -96,10 +97,11 @@ def label_source(
             if tally.add(labeled):
                 writer.add(labeled)
 
+        frames = tqdm(source, total=len(source), desc="label", unit="frame")
         if source.has_lidar:
             odometry = Odometry(config.odometry)
             labeler = Labeler(config, detail=show)
-            for frame in source:
+            for frame in frames:
                 pose = odometry.update(frame)
                 if show:
                     viz.log_frame(frame, pose)
@@ -109,7 +111,7 @@ def label_source(
                 emit(labeled)
             extra = {"odometry_jumps": odometry.jumps}
         else:
-            for frame in source:
+            for frame in frames:
                 emit(corridor.label_frame(frame, config.corridor))
             extra = {"labeler": "corridor"}
         overall = {
