@@ -172,7 +172,12 @@ class AugmentConfig(Section):
 class TrainConfig(Section):
     """Offline training (paper: 60 epochs, batch 64, Adam lr 1e-3, polynomial decay)."""
 
-    epochs: int = Field(150, gt=0, description="passes over the label set (paper: 60)")
+    epochs: int = Field(
+        30,
+        gt=0,
+        description="passes over the label set (paper: 60); 30 x 70 frames / batch 8 = 270"
+        " steps, about 25 min on 2 shared CPU cores",
+    )
     batch_size: int = Field(8, gt=0, description="images per step, two views each (paper: 64)")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
     weight_decay: float = Field(0.0, ge=0, description="Adam weight decay")
