@@ -3,6 +3,9 @@ losses of every ablation, scoring, augmentations."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -15,21 +18,14 @@ from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
 from online_trav.model.loss import cell_labels, nt_xent, sinkhorn
 
-torch.set_num_threads(1)
+sys.path.insert(0, str(Path(__file__).parent))
+from toy_world import TINY_MODEL  # noqa: E402
 
-TINY = dict(
-    image_height=32,
-    feature_dim=8,
-    pyramid_channels=8,
-    flow_blocks=2,
-    prototypes=8,
-    contrastive_hidden=8,
-    contrastive_dim=8,
-)
+torch.set_num_threads(1)
 
 
 def tiny_config(**changes) -> ModelConfig:
-    return ModelConfig(**{**TINY, **changes})
+    return ModelConfig(**{**TINY_MODEL, "output_stride": 16, **changes})
 
 
 # torchvision's own key counts (conv, 5 entries per BatchNorm, fc) and a sample of its names

@@ -24,21 +24,12 @@ from online_trav.learning.offline import train_offline
 from online_trav.model import TravModel
 
 sys.path.insert(0, str(Path(__file__).parent))
-from toy_world import toy_frame, toy_labelset  # noqa: E402
+from toy_world import TINY_MODEL, toy_frame, toy_labelset  # noqa: E402
 
 torch.set_num_threads(1)
 
 TINY = {
-    "model": dict(
-        image_height=32,
-        output_stride=8,
-        feature_dim=8,
-        pyramid_channels=8,
-        flow_blocks=2,
-        prototypes=8,
-        contrastive_hidden=8,
-        contrastive_dim=8,
-    ),
+    "model": TINY_MODEL,
     "augment": {"crop_size": 32},
     "train": {"epochs": 1, "batch_size": 2, "max_minutes": None},
 }

@@ -10,6 +10,17 @@ import numpy as np
 from online_trav.frames import IGNORE, Frame, LabeledFrame
 from online_trav.labelset import write_labelset
 
+# a model small enough for tests on two cores (stride 8 keeps a few cells per crop)
+TINY_MODEL = dict(
+    image_height=32,
+    output_stride=8,
+    feature_dim=8,
+    pyramid_channels=8,
+    flow_blocks=2,
+    prototypes=8,
+    contrastive_hidden=8,
+    contrastive_dim=8,
+)
 GROUND, OBSTACLE, SKY = (120, 95, 60), (60, 110, 50), (140, 170, 210)
 
 
