@@ -78,10 +78,11 @@ def total_loss(
     """
     labels = cell_labels(masks, tuple(out["p"].shape[-2:]))
     occ = occ_loss(out["p"], out["logdet"], labels == 1, cfg.feature_dim, cfg.logdet_weight)
-    ce = occ * 0.0
+    zero = out["p"].new_zeros(())  # a switched-off term (not occ * 0, which logs as -0.000)
+    ce = zero
     if cfg.unlabeled_loss:
         ce = prototype_loss(out["prototype_logits"], labels == 0, cfg)
-    view = occ * 0.0
+    view = zero
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
         view = nt_xent(a, b, cfg.contrastive_temperature)
