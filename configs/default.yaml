@@ -51,6 +51,7 @@ model:
   flow_clamp: 2.0  # soft clamp of log-scales (FastFlow: 2.0)
   flow_seed: 0  # seed of the fixed channel permutations
   prototypes: 256  # K prototypes for unlabeled pixels (paper)
+  cluster_on: flow  # features the prototypes cluster: flow z (spreads unlabeled pixels away from C_p) or encoder f
   prototype_temperature: 0.1  # softmax temperature (SwAV)
   sinkhorn_iterations: 3  # Sinkhorn-Knopp iterations (paper)
   sinkhorn_epsilon: 0.05  # Sinkhorn entropy weight (SwAV)
@@ -75,7 +76,7 @@ augment:
   perspective_p: 0.5  # random perspective probability
   perspective_scale: 0.2  # corner displacement / size (torchvision default 0.5)
 train:
-  epochs: 150  # passes over the label set (paper: 60)
+  epochs: 30  # passes over the label set (paper: 60); 30 x 70 frames / batch 8 = 270 steps, about 25 min on 2 shared CPU cores
   batch_size: 8  # images per step, two views each (paper: 64)
   lr: 0.001  # Adam learning rate (paper: 1e-3)
   weight_decay: 0.0  # Adam weight decay

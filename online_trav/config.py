@@ -134,6 +134,11 @@ class ModelConfig(Section):
     flow_clamp: float = Field(2.0, gt=0, description="soft clamp of log-scales (FastFlow: 2.0)")
     flow_seed: int = Field(0, description="seed of the fixed channel permutations")
     prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
+    cluster_on: Literal["flow", "encoder"] = Field(
+        "flow",
+        description="features the prototypes cluster: flow z (spreads unlabeled pixels"
+        " away from C_p) or encoder f",
+    )
     prototype_temperature: float = Field(0.1, gt=0, description="softmax temperature (SwAV)")
     sinkhorn_iterations: int = Field(3, gt=0, description="Sinkhorn-Knopp iterations (paper)")
     sinkhorn_epsilon: float = Field(0.05, gt=0, description="Sinkhorn entropy weight (SwAV)")
@@ -220,8 +225,10 @@ class DenoiseConfig(Section):
     min_neighbours: int = Field(3, ge=1, description="neighbours a return needs within its radius")
     radius_min_m: float = Field(0.1, gt=0, description="search radius close to the sensor (m)")
     radius_per_m: float = Field(
-        0.03, ge=0, description="radius growth per metre of range (multiplier x angular step;"
-        " above a 32-beam LiDAR's ring spacing, so thin poles and canopies keep neighbours)"
+        0.03,
+        ge=0,
+        description="radius growth per metre of range (multiplier x angular step;"
+        " above a 32-beam LiDAR's ring spacing, so thin poles and canopies keep neighbours)",
     )
 
 
@@ -233,8 +240,10 @@ class OcclusionConfig(Section):
     azimuth_bin_deg: float = Field(0.5, gt=0, description="azimuth cell of the range grid (deg)")
     elevation_bin_deg: float = Field(0.1, gt=0, description="elevation cell of the range grid")
     elevation_window_deg: float = Field(
-        2.0, gt=0, description="returns up to this far above a contact's direction are compared"
-        " (more than the LiDAR's ring spacing, so that every observed direction has one)"
+        2.0,
+        gt=0,
+        description="returns up to this far above a contact's direction are compared"
+        " (more than the LiDAR's ring spacing, so that every observed direction has one)",
     )
     tolerance_m: float = Field(0.3, ge=0, description="range margin before a point is occluded")
     tolerance_rel: float = Field(
@@ -288,25 +297,36 @@ def _materials() -> dict[str, SynthMaterialConfig]:
         "dirt": m(color=(0.42, 0.32, 0.22), texture_contrast=0.35, reflectivity=0.25),
         "asphalt": m(color=(0.2, 0.2, 0.21), texture_contrast=0.15, reflectivity=0.12),
         "grass": m(color=(0.28, 0.42, 0.15), texture_contrast=0.3, reflectivity=0.45),
-        "tall_grass": m(color=(0.5, 0.48, 0.22), texture_contrast=0.6, texture_scale_m=0.25,
-                        reflectivity=0.4),
-        "water": m(color=(0.06, 0.09, 0.1), texture_contrast=0.1, texture_scale_m=2.0,
-                   reflectivity=0.02, specular=0.5),
-        "rocks": m(color=(0.3, 0.29, 0.27), texture_contrast=0.6, texture_scale_m=0.3,
-                   reflectivity=0.35),
-        "bark": m(color=(0.25, 0.17, 0.11), texture_contrast=0.4, texture_scale_m=0.2,
-                  reflectivity=0.3),
-        "foliage": m(color=(0.12, 0.28, 0.09), texture_contrast=0.6, texture_scale_m=0.4,
-                     reflectivity=0.5),
-        "stone": m(color=(0.5, 0.48, 0.45), texture_contrast=0.35, texture_scale_m=0.3,
-                   reflectivity=0.35),
-        "bush": m(color=(0.18, 0.33, 0.1), texture_contrast=0.55, texture_scale_m=0.3,
-                  reflectivity=0.45),
+        "tall_grass": m(
+            color=(0.5, 0.48, 0.22), texture_contrast=0.6, texture_scale_m=0.25, reflectivity=0.4
+        ),
+        "water": m(
+            color=(0.06, 0.09, 0.1),
+            texture_contrast=0.1,
+            texture_scale_m=2.0,
+            reflectivity=0.02,
+            specular=0.5,
+        ),
+        "rocks": m(
+            color=(0.3, 0.29, 0.27), texture_contrast=0.6, texture_scale_m=0.3, reflectivity=0.35
+        ),
+        "bark": m(
+            color=(0.25, 0.17, 0.11), texture_contrast=0.4, texture_scale_m=0.2, reflectivity=0.3
+        ),
+        "foliage": m(
+            color=(0.12, 0.28, 0.09), texture_contrast=0.6, texture_scale_m=0.4, reflectivity=0.5
+        ),
+        "stone": m(
+            color=(0.5, 0.48, 0.45), texture_contrast=0.35, texture_scale_m=0.3, reflectivity=0.35
+        ),
+        "bush": m(
+            color=(0.18, 0.33, 0.1), texture_contrast=0.55, texture_scale_m=0.3, reflectivity=0.45
+        ),
         "metal": m(color=(0.55, 0.55, 0.57), texture_contrast=0.1, reflectivity=0.7),
-        "wood": m(color=(0.45, 0.32, 0.2), texture_contrast=0.3, texture_scale_m=0.15,
-                  reflectivity=0.3),
-        "car": m(color=(0.55, 0.08, 0.07), texture_contrast=0.05, reflectivity=0.8,
-                 specular=0.2),
+        "wood": m(
+            color=(0.45, 0.32, 0.2), texture_contrast=0.3, texture_scale_m=0.15, reflectivity=0.3
+        ),
+        "car": m(color=(0.55, 0.08, 0.07), texture_contrast=0.05, reflectivity=0.8, specular=0.2),
         "concrete": m(color=(0.62, 0.6, 0.56), texture_contrast=0.2, reflectivity=0.4),
     }
 
@@ -361,33 +381,65 @@ def _presets() -> dict[str, SynthPresetConfig]:
             surface="asphalt",
             obstacle_mix={"tree": 2, "pole": 2, "car": 3, "wall": 2, "bush": 2, "fence": 1},
             palette={"grass": (0.2, 0.45, 0.12), "tall_grass": (0.18, 0.3, 0.1)},
-            sun_elevation_deg=55.0, sky_zenith=(0.15, 0.35, 0.9), sky_horizon=(0.6, 0.75, 0.95),
-            visibility_m=400.0, exposure=1.05,
+            sun_elevation_deg=55.0,
+            sky_zenith=(0.15, 0.35, 0.9),
+            sky_horizon=(0.6, 0.75, 0.95),
+            visibility_m=400.0,
+            exposure=1.05,
         ),
         "unpaved": p(),
         "snowy": p(
-            palette={"dirt": (0.55, 0.52, 0.5), "grass": (0.88, 0.9, 0.93),
-                     "tall_grass": (0.72, 0.74, 0.76), "rocks": (0.6, 0.6, 0.62),
-                     "foliage": (0.35, 0.42, 0.38), "bush": (0.7, 0.74, 0.74),
-                     "water": (0.3, 0.36, 0.42)},
-            sun_elevation_deg=20.0, sun_intensity=0.6, ambient=0.55,
-            sky_zenith=(0.62, 0.66, 0.72), sky_horizon=(0.85, 0.86, 0.88),
-            haze=(0.85, 0.86, 0.88), visibility_m=90.0, exposure=1.0,
-            flakes=250, airborne_fraction=0.02, lidar_dropout=0.02,
+            palette={
+                "dirt": (0.55, 0.52, 0.5),
+                "grass": (0.88, 0.9, 0.93),
+                "tall_grass": (0.72, 0.74, 0.76),
+                "rocks": (0.6, 0.6, 0.62),
+                "foliage": (0.35, 0.42, 0.38),
+                "bush": (0.7, 0.74, 0.74),
+                "water": (0.3, 0.36, 0.42),
+            },
+            sun_elevation_deg=20.0,
+            sun_intensity=0.6,
+            ambient=0.55,
+            sky_zenith=(0.62, 0.66, 0.72),
+            sky_horizon=(0.85, 0.86, 0.88),
+            haze=(0.85, 0.86, 0.88),
+            visibility_m=90.0,
+            exposure=1.0,
+            flakes=250,
+            airborne_fraction=0.02,
+            lidar_dropout=0.02,
         ),
         "rainy": p(
             palette={"dirt": (0.3, 0.22, 0.15), "grass": (0.2, 0.3, 0.12)},
-            sun_elevation_deg=50.0, sun_intensity=0.15, ambient=0.45,
-            sky_zenith=(0.36, 0.38, 0.42), sky_horizon=(0.5, 0.52, 0.55),
-            haze=(0.45, 0.47, 0.5), visibility_m=120.0, exposure=0.9, wetness=0.35,
-            lens_drops=14, flakes=120, flake_color=(0.7, 0.72, 0.76), flake_length_px=9,
-            airborne_fraction=0.01, lidar_dropout=0.05, intensity_scale=0.7,
+            sun_elevation_deg=50.0,
+            sun_intensity=0.15,
+            ambient=0.45,
+            sky_zenith=(0.36, 0.38, 0.42),
+            sky_horizon=(0.5, 0.52, 0.55),
+            haze=(0.45, 0.47, 0.5),
+            visibility_m=120.0,
+            exposure=0.9,
+            wetness=0.35,
+            lens_drops=14,
+            flakes=120,
+            flake_color=(0.7, 0.72, 0.76),
+            flake_length_px=9,
+            airborne_fraction=0.01,
+            lidar_dropout=0.05,
+            intensity_scale=0.7,
         ),
         "night": p(
-            sun_elevation_deg=30.0, sun_intensity=0.0, ambient=0.02,
-            sky_zenith=(0.005, 0.007, 0.02), sky_horizon=(0.02, 0.025, 0.04),
-            haze=(0.01, 0.012, 0.02), visibility_m=150.0, exposure=1.4,
-            headlights=20.0, sensor_noise=0.025,
+            sun_elevation_deg=30.0,
+            sun_intensity=0.0,
+            ambient=0.02,
+            sky_zenith=(0.005, 0.007, 0.02),
+            sky_horizon=(0.02, 0.025, 0.04),
+            haze=(0.01, 0.012, 0.02),
+            visibility_m=150.0,
+            exposure=1.4,
+            headlights=20.0,
+            sensor_noise=0.025,
         ),
     }
 

@@ -7,8 +7,9 @@ Layout (one name ``NNNNNN`` per frame, the frame's source index, six digits):
     DIR/gt/NNNNNN.png       optional ground truth: 1 traversable, 0 not, 255 ignore
     DIR/poses.txt           optional: ``NNNNNN`` and the 12 row-major numbers of the 3 x 4
                             top of T_world_lidar, one frame per line
-    DIR/summary.json        per-frame index, time, condition, positive fraction and info,
-                            plus whatever the writer adds (source, labeler settings)
+    DIR/summary.json        ``per_frame``: index, time, condition, positive fraction and
+                            info of each frame; plus what the writer adds at the top level
+                            (source, labeler settings, overall figures)
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class LabelSetWriter:
     def close(self) -> dict:
         if self.poses:
             (self.root / "poses.txt").write_text("\n".join(self.poses) + "\n")
-        summary = {**self.meta, "count": len(self.entries), "frames": self.entries}
+        summary = {**self.meta, "count": len(self.entries), "per_frame": self.entries}
         (self.root / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
         return summary
 
@@ -112,7 +113,7 @@ class LabelSet:
         if not summary_path.is_file():
             raise FileNotFoundError(f"label set {self.root}: summary.json is missing")
         self.summary = json.loads(summary_path.read_text())
-        self.entries = {e["name"]: e for e in self.summary.get("frames", [])}
+        self.entries = {e["name"]: e for e in self.summary.get("per_frame", [])}
         self.names = sorted(p.stem for p in (self.root / "labels").glob("*.png"))
         if not self.names:
             raise FileNotFoundError(f"label set {self.root}: labels/ holds no masks")

@@ -376,7 +376,8 @@ def test_label_command_writes_a_label_set_and_a_recording(kitti_dir, tmp_path):
     assert summary["frames"] + summary["empty"] == 30
     assert summary["frames"] > 5 and summary["precision"] is None
     written = json.loads((out / "summary.json").read_text())
-    assert len(written["frames"]) == summary["frames"] == written["overall"]["frames"]
+    assert len(written["per_frame"]) == summary["frames"] == written["frames"]
+    assert written["positive_fraction"] == summary["positive_fraction"]
     labels = LabelSet(out)
     assert len(labels) == summary["frames"] and (labels.label(0) == 1).any()
     assert len(labels.poses) == summary["frames"]

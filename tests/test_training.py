@@ -59,7 +59,7 @@ def test_labelset_round_trip(labels):
     assert frame.index == 1 and frame.time == pytest.approx(0.1)
     summary = json.loads((labels / "summary.json").read_text())
     assert summary["count"] == 4 and summary["source"] == "toy"
-    assert 0 < summary["frames"][0]["positive_fraction"] < 1
+    assert 0 < summary["per_frame"][0]["positive_fraction"] < 1
     image, mask = LabelSetDataset(labels, tiny_config().model)[0]
     assert image.shape == (3, 32, 40) and mask.shape == (32, 40)
     assert set(mask.unique().tolist()) <= {0, 1, IGNORE}

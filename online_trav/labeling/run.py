@@ -2,8 +2,9 @@
 
 Poses come from LiDAR odometry; sources without LiDAR fall back to corridor labels. Frames
 whose label is empty are not written as images but listed, with their reason, in
-``summary.json``, which holds the per-frame entries (``frames``) and the overall figures
-(``overall``).
+``summary.json``, which holds the overall figures at the top level (``frames``,
+``positive_fraction``, ``precision``, ``recall``, ...) and the per-frame entries
+(``per_frame``).
 """
 
 from __future__ import annotations
@@ -121,5 +122,5 @@ def label_source(
             "skipped": source.skipped.count,
             "skipped_frames": {str(k): v for k, v in source.skipped.reasons.items()},
         }
-        writer.meta["overall"] = overall
+        writer.meta.update(overall)
     return overall

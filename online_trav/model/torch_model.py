@@ -55,7 +55,7 @@ class TravModel(nn.Module):
             "p": self.centre(z),
             # clustering the encoder's features keeps f from collapsing; the flow's log-det
             # keeps g from collapsing f; together p cannot become constant
-            "prototype_logits": self.prototypes(features),
+            "prototype_logits": self.prototypes(z if self.cfg.cluster_on == "flow" else features),
         }
         if isinstance(self.view_head, ContrastiveHead):
             out["embedding"] = self.view_head(features)
