@@ -43,7 +43,7 @@ class Prediction:
     score: np.ndarray | None
     model_version: int | None
     pose: np.ndarray | None
-    latency_ms: float
+    latency_ms: float | None
     labeled: int = 0
 
 
@@ -116,10 +116,12 @@ class Session:
                 score, version = self.predictor.predict(frame.image)
             else:
                 self.stats.skipped_predictions += 1
-        latency = (time.perf_counter() - start) * 1e3
+        latency = (time.perf_counter() - start) * 1e3 if score is not None else None
         if score is not None and frame.gt_mask is not None:
             self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
         pose = self.odometry.update(frame)
+        if self.predictor is None:  # without a model the output is the pose
+            latency = (time.perf_counter() - start) * 1e3
         labeled = self._labels(frame, pose)
         self._remember(labeled)
         if self.trainer is not None and self.config.online.lockstep is not None:
@@ -157,20 +159,25 @@ class Session:
                 )
             )
 
-    def _count(self, frame: Frame, pose: np.ndarray | None, latency: float, labeled: int) -> None:
+    def _count(
+        self, frame: Frame, pose: np.ndarray | None, latency: float | None, labeled: int
+    ) -> None:
         stats = self.stats
         stats.frames += 1
         stats.labeled += labeled
         stats.first_time = frame.time if stats.first_time is None else stats.first_time
         stats.last_time = frame.time
-        stats.latencies_ms.append(latency)
+        if latency is not None:  # frames not scored (stale in real time) have no latency
+            stats.latencies_ms.append(latency)
         if pose is not None:
             stats.posed += 1
             if self._last_position is not None:
                 stats.distance_m += float(np.linalg.norm(pose[:3, 3] - self._last_position))
             self._last_position = pose[:3, 3].copy()
 
-    def _show(self, frame: Frame, pose, score, labeled: list[LabeledFrame], latency: float) -> None:
+    def _show(
+        self, frame: Frame, pose, score, labeled: list[LabeledFrame], latency: float | None
+    ) -> None:
         viewer = self.viewer
         if viewer is None or not viewer.enabled:
             return
@@ -191,7 +198,7 @@ class Session:
 
     def progress(self, prediction: Prediction) -> dict[str, str]:
         """A few live figures for a progress bar: latency, model version, running AUROC."""
-        shown = {"ms": f"{prediction.latency_ms:.0f}"}
+        shown = {"ms": "-" if prediction.latency_ms is None else f"{prediction.latency_ms:.0f}"}
         if self.trainer is not None:
             shown |= {"v": str(prediction.model_version), "steps": str(self.trainer.steps)}
         series = self.prequential.series

@@ -227,3 +227,16 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     assert 0 <= row["online"]["auroc"] <= 1 and row["online"]["auroc"] != row["offline"]["auroc"]
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
     assert "online_prequential" in result.output
+
+
+def test_stale_frames_are_labeled_but_not_scored(tmp_path):
+    config = tiny("online.lockstep=1")
+    session = Session(config, tmp_path / "run")
+    results = [
+        session.push(f, predict=f.index % 2 == 0) for f in open_source(SOURCE, config, stop=4)
+    ]
+    assert [r.score is None for r in results] == [False, True, False, True]
+    assert len(session.stats.latencies_ms) == 2  # skipped frames have no latency
+    summary = session.close()
+    assert summary["skipped_predictions"] == 2 and summary["latency_ms"]["p50"] > 0
+    assert summary["labeled"] == 4
