@@ -8,13 +8,13 @@ machine noise hits both alike; figures are medians over runs.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
+from bench_output import emit  # tools/ is on sys.path when run as a script
 from kiss_icp.kiss_icp import KissICP
 from tqdm import tqdm
 
@@ -72,9 +72,7 @@ def main() -> None:
         "wrapper_over_bare_runs": [round(r, 4) for r in ratios],
         "goal_wrapper_over_bare": 1.05,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ through a ``Labeler``; Python-traced memory is sampled as it runs and must stay 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 import tracemalloc
@@ -27,6 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from bench_output import emit  # tools/ is on sys.path when run as a script
 
 from online_trav.config import Config, load_config
 from online_trav.frames import Frame
@@ -80,9 +80,7 @@ def bench_time(frames: list[Frame], poses: list[np.ndarray], cfg: Config) -> dic
         "p90_ms": float(np.percentile(totals, 90)),
         "frames_with_contacts_in_view": len(in_view),
         "median_ms_contacts_in_view": statistics.median(in_view),
-        "median_stage_ms_contacts_in_view": {
-            s: statistics.median(v) for s, v in stages.items()
-        },
+        "median_stage_ms_contacts_in_view": {s: statistics.median(v) for s, v in stages.items()},
     }
 
 
@@ -98,12 +96,23 @@ def bench_memory(cfg: Config, rendered: int, total: int, every: int) -> dict:
         if j == 0 and k:
             lap = lap @ step
         base = frames[j]
-        frame = replace(base, index=i, time=i / source.rate_hz, image=base.image.copy(),
-                        scan=base.scan.copy(), gt_mask=base.gt_mask.copy())
+        frame = replace(
+            base,
+            index=i,
+            time=i / source.rate_hz,
+            image=base.image.copy(),
+            scan=base.scan.copy(),
+            gt_mask=base.gt_mask.copy(),
+        )
         emitted += len(labeler.push(frame, lap @ base.gt_pose))
         if (i + 1) % every == 0:
-            samples.append({"frames": i + 1, "buffered": len(labeler.buffer),
-                            "traced_mib": tracemalloc.get_traced_memory()[0] / 2**20})
+            samples.append(
+                {
+                    "frames": i + 1,
+                    "buffered": len(labeler.buffer),
+                    "traced_mib": tracemalloc.get_traced_memory()[0] / 2**20,
+                }
+            )
     tracemalloc.stop()
     later = [s["traced_mib"] for s in samples if s["frames"] > 2 * cfg.labeling.horizon]
     return {
@@ -134,10 +143,7 @@ def main() -> None:
         result["memory"] = bench_memory(
             Config(), args.synthetic_frames, args.stream_frames, args.every
         )
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
@@ -15,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from bench_output import emit  # tools/ is on sys.path when run as a script
 
 from online_trav.config import load_config
 from online_trav.learning.offline import train_step
@@ -96,10 +96,7 @@ def main() -> None:
             **summary(train_times),
         },
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,12 @@ the frame rate is the N of ``--lockstep N`` that reproduces this machine's pace.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
@@ -70,9 +70,7 @@ def main() -> None:
         "trainer_steps_per_s": round(steps, 3),
         "lockstep_n_at_sensor_rate": max(1, round(steps / rate)),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -8,12 +8,12 @@ Usage: python tools/soak_stream.py [--source synthetic:unpaved] [--frames 2000]
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import psutil
+from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
@@ -56,9 +56,7 @@ def main() -> None:
         "replay_frames": summary["replay_frames"],
         "wall_s": round(time.perf_counter() - started, 1),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

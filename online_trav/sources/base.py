@@ -6,6 +6,7 @@ import logging
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from online_trav.frames import Calibration, Frame
 
@@ -18,6 +19,14 @@ class SourceError(ValueError):
 
 class FrameError(ValueError):
     """One frame cannot be read; the message names the file and the problem."""
+
+
+def existing_dir(scheme: str, target: str) -> Path:
+    """The folder a spec names; a missing one is a SourceError naming the spec."""
+    path = Path(target).expanduser()
+    if not path.is_dir():
+        raise SourceError(f"{scheme}:{target}: folder does not exist")
+    return path
 
 
 @dataclass

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from online_trav.config import Config, FolderConfig
 from online_trav.frames import Frame
-from online_trav.sources.base import Selection, Source, SourceError
+from online_trav.sources.base import Selection, Source, SourceError, existing_dir
 from online_trav.sources.io import read_image, read_mask
 from online_trav.sources.labels import traversability_mask
 
@@ -63,9 +63,7 @@ class FolderSource(Source):
 
 
 def open_folder(target: str, params: dict, config: Config, selection: Selection) -> FolderSource:
-    root = Path(target).expanduser()
-    if not root.is_dir():
-        raise SourceError(f"folder:{target}: folder does not exist")
+    root = existing_dir("folder", target)
     settings = config.sources.folder
     image_dir = root / params.get("images", settings.image_dir)
     if not image_dir.is_dir():

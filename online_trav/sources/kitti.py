@@ -16,7 +16,7 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.frames import Calibration, Frame
-from online_trav.sources.base import FrameError, Selection, Source, SourceError
+from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
 from online_trav.sources.io import finite_points, read_image, read_scan_bin
 
 log = logging.getLogger(__name__)
@@ -154,8 +154,6 @@ class KittiSource(Source):
 
 
 def open_kitti(target: str, params: dict, config: Config, selection: Selection) -> KittiSource:
-    drive = Path(target).expanduser()
-    if not drive.is_dir():
-        raise SourceError(f"kitti:{target}: folder does not exist")
+    drive = existing_dir("kitti", target)
     rate = float(params.get("rate", config.sources.kitti.rate_hz))
     return KittiSource(drive, rate, selection)

@@ -15,7 +15,7 @@ import yaml
 
 from online_trav.config import Config, RellisConfig
 from online_trav.frames import Calibration, Frame
-from online_trav.sources.base import FrameError, Selection, Source, SourceError
+from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
 from online_trav.sources.io import finite_points, read_image, read_mask, read_scan_bin
 from online_trav.sources.labels import traversability_mask
 
@@ -111,7 +111,5 @@ class RellisSource(Source):
 
 
 def open_rellis(target: str, params: dict, config: Config, selection: Selection) -> RellisSource:
-    root = Path(target).expanduser()
-    if not root.is_dir():
-        raise SourceError(f"rellis:{target}: folder does not exist")
+    root = existing_dir("rellis", target)
     return RellisSource(root, config.sources.rellis, selection)
