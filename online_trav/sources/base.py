@@ -90,10 +90,13 @@ class Source(ABC):
     def read(self, index: int) -> Frame:
         """Frame at raw index ``index``; raises FrameError naming the file on bad data."""
 
+    _calibration: Calibration | None = None
+
     @property
     def calibration(self) -> Calibration | None:
-        """The calibration shared by all frames, when there is one."""
-        return None
+        """The calibration shared by all frames, when there is one (readers set
+        ``_calibration`` when they open; computed ones override this)."""
+        return self._calibration
 
     @property
     def image_size(self) -> tuple[int, int] | None:

@@ -124,10 +124,6 @@ class KittiSource(Source):
             log.warning("kitti:%s has no %s; assuming %.1f Hz", self.drive, path.name, rate_hz)
         return np.arange(len(self.images)) / rate_hz
 
-    @property
-    def calibration(self) -> Calibration:
-        return self._calibration
-
     def raw_length(self) -> int:
         return len(self.images)
 

@@ -77,10 +77,6 @@ class RellisSource(Source):
         self.t0 = self.entries[0][2]
         self._calibration = rellis_calibration(root, read_image(self.entries[0][0]).shape[:2])
 
-    @property
-    def calibration(self) -> Calibration:
-        return self._calibration
-
     def raw_length(self) -> int:
         return len(self.entries)
 

@@ -117,10 +117,6 @@ class RosbagSource(Source):
                 f"rosbag:{self.bag}: {exc.args[0]}; give sources.rosbag.T_cam_lidar instead"
             ) from None
 
-    @property
-    def calibration(self) -> Calibration:
-        return self._calibration
-
     def raw_length(self) -> int:
         return len(self.image_times)
 
