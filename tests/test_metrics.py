@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from sklearn.metrics import average_precision_score, precision_recall_curve, roc_auc_score
 
+from online_trav.config import load_config
 from online_trav.eval.metrics import ScoreHistogram, exact_metrics, row_prior
+from online_trav.eval.prequential import Prequential
 from online_trav.frames import IGNORE
 
 
@@ -86,3 +88,20 @@ def test_row_prior_reference_on_camvid(camvid_dir):
     assert (round(m["auroc"], 3), round(m["maxf"], 3), round(m["ap"], 3)) == (0.976, 0.876, 0.951)
     prior = row_prior(4, 3)
     assert prior[-1, 0] == 1 and prior[0, 0] == 0 and prior.shape == (4, 3)
+
+
+def test_recovery_needs_a_full_window_of_the_new_condition():
+    """A few good frames right after a change must not count as recovered."""
+    config = load_config(None, ["online.eval_window=5", "online.eval_tail=5"])
+    pq = Prequential(config)
+    gt = np.zeros((4, 4), np.uint8)
+    gt[2:] = 1
+    right = gt.astype(np.float32)
+    wrong = 1.0 - right
+    for i in range(10):  # condition a: always right
+        pq.add(i, "a", right, gt, 0)
+    for i in range(10, 20):  # condition b: right twice, wrong three times, then right
+        pq.add(i, "b", right if i < 12 or i >= 15 else wrong, gt, 0)
+    rec = {s["condition"]: s["recovery_frames"] for s in pq.summary()["segments"]}
+    assert rec["a"] == 4  # first full window: frames 0..4
+    assert rec["b"] == 9  # the window 15..19 is the first full one above target

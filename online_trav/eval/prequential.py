@@ -105,14 +105,14 @@ class Prequential:
         )
 
     def _recovery(self, seg: Segment) -> int | None:
-        """Frames from the segment's start until the running AUROC reaches the target
-        (with at least a tenth of the window filled, so one frame cannot decide it)."""
-        need = max(1, self.window // 10)
+        """Frames from the segment's start until the running AUROC over a full window of
+        the new condition first reaches the target (a part-filled window lets a few lucky
+        frames decide it), or None if it never does."""
         for row in self.series:
             if (
                 row["condition"] == seg.condition
                 and seg.start <= row["frame"] <= seg.end
-                and row["window_frames"] >= need
+                and row["window_frames"] >= self.window
                 and (row["auroc"] or 0) >= self.recovery_auroc
             ):
                 return row["frame"] - seg.start
