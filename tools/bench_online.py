@@ -6,7 +6,8 @@ Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 150] 
 
 Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
 frames; latency percentiles and steps/s are medians over runs. The steps/s figure divided by
-the frame rate is the N of ``--lockstep N`` that reproduces this machine's pace.
+the frame rate (``trainer_steps_per_frame``) is this machine's real-time pace; ``--lockstep N``
+takes whole steps per frame, so below 1 step per frame lockstep runs ahead of this machine.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def main() -> None:
         "latency_ms_p95": round(statistics.median(r["p95"] for r in runs), 1),
         "goal_latency_ms_p95": 150.0,
         "trainer_steps_per_s": round(steps, 3),
-        "lockstep_n_at_sensor_rate": max(1, round(steps / rate)),
+        "trainer_steps_per_frame": round(steps / rate, 4),
     }
     emit(result, args.out)
 

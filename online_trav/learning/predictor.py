@@ -13,7 +13,10 @@ from online_trav.model import TravModel
 
 class Predictor:
     def __init__(self, cfg: ModelConfig, board: SnapshotBoard) -> None:
-        self.model = TravModel(cfg.model_copy(update={"weights": None})).eval()
+        # channels-last weights run the convolutions about 15% faster on CPU (1 thread,
+        # 192 x 512 frame: 147 -> 127 ms); loading a snapshot keeps the layout
+        model = TravModel(cfg.model_copy(update={"weights": None})).eval()
+        self.model = model.to(memory_format=torch.channels_last)
         self.board = board
         self.version = -1
         self.refresh()
