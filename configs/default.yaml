@@ -66,10 +66,10 @@ augment:
   flip_p: 0.5  # horizontal flip probability
   brightness: 0.4  # colour jitter strength (SimCLR: 0.8*0.5)
   contrast: 0.4  # colour jitter strength (SimCLR)
-  saturation: 0.4  # colour jitter strength (SimCLR)
-  hue: 0.1  # hue shift as a fraction of a turn
+  saturation: 0.2  # colour jitter strength (SimCLR: 0.4)
+  hue: 0.02  # hue shift as a fraction of a turn (SimCLR: 0.1)
   jitter_p: 0.8  # colour jitter probability (SimCLR)
-  grayscale_p: 0.2  # grayscale probability (SimCLR)
+  grayscale_p: 0.0  # grayscale probability (SimCLR: 0.2)
   blur_p: 0.5  # Gaussian blur probability (SimCLR)
   blur_sigma: [0.1, 2.0]  # blur sigma range in px (SimCLR)
   rotation_deg: 10.0  # largest rotation either way

@@ -155,16 +155,23 @@ class ModelConfig(Section):
 
 
 class AugmentConfig(Section):
-    """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md)."""
+    """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md).
+
+    Colour is kept milder than SimCLR's: L_OCC is taken on the augmented views, so strong
+    hue, saturation and grayscale changes teach the model that dirt may be grey or beige,
+    which is what rock fields and tall grass look like (synthetic unpaved after 222 steps:
+    AUROC 0.858 with SimCLR's colour, 0.897 with these)."""
 
     crop_size: int = Field(112, gt=0, description="square random crop (paper: 256)")
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
     contrast: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
-    saturation: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
-    hue: float = Field(0.1, ge=0, le=0.5, description="hue shift as a fraction of a turn")
+    saturation: float = Field(0.2, ge=0, description="colour jitter strength (SimCLR: 0.4)")
+    hue: float = Field(
+        0.02, ge=0, le=0.5, description="hue shift as a fraction of a turn (SimCLR: 0.1)"
+    )
     jitter_p: float = Field(0.8, ge=0, le=1, description="colour jitter probability (SimCLR)")
-    grayscale_p: float = Field(0.2, ge=0, le=1, description="grayscale probability (SimCLR)")
+    grayscale_p: float = Field(0.0, ge=0, le=1, description="grayscale probability (SimCLR: 0.2)")
     blur_p: float = Field(0.5, ge=0, le=1, description="Gaussian blur probability (SimCLR)")
     blur_sigma: list[float] = Field([0.1, 2.0], description="blur sigma range in px (SimCLR)")
     rotation_deg: float = Field(10.0, ge=0, description="largest rotation either way")
