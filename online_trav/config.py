@@ -160,7 +160,7 @@ class AugmentConfig(Section):
     Colour is kept milder than SimCLR's: L_OCC is taken on the augmented views, so strong
     hue, saturation and grayscale changes teach the model that dirt may be grey or beige,
     which is what rock fields and tall grass look like (synthetic unpaved after 222 steps:
-    AUROC 0.858 with SimCLR's colour, 0.897 with these)."""
+    AUROC 0.851 with SimCLR's colour, 0.897 with these)."""
 
     crop_size: int = Field(112, gt=0, description="square random crop (paper: 256)")
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
