@@ -217,9 +217,12 @@ def compare(
     from online_trav.eval.compare import compare_runs, format_table, plot_comparison
 
     cfg = load_config(config, set_ or [])
-    result = compare_runs(
-        online, offline, lambda: open_source(source, cfg, start, stop, stride), cfg
-    )
+
+    def frames(model: str):
+        src = open_source(source, cfg, start, stop, stride)
+        return tqdm(src, total=len(src), desc=model, unit="frame")
+
+    result = compare_runs(online, offline, frames, cfg)
     typer.echo(format_table(result))
     if out is not None:
         plot_comparison(result, out / "compare.png")

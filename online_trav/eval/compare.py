@@ -36,12 +36,13 @@ def _prequential(run: Path) -> dict[str, dict]:
 
 
 def compare_runs(
-    run: Path, offline_checkpoint: Path, frames: Callable[[], Iterable[Frame]], config: Config
+    run: Path, offline_checkpoint: Path, frames: Callable[[str], Iterable[Frame]], config: Config
 ) -> dict:
-    """``frames`` is called once per model, so each pass reads the source afresh."""
+    """``frames(name)`` is called once per model ("online", "offline"), so each pass reads
+    the source afresh (and may show its own progress bar)."""
     online_ckpt = Path(run) / CHECKPOINT_NAME
-    online = evaluate_model(online_ckpt, frames(), config)
-    offline = evaluate_model(offline_checkpoint, frames(), config)
+    online = evaluate_model(online_ckpt, frames("online"), config)
+    offline = evaluate_model(offline_checkpoint, frames("offline"), config)
     prequential = _prequential(Path(run))
     table = {}
     for name, on in _per_condition(online).items():
