@@ -99,7 +99,7 @@ class Session:
                 rc.seed,
             )
             self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume)
-            self.predictor = Predictor(config.model, self.trainer.board)
+            self.predictor = Predictor(self.trainer.board)
             if config.online.lockstep is None:
                 self.trainer.start()
 

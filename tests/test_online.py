@@ -17,6 +17,8 @@ import torch
 
 from online_trav.config import load_config
 from online_trav.learning.online import TrainerError
+from online_trav.learning.snapshots import SnapshotBoard
+from online_trav.model import TravModel
 from online_trav.session import Session
 from online_trav.sources import open_source
 from replay import ReplayMemory
@@ -79,6 +81,24 @@ def test_lockstep_runs_are_reproducible(tmp_path):
     b, _ = _stream(config, tmp_path / "b", frames=14)
     np.testing.assert_array_equal(a[-1].score, b[-1].score)
     assert a[-1].model_version == b[-1].model_version > 0
+
+
+def test_published_snapshot_is_a_frozen_copy_ready_to_score():
+    model = TravModel(tiny().model)
+    board = SnapshotBoard()
+    board.publish(model, version=3)
+    version, snapshot = board.newest(than=0)
+    assert version == 3 and board.newest(than=3) == (3, None)
+    assert snapshot is not model and not snapshot.training
+    assert not any(p.requires_grad for p in snapshot.parameters())
+    kept = [p.clone() for p in snapshot.parameters()]
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)  # later training steps must not reach the published copy
+    assert all(torch.equal(a, b) for a, b in zip(kept, snapshot.parameters(), strict=True))
+    image = np.zeros((48, 128, 3), np.uint8)
+    with torch.inference_mode():
+        assert snapshot.score(image).shape == (1, 48, 128)
 
 
 def test_background_trainer_runs_beside_the_foreground(tmp_path):

@@ -1,32 +1,27 @@
-"""Foreground predictor: scores each new frame with the newest published weights and
-records which model version scored it. It never waits for the trainer."""
+"""Foreground predictor: scores each new frame with the newest published model and records
+which model version scored it. It never waits for the trainer."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from online_trav.config import ModelConfig
 from online_trav.learning.snapshots import SnapshotBoard
-from online_trav.model import TravModel
 
 
 class Predictor:
-    def __init__(self, cfg: ModelConfig, board: SnapshotBoard) -> None:
-        # channels-last weights run the convolutions about 15% faster on CPU (1 thread,
-        # 192 x 512 frame: 147 -> 127 ms); loading a snapshot keeps the layout
-        model = TravModel(cfg.model_copy(update={"weights": None})).eval()
-        self.model = model.to(memory_format=torch.channels_last)
+    def __init__(self, board: SnapshotBoard) -> None:
         self.board = board
         self.version = -1
-        self.refresh()
+        self.model: torch.nn.Module | None = None
+        if self.refresh() < 0:
+            raise ValueError("the snapshot board has no model yet; publish one first")
 
     def refresh(self) -> int:
-        """Load the newest snapshot when there is one; returns the version in use."""
-        version, state = self.board.newest(than=self.version)
-        if state is not None:
-            self.model.load_state_dict(state)
-            self.version = version
+        """Switch to the newest snapshot when there is one; returns the version in use."""
+        version, model = self.board.newest(than=self.version)
+        if model is not None:
+            self.model, self.version = model, version
         return self.version
 
     def predict(self, image: np.ndarray) -> tuple[np.ndarray, int]:

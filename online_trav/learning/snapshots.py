@@ -1,31 +1,46 @@
-"""Versioned weight snapshots: how the trainer hands weights to the predictor without
-either waiting for the other (one lock, held only to swap a reference)."""
+"""Versioned model snapshots: how the trainer hands weights to the predictor without either
+waiting for the other (one lock, held only to swap a reference)."""
 
 from __future__ import annotations
 
+import copy
 import threading
 
 import torch
 
 
 class SnapshotBoard:
+    """Holds the newest published model, ready to score.
+
+    The publisher builds the inference copy (eval mode, no gradients, channels-last), so the
+    predictor only swaps a reference: loading a state dict in the foreground cost up to 27 ms
+    on the frames where a new version arrived, and put it in the latency's 95th percentile.
+    """
+
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._version = 0
-        self._state: dict[str, torch.Tensor] | None = None
+        self._model: torch.nn.Module | None = None
 
     def publish(self, model: torch.nn.Module, version: int) -> None:
-        """Copy the model's weights (so later steps do not change them) and post them."""
-        state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        """Post a copy of the model (so later steps do not change it); about 70 ms of the
+        publisher's time for the default model."""
+        snapshot = copy.deepcopy(model)
+        for p in snapshot.parameters():
+            p.grad = None
+        # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
+        # frame: 147 -> 127 ms)
+        snapshot = snapshot.eval().requires_grad_(False).to(memory_format=torch.channels_last)
         with self._lock:
-            self._state, self._version = state, version
+            self._model, self._version = snapshot, version
 
-    def newest(self, than: int) -> tuple[int, dict[str, torch.Tensor] | None]:
-        """(version, weights) when a snapshot newer than ``than`` exists, else (than, None)."""
+    def newest(self, than: int) -> tuple[int, torch.nn.Module | None]:
+        """(version, model) when a snapshot newer than ``than`` exists, else (than, None).
+        The model is shared: score with it, never train or modify it."""
         with self._lock:
-            if self._state is None or self._version <= than:
+            if self._model is None or self._version <= than:
                 return than, None
-            return self._version, self._state
+            return self._version, self._model
 
     @property
     def version(self) -> int:
