@@ -1,7 +1,7 @@
 """Benchmark of online learning: foreground latency (frame in to score out) while the
 background trainer runs, and the trainer's steps per second, on a synthetic stream.
 
-Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 150] [--runs 3]
+Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 250] [--runs 3]
        [--set key=value ...] [--out bench_results/online.json]
 
 Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
@@ -36,7 +36,9 @@ def one_run(source: str, frames: int, config) -> dict:
         for frame in tqdm(src, total=len(src), desc="bench", unit="frame", leave=False):
             pacer.wait(frame.time)
             prediction = session.push(frame)
-            if session.trainer.steps > 0:  # only while the trainer is running
+            # only while the trainer runs: from about frame 110, once the first labels
+            # exist (hence 250 frames by default, about 140 measured per run)
+            if session.trainer.steps > 0:
                 latencies.append(prediction.latency_ms)
         summary = session.close()
     lat = np.array(latencies)
@@ -52,7 +54,7 @@ def one_run(source: str, frames: int, config) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default="synthetic:unpaved")
-    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--frames", type=int, default=250)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--out", type=Path, default=Path("bench_results/online.json"))
