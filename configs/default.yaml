@@ -472,6 +472,7 @@ online:
   min_frames: 8  # replay frames before training starts
   batch_size: 4  # images per online step (two views each)
   lr: 0.001  # Adam learning rate (paper: 1e-3)
+  average_decay: 0.95  # the predictor scores with this moving average of the weights (0: off)
   snapshot_every_steps: 5  # publish weights every N steps
   snapshot_every_s: 5.0  # or at least every T seconds
   checkpoint_every_s: 60.0  # write a checkpoint this often

@@ -608,6 +608,12 @@ class OnlineConfig(Section):
     min_frames: int = Field(8, gt=0, description="replay frames before training starts")
     batch_size: int = Field(4, gt=0, description="images per online step (two views each)")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    average_decay: float = Field(
+        0.95,
+        ge=0,
+        lt=1,
+        description="the predictor scores with this moving average of the weights (0: off)",
+    )
     snapshot_every_steps: int = Field(5, gt=0, description="publish weights every N steps")
     snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
     checkpoint_every_s: float = Field(60.0, gt=0, description="write a checkpoint this often")

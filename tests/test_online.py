@@ -16,7 +16,8 @@ import pytest
 import torch
 
 from online_trav.config import load_config
-from online_trav.learning.online import TrainerError
+from online_trav.learning.checkpoint import load_model
+from online_trav.learning.online import CHECKPOINT_NAME, TrainerError
 from online_trav.learning.snapshots import SnapshotBoard
 from online_trav.model import TravModel
 from online_trav.session import Session
@@ -99,6 +100,33 @@ def test_published_snapshot_is_a_frozen_copy_ready_to_score():
     image = np.zeros((48, 128, 3), np.uint8)
     with torch.inference_mode():
         assert snapshot.score(image).shape == (1, 48, 128)
+
+
+def _first_weight(model: torch.nn.Module) -> torch.Tensor:
+    return next(model.parameters()).detach().clone()
+
+
+def test_predictor_scores_with_the_running_average_of_the_weights(tmp_path):
+    config = tiny("online.lockstep=1")
+    session = Session(config, tmp_path / "run")
+    for frame in open_source(SOURCE, config, stop=16):
+        session.push(frame)
+    trainer = session.trainer
+    assert trainer.average.updates == trainer.steps > 0
+    average = _first_weight(trainer.average.model)
+    _, published = trainer.board.newest(than=-1)  # the next frame's predictor takes it
+    assert torch.equal(_first_weight(published), average)
+    assert not torch.equal(_first_weight(trainer.model), average)
+    session.close()
+    model, _ = load_model(tmp_path / "run" / CHECKPOINT_NAME)
+    assert torch.equal(_first_weight(model), average)  # eval and compare score the average
+    resumed = Session(config, tmp_path / "run", resume=True)
+    assert resumed.trainer.average.updates == trainer.steps
+    assert torch.equal(_first_weight(resumed.trainer.average.model), average)
+    resumed.close()
+    off = Session(tiny("online.lockstep=1", "online.average_decay=0"), tmp_path / "off")
+    assert off.trainer.average is None and off.trainer.scoring_model is off.trainer.model
+    off.close()
 
 
 def test_background_trainer_runs_beside_the_foreground(tmp_path):

@@ -51,10 +51,12 @@ def load_checkpoint(path: str | Path) -> dict:
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[TravModel, Config]:
-    """The trained model (eval mode) and the config it was trained with."""
+    """The trained model (eval mode) and the config it was trained with. An online
+    checkpoint gives the weights its predictor scored with: the running average."""
     payload = load_checkpoint(path)
     config = Config.model_validate(payload["config"])
     # the weights are in the checkpoint: do not look for the original backbone file
     model = TravModel(config.model.model_copy(update={"weights": None}))
-    model.load_state_dict(payload["model"])
+    average = payload.get("average")
+    model.load_state_dict(average["model"] if average else payload["model"])
     return model.to(device).eval(), config

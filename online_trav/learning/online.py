@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 
 from online_trav.config import Config
+from online_trav.learning.averaging import WeightAverage
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.offline import LOSS_TERMS, train_step
 from online_trav.learning.snapshots import SnapshotBoard
@@ -49,10 +50,12 @@ class OnlineTrainer:
         self.version = 0
         self.losses: dict[str, float] = {}
         self.step_seconds: list[float] = []
+        decay = config.online.average_decay
+        self.average = WeightAverage(self.model, decay) if decay > 0 else None
         if resume:
             self._resume()
         self.board = SnapshotBoard()
-        self.board.publish(self.model, self.version)
+        self.board.publish(self.scoring_model, self.version)
         self._last_snapshot = self._last_checkpoint = time.monotonic()
         self._steps_at_snapshot = self.steps
         self._stop = threading.Event()
@@ -63,6 +66,11 @@ class OnlineTrainer:
         state = load_checkpoint(self.checkpoint_path)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
+        if self.average is not None:
+            if "average" in state:
+                self.average.load_state_dict(state["average"])
+            else:  # a run from before averaging (or with it off) starts its average here
+                self.average = WeightAverage(self.model, self.average.decay)
         self.steps, self.version = int(state["step"]), int(state["model_version"])
         self.gen.set_state(state["generator"])
         log.warning(
@@ -71,6 +79,11 @@ class OnlineTrainer:
             self.version,
             self.checkpoint_path,
         )
+
+    @property
+    def scoring_model(self) -> torch.nn.Module:
+        """The weights the predictor gets: the running average, or the trainer's own."""
+        return self.model if self.average is None else self.average.model
 
     @property
     def ready(self) -> bool:
@@ -89,6 +102,8 @@ class OnlineTrainer:
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         self.optimizer.step()
+        if self.average is not None:
+            self.average.update(self.model)
         self.steps += 1
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
         self.step_seconds.append(time.perf_counter() - start)
@@ -103,7 +118,7 @@ class OnlineTrainer:
             not lockstep and now - self._last_snapshot >= online.snapshot_every_s
         ):
             self.version += 1
-            self.board.publish(self.model, self.version)
+            self.board.publish(self.scoring_model, self.version)
             self._last_snapshot, self._steps_at_snapshot = now, self.steps
         if now - self._last_checkpoint >= online.checkpoint_every_s:
             self.save()
@@ -117,6 +132,7 @@ class OnlineTrainer:
             model_version=self.version,
             optimizer=self.optimizer.state_dict(),
             generator=self.gen.get_state(),
+            **({"average": self.average.state_dict()} if self.average is not None else {}),
         )
         self._last_checkpoint = time.monotonic()
 
