@@ -50,10 +50,12 @@ class OnlineTrainer:
         self.version = 0
         self.losses: dict[str, float] = {}
         self.step_seconds: list[float] = []
+        state = self._resume() if resume else {}
         decay = config.online.average_decay
+        # a run resumed from a checkpoint without an average starts one from its weights
         self.average = WeightAverage(self.model, decay) if decay > 0 else None
-        if resume:
-            self._resume()
+        if self.average is not None and "average" in state:
+            self.average.load_state_dict(state["average"])
         self.board = SnapshotBoard()
         self.board.publish(self.scoring_model, self.version)
         self._last_snapshot = self._last_checkpoint = time.monotonic()
@@ -62,15 +64,11 @@ class OnlineTrainer:
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
-    def _resume(self) -> None:
+    def _resume(self) -> dict:
+        """Load weights, optimiser, step and generator; returns the checkpoint."""
         state = load_checkpoint(self.checkpoint_path)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
-        if self.average is not None:
-            if "average" in state:
-                self.average.load_state_dict(state["average"])
-            else:  # a run from before averaging (or with it off) starts its average here
-                self.average = WeightAverage(self.model, self.average.decay)
         self.steps, self.version = int(state["step"]), int(state["model_version"])
         self.gen.set_state(state["generator"])
         log.warning(
@@ -79,6 +77,7 @@ class OnlineTrainer:
             self.version,
             self.checkpoint_path,
         )
+        return state
 
     @property
     def scoring_model(self) -> torch.nn.Module:
