@@ -3,9 +3,10 @@ with and what the online checkpoint offers for evaluation.
 
 Offline training ends on a decayed learning rate; online training has no end to decay
 towards, so each step's weights carry the last Adam steps' noise. The average smooths it
-without touching the training itself. First 300 frames of ``synthetic:unpaved``, lockstep 1,
-same 193 steps: prequential AUROC over the last 100 frames 0.811 with the trainer's own
-weights, 0.831 with the average (decay 0.95).
+without touching the training itself. ``synthetic:unpaved,snowy,night@300``, lockstep 1,
+the same 793 steps: prequential AUROC over the last 100 frames of each segment went from
+0.811 / 0.839 / 0.812 with the trainer's own weights to 0.841 / 0.848 / 0.838 with the
+average (decay 0.95).
 """
 
 from __future__ import annotations
