@@ -218,7 +218,7 @@ def compare(
 
     cfg = load_config(config, set_ or [])
 
-    def frames(model: str):
+    def frames(model: str) -> tqdm:
         src = open_source(source, cfg, start, stop, stride)
         return tqdm(src, total=len(src), desc=model, unit="frame")
 
