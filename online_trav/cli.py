@@ -143,9 +143,27 @@ def stream(
         ),
     ] = True,
     lockstep: Annotated[
-        int | None,
+        float | None,
         typer.Option(
-            help="reproducible mode: exactly N trainer steps per frame, in the foreground"
+            help="reproducible mode: N head steps per frame in the foreground (adapt full:"
+            " whole-network steps); fractions accumulate"
+        ),
+    ] = None,
+    encoder_steps: Annotated[
+        float | None,
+        typer.Option(
+            help="with --lockstep, two_speed: encoder steps per frame (online.lockstep_encoder)"
+        ),
+    ] = None,
+    adapt: Annotated[
+        str | None,
+        typer.Option(help="two_speed | heads | full (online.adapt)"),
+    ] = None,
+    init: Annotated[
+        Path | None,
+        typer.Option(
+            help="start from this checkpoint (of `train` or an earlier stream); with"
+            " --no-learn it scores frozen"
         ),
     ] = None,
     realtime: Annotated[
@@ -165,8 +183,11 @@ def stream(
     if resume is not None and out is not None and resume != out:
         raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
     overrides = list(set_ or [])
-    if lockstep is not None:
-        overrides.append(f"online.lockstep={lockstep}")
+    for key, value in (
+        ("lockstep", lockstep), ("lockstep_encoder", encoder_steps), ("adapt", adapt)
+    ):
+        if value is not None:
+            overrides.append(f"online.{key}={value}")
     cfg = load_config(config, overrides)
     run_dir = resume or out
     if run_dir is None and learn:
@@ -175,7 +196,8 @@ def stream(
         raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
     src = open_source(source, cfg, start, stop, stride)
     session = Session(
-        cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None
+        cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
+        init=init,
     )
     pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
     interrupted = None
@@ -266,12 +288,16 @@ def train(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     resume: Annotated[bool, typer.Option(help="continue from RUN/checkpoint.pt")] = False,
+    init: Annotated[
+        Path | None,
+        typer.Option(help="fine-tune from this checkpoint's weights (fresh optimiser, schedule)"),
+    ] = None,
 ) -> None:
     """Train offline on a finished label set (torchrun: python -m online_trav.learning.offline)."""
     from online_trav.learning.offline import train_offline
 
     cfg = load_config(config, set_ or [])
-    write_summary(train_offline(labels, cfg, out, resume=resume), out)
+    write_summary(train_offline(labels, cfg, out, resume=resume, init=init), out)
 
 
 @app.command("eval")

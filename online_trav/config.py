@@ -605,20 +605,61 @@ class ReplayConfig(Section):
 class OnlineConfig(Section):
     """Background trainer and predictor of `online-trav stream`."""
 
+    adapt: Literal["two_speed", "heads", "full"] = Field(
+        "two_speed",
+        description="what online learning updates: two_speed (heads on cached features"
+        " often, the whole network on images seldom), heads (encoder frozen), full (every"
+        " step the whole network)",
+    )
     min_frames: int = Field(8, gt=0, description="replay frames before training starts")
-    batch_size: int = Field(4, gt=0, description="images per online step (two views each)")
+    batch_size: int = Field(
+        4, gt=0, description="images per encoder (whole-network) step (two views each)"
+    )
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    head_batch_size: int = Field(8, gt=0, description="cached frames per head step")
+    head_lr: float = Field(
+        1e-4,
+        gt=0,
+        description="Adam learning rate of the heads in two_speed and heads (full: lr);"
+        " 1e-3 drifts and forgets within minutes on cached features",
+    )
+    encoder_share: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="two_speed, background trainer: share of its time spent on encoder steps",
+    )
+    lockstep_encoder: float = Field(
+        0.03,
+        ge=0,
+        description="two_speed with --lockstep: encoder steps per frame (fractions"
+        " accumulate)",
+    )
+    feature_max_age: int = Field(
+        10,
+        ge=0,
+        description="cached features more than this many encoder steps behind the scoring"
+        " model are not trained on until refreshed",
+    )
+    refresh_per_encoder_step: int = Field(
+        2, ge=0, description="stale or missing cached features re-encoded after each encoder step"
+    )
     average_decay: float = Field(
         0.95,
         ge=0,
         lt=1,
         description="the predictor scores with this moving average of the weights (0: off)",
     )
-    snapshot_every_steps: int = Field(5, gt=0, description="publish weights every N steps")
+    snapshot_every_steps: int = Field(
+        5, gt=0, description="publish weights every N head steps (full: encoder steps)"
+    )
     snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
     checkpoint_every_s: float = Field(60.0, gt=0, description="write a checkpoint this often")
-    lockstep: int | None = Field(
-        None, gt=0, description="trainer steps per frame of sensor time (reproducible mode)"
+    lockstep: float | None = Field(
+        None,
+        ge=0,
+        description="reproducible mode: steps per frame taken in the foreground, head steps"
+        " (two_speed, heads) or whole-network steps (full); fractions accumulate",
     )
     trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")

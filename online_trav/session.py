@@ -23,8 +23,12 @@ from online_trav.eval.prequential import Prequential
 from online_trav.frames import Frame, LabeledFrame
 from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
+from online_trav.learning.checkpoint import init_weights
+from online_trav.learning.features import feature_record
 from online_trav.learning.online import OnlineTrainer
-from online_trav.learning.predictor import Predictor
+from online_trav.learning.predictor import Predictor, Scored
+from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.model import TravModel
 from online_trav.model.preprocess import working_size
 from online_trav.odometry import Odometry
 from online_trav.viz import Viewer, log_label, log_prediction, log_scalars
@@ -45,6 +49,7 @@ class Prediction:
     pose: np.ndarray | None
     latency_ms: float | None
     labeled: int = 0
+    snapshot: SnapshotInfo | None = None  # head and encoder steps behind the score
 
 
 @dataclass
@@ -61,7 +66,11 @@ class SessionStats:
 
 
 class Session:
-    """One drive (or the continuation of one, with ``resume``) of a vehicle."""
+    """One drive (or the continuation of one, with ``resume``) of a vehicle.
+
+    ``init`` starts the model from a checkpoint of ``online-trav train`` or of an earlier
+    online run (the weights it scored with); with ``learn=False`` that model scores every
+    frame frozen."""
 
     def __init__(
         self,
@@ -70,10 +79,17 @@ class Session:
         viewer: Viewer | None = None,
         learn: bool = True,
         resume: bool = False,
+        init: Path | None = None,
     ) -> None:
         if learn and run_dir is None:
             raise ValueError("online learning needs a run folder (--out RUN)")
+        if resume and init is not None:
+            raise ValueError("--resume continues a run's own weights; leave out --init")
+        weights = None
+        if init is not None:
+            weights, config = init_weights(config, Path(init))
         self.config = config
+        self.init = None if init is None else str(init)
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.viewer = viewer
         self.learn = learn
@@ -86,8 +102,11 @@ class Session:
         self.replay: ReplayMemory | None = None
         self.trainer: OnlineTrainer | None = None
         self.predictor: Predictor | None = None
+        # features of scored frames, kept until their label exists (fast path only)
+        self._cache_features = learn and config.online.adapt != "full"
+        self._pending: dict[int, Scored] = {}
+        torch.set_num_threads(config.online.foreground_threads)
         if learn:
-            torch.set_num_threads(config.online.foreground_threads)
             rc = config.replay
             self.replay = ReplayMemory(
                 self.run_dir / REPLAY_NAME,
@@ -98,10 +117,14 @@ class Session:
                 rc.recent_window,
                 rc.seed,
             )
-            self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume)
+            self.trainer = OnlineTrainer(
+                config, self.replay, self.run_dir, resume=resume, init=weights
+            )
             self.predictor = Predictor(self.trainer.board)
             if config.online.lockstep is None:
                 self.trainer.start()
+        elif weights is not None:
+            self.predictor = Predictor(_frozen_board(config, weights))
 
     # -- per frame -----------------------------------------------------------------------
     def push(self, frame: Frame, predict: bool = True) -> Prediction:
@@ -111,9 +134,11 @@ class Session:
         score = version = None
         if self.trainer is not None:
             self.trainer.raise_if_failed()
+        scored = None
         if self.predictor is not None and frame.image is not None:
             if predict:
-                score, version = self.predictor.predict(frame.image)
+                scored = self.predictor.predict(frame.image)
+                score, version = scored.score, scored.info.version
             else:
                 self.stats.skipped_predictions += 1
         latency = (time.perf_counter() - start) * 1e3 if score is not None else None
@@ -122,14 +147,16 @@ class Session:
         pose = self.odometry.update(frame)
         if self.predictor is None:  # without a model the output is the pose
             latency = (time.perf_counter() - start) * 1e3
+        if scored is not None and self._cache_features:
+            self._pending[frame.index] = scored
         labeled = self._labels(frame, pose)
         self._remember(labeled)
         if self.trainer is not None and self.config.online.lockstep is not None:
-            for _ in range(self.config.online.lockstep):
-                self.trainer.step()
+            self.trainer.lockstep_frame()
         self._count(frame, pose, latency, len(labeled))
-        self._show(frame, pose, score, labeled, latency)
-        return Prediction(frame.index, score, version, pose, latency, len(labeled))
+        info = scored.info if scored is not None else None
+        self._show(frame, pose, score, labeled, latency, info)
+        return Prediction(frame.index, score, version, pose, latency, len(labeled), info)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
         """LiDAR labels once the horizon is driven; image-only frames get corridor labels."""
@@ -147,17 +174,27 @@ class Session:
         for item in labeled:
             frame = item.frame
             h, w = working_size(*frame.image.shape[:2], model.image_height, model.output_stride)
+            mask = cv2.resize(item.pu_mask, (w, h), interpolation=cv2.INTER_NEAREST)
+            scored = self._pending.pop(frame.index, None)
+            derived = None
+            if scored is not None:
+                derived = feature_record(scored.features, mask, scored.info.encoder_steps)
             self.replay.insert(
                 ReplayItem(
                     image=cv2.resize(frame.image, (w, h), interpolation=cv2.INTER_AREA),
-                    mask=cv2.resize(item.pu_mask, (w, h), interpolation=cv2.INTER_NEAREST),
+                    mask=mask,
                     time=frame.time,
                     pose=item.pose,
                     sequence=frame.sequence,
                     condition=frame.condition,
                     frame_index=frame.index,
+                    derived=derived,
                 )
             )
+        if labeled:  # frames the labeler passed over never get a label
+            newest = labeled[-1].frame.index
+            for index in [i for i in self._pending if i < newest]:
+                del self._pending[index]
 
     def _count(
         self, frame: Frame, pose: np.ndarray | None, latency: float | None, labeled: int
@@ -176,7 +213,13 @@ class Session:
             self._last_position = pose[:3, 3].copy()
 
     def _show(
-        self, frame: Frame, pose, score, labeled: list[LabeledFrame], latency: float | None
+        self,
+        frame: Frame,
+        pose,
+        score,
+        labeled: list[LabeledFrame],
+        latency: float | None,
+        info: SnapshotInfo | None,
     ) -> None:
         viewer = self.viewer
         if viewer is None or not viewer.enabled:
@@ -188,11 +231,19 @@ class Session:
             log_prediction(viewer, frame, score, self.config.viz.score_threshold)
         scalars = {"latency_ms": latency}
         if self.trainer is not None:
-            scalars |= {f"loss/{k}": v for k, v in self.trainer.losses.items()}
+            losses = self.trainer.losses
+            kind = losses.get("kind", "none")
+            scalars |= {f"loss/{kind}/{k}": v for k, v in losses.items() if k != "kind"}
             scalars |= {
                 "replay_frames": len(self.replay),
-                "model_version": self.predictor.version,
-                "trainer_steps": self.trainer.steps,
+                "trainer/head_steps": self.trainer.head_steps,
+                "trainer/encoder_steps": self.trainer.encoder_steps,
+            }
+        if info is not None:  # which path made the weights that scored this frame
+            scalars |= {
+                "model/version": info.version,
+                "model/head_steps": info.head_steps,
+                "model/encoder_steps": info.encoder_steps,
             }
         log_scalars(viewer, frame, scalars)
 
@@ -200,7 +251,11 @@ class Session:
         """A few live figures for a progress bar: latency, model version, running AUROC."""
         shown = {"ms": "-" if prediction.latency_ms is None else f"{prediction.latency_ms:.0f}"}
         if self.trainer is not None:
-            shown |= {"v": str(prediction.model_version), "steps": str(self.trainer.steps)}
+            shown |= {
+                "v": str(prediction.model_version),
+                "head": str(self.trainer.head_steps),
+                "enc": str(self.trainer.encoder_steps),
+            }
         series = self.prequential.series
         if series and series[-1]["frame"] == prediction.index and series[-1]["auroc"]:
             shown["auroc"] = f"{series[-1]['auroc']:.3f}"
@@ -251,19 +306,41 @@ class Session:
             "wall_s": round(wall, 3),
             "realtime_factor": round(sensor / wall, 3) if wall > 0 and sensor > 0 else None,
         }
+        out["init"] = self.init
         if self.trainer is not None:
-            sps = self.trainer.steps_per_second()
+            trainer, online = self.trainer, self.config.online
             out |= {
-                "trainer_steps": self.trainer.steps,
-                "trainer_steps_per_s": round(sps, 3) if sps else None,
-                "model_version": self.trainer.version,
+                "adapt": online.adapt,
+                "trainer_steps": trainer.steps,
+                "head_steps": trainer.head_steps,
+                "encoder_steps": trainer.encoder_steps,
+                "refreshed_features": trainer.refreshed,
+                "model_version": trainer.version,
                 "replay_frames": stats.replay_frames,
-                "checkpoint": str(self.trainer.checkpoint_path),
-                "lockstep": self.config.online.lockstep,
+                "checkpoint": str(trainer.checkpoint_path),
+                "lockstep": online.lockstep,
+                "lockstep_encoder": None if online.lockstep is None else online.lockstep_encoder,
             }
+            for kind in ("head", "encoder"):
+                sps = trainer.steps_per_second(kind)
+                out[f"{kind}_steps_per_s"] = round(sps, 3) if sps else None
+                per_frame = getattr(trainer, f"{kind}_steps") / max(1, stats.frames)
+                out[f"{kind}_steps_per_frame"] = round(per_frame, 4)
+            # the old single figure: the rate of whichever step dominates the schedule
+            fast = "encoder" if online.adapt == "full" else "head"
+            out["trainer_steps_per_s"] = out[f"{fast}_steps_per_s"]
         if self.prequential.segments:
             out["prequential"] = self.prequential.summary()
             if self.run_dir is not None:
                 self.prequential.plot(self.run_dir / PLOT_NAME)
                 out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
         return out
+
+
+def _frozen_board(config: Config, weights: dict) -> SnapshotBoard:
+    """A board holding one model that never changes: the frozen, init-only predictor."""
+    model = TravModel(config.model)
+    model.load_state_dict(weights)
+    board = SnapshotBoard()
+    board.publish(model, SnapshotInfo())
+    return board

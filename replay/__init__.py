@@ -5,6 +5,6 @@ mixed samples of new and old frames.
 """
 
 from replay.memory import ReplayMemory
-from replay.record import ReplayItem
+from replay.record import Derived, ReplayItem
 
-__all__ = ["ReplayItem", "ReplayMemory"]
+__all__ = ["Derived", "ReplayItem", "ReplayMemory"]

@@ -13,9 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from replay.record import (
+    Derived,
     ReplayItem,
+    decode_arrays,
     decode_png,
     decode_pose,
+    encode_arrays,
     encode_png,
     encode_pose,
 )
@@ -35,7 +38,15 @@ CREATE TABLE IF NOT EXISTS frames (
     nbytes INTEGER NOT NULL
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS derived (
+    frame_id INTEGER PRIMARY KEY,
+    version INTEGER NOT NULL,
+    arrays BLOB NOT NULL
+);
 """
+# ``derived`` is its own table, so that reading a frame's derived arrays never walks the
+# overflow pages of its image blob; a memory written before the table existed gains it on
+# opening, with every frame's derived arrays missing (online learning then recomputes them).
 
 
 class ReplayMemory:
@@ -43,7 +54,8 @@ class ReplayMemory:
 
     ``sample(n)`` draws ``recent_ratio`` of the batch from the ``recent_window`` newest frames
     and the rest uniformly from the whole memory, so new conditions are learned quickly
-    while old ones are rehearsed.
+    while old ones are rehearsed. ``sample_derived(n, min_version)`` draws the same way among
+    the frames whose derived arrays are at least that version.
     """
 
     def __init__(
@@ -141,6 +153,8 @@ class ReplayMemory:
                     ),
                 )
                 new_id = row.lastrowid
+                if item.derived is not None:
+                    self._put_derived(new_id, item.derived)
                 self._evict(keep=new_id)
                 self._db.execute("COMMIT")
             except BaseException:
@@ -168,6 +182,72 @@ class ReplayMemory:
             if victim is None:
                 return
             self._db.execute("DELETE FROM frames WHERE id = ?", victim)
+            self._db.execute("DELETE FROM derived WHERE frame_id = ?", victim)
+
+    # -- derived arrays ----------------------------------------------------------------
+    def _put_derived(self, frame_id: int, derived: Derived) -> None:
+        self._db.execute(
+            "INSERT OR REPLACE INTO derived (frame_id, version, arrays) VALUES (?, ?, ?)",
+            (frame_id, int(derived.version), encode_arrays(derived.arrays)),
+        )
+
+    def put_derived(self, frame_id: int, derived: Derived) -> bool:
+        """Store (or replace) a frame's derived arrays; False when the frame is gone."""
+        with self._lock:
+            if not self._db.execute("SELECT 1 FROM frames WHERE id = ?", (frame_id,)).fetchone():
+                return False
+            self._put_derived(frame_id, derived)
+            return True
+
+    def derived_count(self, min_version: int) -> int:
+        with self._lock:
+            return self._db.execute(
+                "SELECT COUNT(*) FROM derived WHERE version >= ?", (min_version,)
+            ).fetchone()[0]
+
+    def stale(self, min_version: int, limit: int) -> list[int]:
+        """Up to ``limit`` frame ids whose derived arrays are missing or older than
+        ``min_version``: missing first, then the oldest versions."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT f.id FROM frames f LEFT JOIN derived d ON d.frame_id = f.id"
+                " WHERE d.version IS NULL OR d.version < ?"
+                " ORDER BY COALESCE(d.version, -1), f.id LIMIT ?",
+                (min_version, limit),
+            ).fetchall()
+        return [r[0] for r in rows]
+
+    def sample_derived(self, n: int, min_version: int) -> list[Derived]:
+        """A batch of derived arrays of at least ``min_version``, mixed like ``sample``."""
+        with self._lock:
+            ids = [
+                r[0]
+                for r in self._db.execute(
+                    "SELECT frame_id FROM derived WHERE version >= ? ORDER BY frame_id",
+                    (min_version,),
+                )
+            ]
+            picks = self._draw(ids, n)
+            if not picks:
+                return []
+            marks = ",".join("?" * len(set(picks)))
+            rows = {
+                r[0]: Derived(decode_arrays(r[2]), r[1], frame_id=r[0])
+                for r in self._db.execute(
+                    f"SELECT frame_id, version, arrays FROM derived WHERE frame_id IN ({marks})",
+                    sorted(set(picks)),
+                )
+            }
+        return [rows[i] for i in picks]
+
+    def _draw(self, ids: list[int], n: int) -> list[int]:
+        """``recent_ratio`` of n ids from the newest ``recent_window``, the rest from all."""
+        if not ids or n < 1:
+            return []
+        n_recent = int(round(n * self.recent_ratio))
+        picks = [int(i) for i in self.rng.choice(ids[-self.recent_window :], size=n_recent)]
+        picks += [int(i) for i in self.rng.choice(ids, size=n - n_recent)]
+        return picks
 
     # -- reading -----------------------------------------------------------------------
     def _rows(self, ids: list[int]) -> dict[int, ReplayItem]:
@@ -206,11 +286,9 @@ class ReplayMemory:
         """
         with self._lock:
             ids = [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
-            if not ids or n < 1:
+            picks = self._draw(ids, n)
+            if not picks:
                 return []
-            n_recent = int(round(n * self.recent_ratio))
-            picks = [int(i) for i in self.rng.choice(ids[-self.recent_window :], size=n_recent)]
-            picks += [int(i) for i in self.rng.choice(ids, size=n - n_recent)]
             rows = self._rows(picks)
         return [rows[i] for i in picks]
 

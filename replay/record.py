@@ -1,7 +1,8 @@
-"""A stored frame and its encoding as PNG blobs and metadata columns."""
+"""A stored frame and its encoding as PNG blobs and metadata columns; derived arrays."""
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 
 import cv2
@@ -20,6 +21,30 @@ class ReplayItem:
     condition: str | None = None
     frame_index: int = -1
     id: int | None = None
+    derived: Derived | None = None
+
+
+@dataclass
+class Derived:
+    """Arrays computed from a stored frame by some versioned process (for online learning:
+    encoder features and per-cell labels, tagged with the encoder version that made them).
+    The memory stores them beside the frame and drops them with it; it does not interpret
+    them."""
+
+    arrays: dict[str, np.ndarray]
+    version: int
+    frame_id: int | None = None
+
+
+def encode_arrays(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def decode_arrays(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
 
 
 def encode_png(array: np.ndarray, what: str) -> bytes:

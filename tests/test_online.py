@@ -18,7 +18,7 @@ import torch
 from online_trav.config import load_config
 from online_trav.learning.checkpoint import load_model
 from online_trav.learning.online import CHECKPOINT_NAME, TrainerError
-from online_trav.learning.snapshots import SnapshotBoard
+from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
 from online_trav.session import Session
 from online_trav.sources import open_source
@@ -87,9 +87,9 @@ def test_lockstep_runs_are_reproducible(tmp_path):
 def test_published_snapshot_is_a_frozen_copy_ready_to_score():
     model = TravModel(tiny().model)
     board = SnapshotBoard()
-    board.publish(model, version=3)
-    version, snapshot = board.newest(than=0)
-    assert version == 3 and board.newest(than=3) == (3, None)
+    board.publish(model, SnapshotInfo(version=3, head_steps=7, encoder_steps=2))
+    info, snapshot = board.newest(than=0)
+    assert info == SnapshotInfo(3, 7, 2) and board.newest(than=3) == (None, None)
     assert snapshot is not model and not snapshot.training
     assert not any(p.requires_grad for p in snapshot.parameters())
     kept = [p.clone() for p in snapshot.parameters()]
@@ -103,7 +103,8 @@ def test_published_snapshot_is_a_frozen_copy_ready_to_score():
 
 
 def _first_weight(model: torch.nn.Module) -> torch.Tensor:
-    return next(model.parameters()).detach().clone()
+    """The prototypes: both kinds of step move them."""
+    return model.prototypes.weight.detach().clone()
 
 
 def test_predictor_scores_with_the_running_average_of_the_weights(tmp_path):
@@ -220,7 +221,8 @@ def test_sigkill_keeps_committed_frames_and_resume_continues(tmp_path):
         committed = len(memory)
         ids = memory.ids()
         assert committed > 0 and all(memory.get(i).image.shape[0] == 32 for i in ids)
-    steps_before = torch.load(run / "online_checkpoint.pt", weights_only=False)["step"]
+    state = torch.load(run / "online_checkpoint.pt", weights_only=False)
+    steps_before = state["head_steps"] + state["encoder_steps"]
     resumed = subprocess.run(
         _cli("stream", SOURCE, "--resume", str(run), "--stop", "6", "--lockstep", "1", *sets),
         capture_output=True,

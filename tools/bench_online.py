@@ -5,9 +5,11 @@ Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 250] 
        [--set key=value ...] [--out bench_results/online.json]
 
 Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
-frames; latency percentiles and steps/s are medians over runs. The steps/s figure divided by
-the frame rate (``trainer_steps_per_frame``) is this machine's real-time pace; ``--lockstep N``
-takes whole steps per frame, so below 1 step per frame lockstep runs ahead of this machine.
+frames; latency percentiles and rates are medians over runs. For each kind of step (head
+steps on cached features, encoder steps on images) it prints the rate of one step
+(``*_steps_per_s``, from the median step time) and the steps per frame the trainer actually
+took while it ran (``*_steps_per_frame``): the real-time pace to give lockstep runs, as
+``--lockstep HEAD --encoder-steps ENCODER`` (``--lockstep ENCODER`` with adapt full).
 """
 
 from __future__ import annotations
@@ -38,17 +40,28 @@ def one_run(source: str, frames: int, config) -> dict:
             prediction = session.push(frame)
             # only while the trainer runs: from about frame 110, once the first labels
             # exist (hence 250 frames by default, about 140 measured per run)
-            if session.trainer.steps > 0:
+            trainer = session.trainer
+            if trainer.steps > 0:
+                if not latencies:  # steps per frame count from here
+                    start = {"frame": frame.index, "head": trainer.head_steps,
+                             "encoder": trainer.encoder_steps}
                 latencies.append(prediction.latency_ms)
         summary = session.close()
     lat = np.array(latencies)
-    return {
+    trained_frames = max(1, summary["frames"] - start["frame"])
+    out = {
         "p50": float(np.percentile(lat, 50)),
         "p95": float(np.percentile(lat, 95)),
-        "steps_per_s": summary["trainer_steps_per_s"],
-        "trainer_steps": summary["trainer_steps"],
         "measured_frames": len(lat),
     }
+    for kind in ("head", "encoder"):
+        steps = summary[f"{kind}_steps"] - start[kind]
+        out |= {
+            f"{kind}_steps": steps,
+            f"{kind}_steps_per_s": summary[f"{kind}_steps_per_s"],
+            f"{kind}_steps_per_frame": steps / trained_frames,
+        }
+    return out
 
 
 def main() -> None:
@@ -61,18 +74,20 @@ def main() -> None:
     args = parser.parse_args()
     config = load_config(None, args.overrides)
     runs = [one_run(args.source, args.frames, config) for _ in range(args.runs)]
-    rate = open_source(args.source, config).rate_hz
-    steps = statistics.median(r["steps_per_s"] for r in runs)
     result = {
         "source": args.source,
         "frames": args.frames,
+        "adapt": config.online.adapt,
+        "rate_hz": open_source(args.source, config).rate_hz,
         "runs": runs,
         "latency_ms_p50": round(statistics.median(r["p50"] for r in runs), 1),
         "latency_ms_p95": round(statistics.median(r["p95"] for r in runs), 1),
         "goal_latency_ms_p95": 150.0,
-        "trainer_steps_per_s": round(steps, 3),
-        "trainer_steps_per_frame": round(steps / rate, 4),
     }
+    for key in ("head_steps_per_s", "encoder_steps_per_s", "head_steps_per_frame",
+                "encoder_steps_per_frame"):
+        values = [r[key] for r in runs if r[key] is not None]
+        result[key] = round(statistics.median(values), 4) if values else None
     emit(result, args.out)
 
 

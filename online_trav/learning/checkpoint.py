@@ -4,6 +4,7 @@ so that a run can resume and a model can be scored without its original config f
 from __future__ import annotations
 
 import importlib.metadata
+import logging
 import os
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from online_trav.config import Config
 from online_trav.model import TravModel
 
 FORMAT = 1
+
+log = logging.getLogger(__name__)
 
 
 def package_version() -> str:
@@ -50,13 +53,31 @@ def load_checkpoint(path: str | Path) -> dict:
     return payload
 
 
+def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
+    """The weights a checkpoint scores with (an online run's running average, else its
+    weights) and the config it was made with: what ``--init`` starts from."""
+    payload = load_checkpoint(path)
+    average = payload.get("average")
+    return (average["model"] if average else payload["model"]), Config.model_validate(
+        payload["config"]
+    )
+
+
+def init_weights(config: Config, path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
+    """A warm start: the checkpoint's scoring weights, and ``config`` with the checkpoint's
+    model section (the architecture must be the one the weights were trained with)."""
+    weights, made_with = scoring_weights(path)
+    wanted = made_with.model.model_copy(update={"weights": None})
+    if wanted != config.model.model_copy(update={"weights": None}):
+        log.warning("--init %s: using the model settings it was trained with", path)
+    return weights, config.model_copy(update={"model": wanted})
+
+
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[TravModel, Config]:
     """The trained model (eval mode) and the config it was trained with. An online
     checkpoint gives the weights its predictor scored with: the running average."""
-    payload = load_checkpoint(path)
-    config = Config.model_validate(payload["config"])
+    weights, config = scoring_weights(path)
     # the weights are in the checkpoint: do not look for the original backbone file
     model = TravModel(config.model.model_copy(update={"weights": None}))
-    average = payload.get("average")
-    model.load_state_dict(average["model"] if average else payload["model"])
+    model.load_state_dict(weights)
     return model.to(device).eval(), config

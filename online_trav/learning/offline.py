@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from online_trav.config import Config, load_config
 from online_trav.labelset import LabelSetDataset
-from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
+from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
 from online_trav.model.preprocess import normalise
@@ -76,13 +76,23 @@ def train_step(
 
 
 def train_offline(
-    labels_dir: str | Path, config: Config, out_dir: str | Path, resume: bool = False
+    labels_dir: str | Path,
+    config: Config,
+    out_dir: str | Path,
+    resume: bool = False,
+    init: str | Path | None = None,
 ) -> dict:
-    """Train on the label set in ``labels_dir``; checkpoints go to ``out_dir``.
+    """Train on the label set in ``labels_dir``; checkpoints go to ``out_dir``. ``init``
+    fine-tunes from a checkpoint's weights with a fresh optimiser and schedule.
 
     Returns a summary: epochs and steps done, minutes, why it stopped, the mean loss terms
-    of the last epoch and the checkpoint path.
+    of the last epoch, the init and the checkpoint path.
     """
+    if resume and init is not None:
+        raise ValueError("--resume continues the run's own checkpoint; leave out --init")
+    weights = None
+    if init is not None:
+        weights, config = init_weights(config, init)
     started = time.monotonic()
     tc = config.train
     if tc.threads:
@@ -92,7 +102,10 @@ def train_offline(
     ckpt_path = out_dir / CHECKPOINT_NAME
     torch.manual_seed(tc.seed)  # same initial weights on every rank
     data = LabelSetDataset(labels_dir, config.model)
-    model = TravModel(config.model).to(device)
+    model = TravModel(config.model)
+    if weights is not None:
+        model.load_state_dict(weights)
+    model = model.to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     gen = torch.Generator().manual_seed(tc.seed + 1 + rank)
     if world > 1:
@@ -159,6 +172,7 @@ def train_offline(
         dist.barrier()
     return {
         "labels": str(labels_dir),
+        "init": None if init is None else str(init),
         "frames": len(data),
         "processes": world,
         "epochs_done": epoch,
@@ -178,9 +192,10 @@ def main() -> None:
     parser.add_argument("--config", default=None)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--init", default=None, help="fine-tune from this checkpoint's weights")
     args = parser.parse_args()
     config = load_config(args.config, args.overrides)
-    summary = train_offline(args.labels, config, args.out, resume=args.resume)
+    summary = train_offline(args.labels, config, args.out, resume=args.resume, init=args.init)
     if not dist.is_initialized() or dist.get_rank() == 0:
         (Path(args.out) / "train_summary.json").write_text(json.dumps(summary, indent=2))
         print(json.dumps(summary, indent=2))

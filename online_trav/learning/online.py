@@ -1,11 +1,25 @@
-"""Background trainer of online learning: optimisation steps on batches from the replay
-memory, versioned weight snapshots for the predictor, periodic checkpoints.
+"""Background trainer of online learning, at two speeds (``online.adapt``):
+
+- head steps (fast path): the flow g, the centre C_p and the prototypes on batches of cached
+  encoder features from the replay memory (L_OCC and L_CE, no backbone pass);
+- encoder steps (slow path): the whole network on replay images, with augmentations and the
+  view loss, as offline training does.
+
+``two_speed`` takes both, ``heads`` only head steps (the encoder stays bit-identical),
+``full`` only encoder steps (the network's every step, as before the fast path existed).
+
+Staleness rule for cached features: they are tagged with the encoder steps of the snapshot
+that computed them. A head step trains only on features at most ``online.feature_max_age``
+encoder steps behind the published model; after each encoder step the trainer re-encodes
+``online.refresh_per_encoder_step`` frames whose features are missing or oldest, so old
+frames come back into rehearsal. New frames arrive with fresh features from the predictor.
 
 It runs in a thread: torch releases the GIL inside its kernels, each side gets its own
 torch thread count (the foreground keeps at least one core), and a thread shares the
 snapshot board and the replay memory without copying through a pipe. ``lockstep`` mode
-instead calls ``step()`` from the foreground, a fixed number of times per frame, so a run
-does not depend on how busy the machine is.
+instead calls ``lockstep_frame()`` from the foreground after every frame, with a fixed
+number of head and encoder steps per frame, so a run does not depend on how busy the
+machine is.
 """
 
 from __future__ import annotations
@@ -13,6 +27,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import torch
@@ -20,15 +35,18 @@ import torch
 from online_trav.config import Config
 from online_trav.learning.averaging import WeightAverage
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
+from online_trav.learning.features import feature_batch, feature_record
 from online_trav.learning.offline import LOSS_TERMS, train_step
-from online_trav.learning.snapshots import SnapshotBoard
-from online_trav.model import TravModel
+from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.model import TravModel, total_loss
 from replay import ReplayMemory
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT_NAME = "online_checkpoint.pt"
 IDLE_WAIT_S = 0.05
+KINDS = ("head", "encoder")
+TIMED_STEPS = 1000  # recent step times kept per kind for the median rate
 
 
 class TrainerError(RuntimeError):
@@ -37,47 +55,83 @@ class TrainerError(RuntimeError):
 
 class OnlineTrainer:
     def __init__(
-        self, config: Config, replay: ReplayMemory, run_dir: Path, resume: bool = False
+        self,
+        config: Config,
+        replay: ReplayMemory,
+        run_dir: Path,
+        resume: bool = False,
+        init: dict[str, torch.Tensor] | None = None,
     ) -> None:
+        """``init``: a state dict to start from (a warm start); ``resume`` instead reloads
+        the run folder's own checkpoint with its optimisers and counters."""
         self.config = config
+        online = config.online
+        self.adapt = online.adapt
         self.replay = replay
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
-        torch.manual_seed(config.online.seed)
+        torch.manual_seed(online.seed)
         self.model = TravModel(config.model)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.online.lr)
-        self.gen = torch.Generator().manual_seed(config.online.seed + 1)
-        self.steps = 0
-        self.version = 0
+        if init is not None:
+            self.model.load_state_dict(init)
+        if self.adapt == "heads":
+            for p in self.model.encoder_parameters():
+                p.requires_grad_(False)
+        head_lr = online.lr if self.adapt == "full" else online.head_lr
+        self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr)
+        self.encoder_optimizer = None
+        if self.adapt != "heads":
+            self.encoder_optimizer = torch.optim.Adam(
+                self.model.encoder_parameters(), lr=online.lr
+            )
+        self.gen = torch.Generator().manual_seed(online.seed + 1)
+        self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
         self.losses: dict[str, float] = {}
-        self.step_seconds: list[float] = []
+        self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
+        self.spent_s = dict.fromkeys(KINDS, 0.0)
+        self._credit = dict.fromkeys(KINDS, 0.0)
         state = self._resume() if resume else {}
-        decay = config.online.average_decay
+        decay = online.average_decay
         # a run resumed from a checkpoint without an average starts one from its weights
         self.average = WeightAverage(self.model, decay) if decay > 0 else None
         if self.average is not None and "average" in state:
             self.average.load_state_dict(state["average"])
         self.board = SnapshotBoard()
-        self.board.publish(self.scoring_model, self.version)
-        self._last_snapshot = self._last_checkpoint = time.monotonic()
-        self._steps_at_snapshot = self.steps
+        self._publish()
+        self._last_checkpoint = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
     def _resume(self) -> dict:
-        """Load weights, optimiser, step and generator; returns the checkpoint."""
+        """Load weights, optimisers, counters and generator; returns the checkpoint."""
         state = load_checkpoint(self.checkpoint_path)
         self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.steps, self.version = int(state["step"]), int(state["model_version"])
+        if "head_optimizer" in state:
+            self.head_optimizer.load_state_dict(state["head_optimizer"])
+            if self.encoder_optimizer is not None and state.get("encoder_optimizer"):
+                self.encoder_optimizer.load_state_dict(state["encoder_optimizer"])
+            self.head_steps = int(state["head_steps"])
+            self.encoder_steps = int(state["encoder_steps"])
+            self._credit.update(state.get("credit", {}))
+        else:  # a checkpoint of the single-speed trainer: its steps were encoder steps
+            log.warning(
+                "%s predates two-speed learning: optimisers start afresh", self.checkpoint_path
+            )
+            self.encoder_steps = int(state["step"])
+        self.version = int(state["model_version"])
         self.gen.set_state(state["generator"])
         log.warning(
-            "resumed online training at step %d (model version %d) from %s",
-            self.steps,
+            "resumed online training at %d head and %d encoder steps (model version %d) from %s",
+            self.head_steps,
+            self.encoder_steps,
             self.version,
             self.checkpoint_path,
         )
         return state
+
+    @property
+    def steps(self) -> int:
+        return self.head_steps + self.encoder_steps
 
     @property
     def scoring_model(self) -> torch.nn.Module:
@@ -85,12 +139,40 @@ class OnlineTrainer:
         return self.model if self.average is None else self.average.model
 
     @property
+    def info(self) -> SnapshotInfo:
+        """What the newest published snapshot holds."""
+        return self.board.info
+
+    @property
     def ready(self) -> bool:
         return len(self.replay) >= self.config.online.min_frames
 
-    def step(self) -> dict[str, float] | None:
-        """One optimisation step on a replay batch (None while the memory is too small)."""
-        if not self.ready:
+    # -- the two kinds of step -----------------------------------------------------------
+    def head_step(self) -> dict[str, float] | None:
+        """Flow, centre and prototypes on cached features (None while there are none
+        recent enough)."""
+        if not self.ready or self.adapt == "full":
+            return None
+        online = self.config.online
+        start = time.perf_counter()
+        oldest = self.info.encoder_steps - online.feature_max_age
+        records = self.replay.sample_derived(online.head_batch_size, oldest)
+        if not records:
+            return None
+        features, cells = feature_batch(records)
+        losses = total_loss(self.model.heads(features), cells, features, self.config.model)
+        self.head_optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        self.head_optimizer.step()
+        if self.average is not None:
+            self.average.update(self.model, "heads", self.model.is_head)
+        self.head_steps += 1
+        return self._finish("head", losses, start)
+
+    def encoder_step(self) -> dict[str, float] | None:
+        """One whole-network step on a replay batch of images (None while the memory is too
+        small); in two_speed it then refreshes a few stale cached features."""
+        if not self.ready or self.encoder_optimizer is None:
             return None
         start = time.perf_counter()
         items = self.replay.sample(self.config.online.batch_size)
@@ -98,16 +180,80 @@ class OnlineTrainer:
         masks = [torch.from_numpy(it.mask) for it in items]
         self.model.train()
         losses = train_step(self.model, images, masks, self.config, self.gen, torch.device("cpu"))
-        self.optimizer.zero_grad(set_to_none=True)
+        self.encoder_optimizer.zero_grad(set_to_none=True)
+        self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
-        self.optimizer.step()
+        self.encoder_optimizer.step()
+        self.head_optimizer.step()
         if self.average is not None:
-            self.average.update(self.model)
-        self.steps += 1
+            self.average.update(self.model, "encoder")
+        self.encoder_steps += 1
+        return self._finish("encoder", losses, start)
+
+    def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
-        self.step_seconds.append(time.perf_counter() - start)
-        self._publish_if_due()
+        self.losses["kind"] = kind
+        if kind == "encoder" and self.adapt == "two_speed":
+            self.version += 1  # a new encoder: cached features are measured against it
+            self._publish()
+            self._refresh(self.config.online.refresh_per_encoder_step)
+        else:
+            self._publish_if_due()
+        seconds = time.perf_counter() - start
+        self.step_seconds[kind].append(seconds)
+        self.spent_s[kind] += seconds
         return self.losses
+
+    def _refresh(self, count: int) -> None:
+        """Re-encode the cached features of up to ``count`` frames (missing or oldest
+        first) with the published model."""
+        current = self.info.encoder_steps
+        model = self.scoring_model
+        for frame_id in self.replay.stale(current, count):
+            try:
+                item = self.replay.get(frame_id)
+            except KeyError:  # evicted since
+                continue
+            _, features = model.score_with_features(item.image)
+            record = feature_record(features[0].numpy(), item.mask, current)
+            self.refreshed += int(self.replay.put_derived(frame_id, record))
+
+    # -- schedules -------------------------------------------------------------------------
+    def step(self) -> dict[str, float] | None:
+        """One step of the kind the background schedule picks: in two_speed an encoder step
+        while encoder steps have had less than ``online.encoder_share`` of the trainer's
+        time (or when no cached features are ready), else a head step."""
+        if self.adapt == "full":
+            return self.encoder_step()
+        if self.adapt == "heads":
+            return self.head_step()
+        total = self.spent_s["head"] + self.spent_s["encoder"]
+        if total == 0 or self.spent_s["encoder"] < self.config.online.encoder_share * total:
+            return self.encoder_step() or self.head_step()
+        return self.head_step() or self.encoder_step()
+
+    def lockstep_frame(self) -> None:
+        """The fixed steps of one frame in lockstep: ``online.lockstep`` steps of the fast
+        path (whole-network steps in full) and, in two_speed, ``online.lockstep_encoder``
+        encoder steps first; fractions carry over to later frames."""
+        online = self.config.online
+        fast = self.encoder_step if self.adapt == "full" else self.head_step
+        plan = [("head", online.lockstep or 0.0, fast)]
+        if self.adapt == "two_speed":
+            plan.insert(0, ("encoder", online.lockstep_encoder, self.encoder_step))
+        for kind, per_frame, step in plan:
+            self._credit[kind] += per_frame
+            while self._credit[kind] >= 1.0:
+                self._credit[kind] -= 1.0
+                step()
+
+    # -- snapshots and checkpoints ---------------------------------------------------------
+    def _publish(self) -> None:
+        self.board.publish(
+            self.scoring_model, SnapshotInfo(self.version, self.head_steps, self.encoder_steps)
+        )
+        self._last_snapshot = time.monotonic()
+        self._steps_at_snapshot = self.steps
 
     def _publish_if_due(self) -> None:
         online = self.config.online
@@ -117,19 +263,22 @@ class OnlineTrainer:
             not lockstep and now - self._last_snapshot >= online.snapshot_every_s
         ):
             self.version += 1
-            self.board.publish(self.scoring_model, self.version)
-            self._last_snapshot, self._steps_at_snapshot = now, self.steps
+            self._publish()
         if now - self._last_checkpoint >= online.checkpoint_every_s:
             self.save()
 
     def save(self) -> None:
+        encoder = self.encoder_optimizer
         save_checkpoint(
             self.checkpoint_path,
             self.model,
             self.config,
-            step=self.steps,
+            head_steps=self.head_steps,
+            encoder_steps=self.encoder_steps,
             model_version=self.version,
-            optimizer=self.optimizer.state_dict(),
+            head_optimizer=self.head_optimizer.state_dict(),
+            encoder_optimizer=encoder.state_dict() if encoder is not None else None,
+            credit=self._credit,
             generator=self.gen.get_state(),
             **({"average": self.average.state_dict()} if self.average is not None else {}),
         )
@@ -164,8 +313,10 @@ class OnlineTrainer:
         self.raise_if_failed()
         self.save()
 
-    def steps_per_second(self) -> float | None:
-        if not self.step_seconds:
+    def steps_per_second(self, kind: str) -> float | None:
+        """Median rate of one kind of step, from its step times."""
+        times = self.step_seconds[kind]
+        if not times:
             return None
-        ordered = sorted(self.step_seconds)
+        ordered = sorted(times)
         return 1.0 / ordered[len(ordered) // 2]

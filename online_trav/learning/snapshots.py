@@ -5,8 +5,19 @@ from __future__ import annotations
 
 import copy
 import threading
+from dataclasses import dataclass
 
 import torch
+
+
+@dataclass(frozen=True)
+class SnapshotInfo:
+    """Which training made a published model: its version, and how many head (fast) and
+    encoder (slow) steps it holds. Cached features are tagged with ``encoder_steps``."""
+
+    version: int = 0
+    head_steps: int = 0
+    encoder_steps: int = 0
 
 
 class SnapshotBoard:
@@ -19,10 +30,10 @@ class SnapshotBoard:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._version = 0
+        self._info = SnapshotInfo()
         self._model: torch.nn.Module | None = None
 
-    def publish(self, model: torch.nn.Module, version: int) -> None:
+    def publish(self, model: torch.nn.Module, info: SnapshotInfo) -> None:
         """Post a copy of the model (so later steps do not change it); about 70 ms of the
         publisher's time for the default model."""
         snapshot = copy.deepcopy(model)
@@ -32,17 +43,21 @@ class SnapshotBoard:
         # frame: 147 -> 127 ms)
         snapshot = snapshot.eval().requires_grad_(False).to(memory_format=torch.channels_last)
         with self._lock:
-            self._model, self._version = snapshot, version
+            self._model, self._info = snapshot, info
 
-    def newest(self, than: int) -> tuple[int, torch.nn.Module | None]:
-        """(version, model) when a snapshot newer than ``than`` exists, else (than, None).
-        The model is shared: score with it, never train or modify it."""
+    def newest(self, than: int) -> tuple[SnapshotInfo | None, torch.nn.Module | None]:
+        """(info, model) when a snapshot newer than version ``than`` exists, else
+        (None, None). The model is shared: score with it, never train or modify it."""
         with self._lock:
-            if self._model is None or self._version <= than:
-                return than, None
-            return self._version, self._model
+            if self._model is None or self._info.version <= than:
+                return None, None
+            return self._info, self._model
 
     @property
     def version(self) -> int:
+        return self.info.version
+
+    @property
+    def info(self) -> SnapshotInfo:
         with self._lock:
-            return self._version
+            return self._info

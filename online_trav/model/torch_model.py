@@ -14,10 +14,16 @@ from online_trav.model.heads import CentreHead, ContrastiveHead, Prototypes, Rec
 from online_trav.model.preprocess import normalise, to_float_batch, working_size
 from online_trav.model.pspnet import PyramidPooling
 
+HEAD_MODULES = ("flow", "centre", "prototypes")
+
 
 class TravModel(nn.Module):
     """``forward`` takes normalised images and returns everything the losses need;
-    ``score`` takes raw RGB images and returns traversability in [0, 1] at their size."""
+    ``score`` takes raw RGB images and returns traversability in [0, 1] at their size.
+
+    The parameters split in two: the heads (flow g, centre C_p, prototypes), which online
+    learning updates fast on cached encoder features, and the encoder (backbone, pyramid
+    pooling, view head), which it updates at a slower cadence on images."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -43,12 +49,25 @@ class TravModel(nn.Module):
         elif cfg.view_loss == "reconstruction":
             self.view_head = ReconstructionHead(d, cfg.contrastive_hidden)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """x: normalised B x 3 x H x W. Returns features f, flow z, logdet and p (B x h x w),
-        prototype similarities (B x K x h x w) and the view head's output."""
-        features = self.encoder(self.backbone(x))
+    def is_head(self, name: str) -> bool:
+        """Whether a parameter or buffer name (as in ``named_parameters``) is a head's."""
+        return name.split(".", 1)[0] in HEAD_MODULES
+
+    def head_parameters(self) -> list[nn.Parameter]:
+        return [p for n, p in self.named_parameters() if self.is_head(n)]
+
+    def encoder_parameters(self) -> list[nn.Parameter]:
+        return [p for n, p in self.named_parameters() if not self.is_head(n)]
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Encoder features f (B x d x h x w) of normalised images."""
+        return self.encoder(self.backbone(x))
+
+    def heads(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What the losses need from encoder features: flow z, logdet, p, prototype
+        similarities; the fast path of online learning calls it on cached features."""
         z, logdet = self.flow(features)
-        out = {
+        return {
             "features": features,
             "flow": z,
             "logdet": logdet,
@@ -57,6 +76,12 @@ class TravModel(nn.Module):
             # keeps g from collapsing f; together p cannot become constant
             "prototype_logits": self.prototypes(z if self.cfg.cluster_on == "flow" else features),
         }
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """x: normalised B x 3 x H x W. Returns features f, flow z, logdet and p (B x h x w),
+        prototype similarities (B x K x h x w) and the view head's output."""
+        features = self.encode(x)
+        out = self.heads(features)
         if isinstance(self.view_head, ContrastiveHead):
             out["embedding"] = self.view_head(features)
         elif isinstance(self.view_head, ReconstructionHead):
@@ -74,12 +99,19 @@ class TravModel(nn.Module):
     @torch.no_grad()
     def score(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
         """Per-pixel traversability (B x H x W, in [0, 1]) at the images' own resolution."""
+        return self.score_with_features(images)[0]
+
+    @torch.no_grad()
+    def score_with_features(
+        self, images: np.ndarray | torch.Tensor | list
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(scores as ``score`` gives them, encoder features B x d x h x w at the working
+        size): the predictor keeps the features for the fast path of online learning."""
         was_training = self.training
         self.eval()
         raw = to_float_batch(images)
-        x = self.prepare(raw)
-        features = self.encoder(self.backbone(x))
+        features = self.encode(self.prepare(raw))
         p = self.centre(self.flow(features)[0])
         self.train(was_training)
         p = F.interpolate(p[:, None], size=raw.shape[-2:], mode="bilinear", align_corners=False)
-        return p[:, 0].clamp(0.0, 1.0).cpu()
+        return p[:, 0].clamp(0.0, 1.0).cpu(), features

@@ -1,0 +1,35 @@
+"""Cached encoder features: what the fast path of online learning trains the heads on.
+
+The predictor computes the encoder features f of every frame it scores; once the frame is
+labeled, they go into the replay memory beside it, in float16 at the feature grid with the
+PU label reduced to the same grid (one code per cell, as the losses take it), tagged with
+the number of encoder steps of the model that made them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from online_trav.model.loss import cell_labels
+from replay import Derived
+
+FEATURES = "features"
+CELLS = "cells"
+
+
+def feature_record(features: np.ndarray, mask: np.ndarray, encoder_steps: int) -> Derived:
+    """features: d x h x w (any float dtype); mask: the frame's PU mask at the working size."""
+    grid = tuple(features.shape[-2:])
+    cells = cell_labels(torch.from_numpy(mask)[None], grid)[0].numpy().astype(np.uint8)
+    return Derived({FEATURES: features.astype(np.float16), CELLS: cells}, encoder_steps)
+
+
+def feature_batch(records: list[Derived]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B x d x h x w float32 features, B x h x w cell labels) of the records that share the
+    first record's grid (frames of one source all do)."""
+    shape = records[0].arrays[FEATURES].shape
+    same = [r for r in records if r.arrays[FEATURES].shape == shape]
+    features = torch.from_numpy(np.stack([r.arrays[FEATURES] for r in same])).float()
+    cells = torch.from_numpy(np.stack([r.arrays[CELLS] for r in same]).astype(np.int64))
+    return features, cells
