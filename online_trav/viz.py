@@ -9,9 +9,12 @@ in-process server always listens on every interface.
 from __future__ import annotations
 
 import logging
+import os
 import shutil
+import signal
 import socket
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +31,7 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 9876
 LOOPBACK = "127.0.0.1"
 SERVER_START_TIMEOUT_S = 10.0
+SERVER_STOP_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -56,14 +60,62 @@ def parse_viz(spec: str) -> VizTarget:
     )
 
 
+def rerun_executable() -> str:
+    """The ``rerun`` command of the running interpreter's environment (a venv called by its
+    full path has its bin/ off PATH), else the one on PATH; FileNotFoundError otherwise."""
+    beside = Path(sys.executable).parent / "rerun"
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        raise FileNotFoundError(
+            f"--viz serve needs the `rerun` command of rerun-sdk: not found in {beside.parent}"
+            " nor on PATH"
+        )
+    return found
+
+
+def _port_in_use(host: str, port: int) -> bool:
+    with socket.socket() as sock:
+        return sock.connect_ex((host, port)) == 0
+
+
+def _stop_group(process: subprocess.Popen) -> None:
+    """Stop the server and everything it started: ``rerun`` is a launcher that runs the
+    real server as its child, so terminating only the launcher would leave that running."""
+    _signal_group(process.pid, signal.SIGTERM)
+    deadline = time.monotonic() + SERVER_STOP_TIMEOUT_S
+    while time.monotonic() < deadline:
+        process.poll()  # reap the launcher, so only live members keep the group
+        if not _group_alive(process.pid):
+            return
+        time.sleep(0.05)
+    _signal_group(process.pid, signal.SIGKILL)
+    process.wait()
+
+
+def _signal_group(pgid: int, signum: int) -> None:
+    try:
+        os.killpg(pgid, signum)
+    except ProcessLookupError:
+        pass
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def _wait_for_port(host: str, port: int, process: subprocess.Popen) -> None:
     deadline = time.monotonic() + SERVER_START_TIMEOUT_S
     while time.monotonic() < deadline:
         if process.poll() is not None:
             raise RuntimeError(f"rerun server exited with code {process.returncode}")
-        with socket.socket() as sock:
-            if sock.connect_ex((host, port)) == 0:
-                return
+        if _port_in_use(host, port):
+            return
         time.sleep(0.1)
     raise RuntimeError(
         f"rerun server did not listen on {host}:{port} within {SERVER_START_TIMEOUT_S:.0f} s"
@@ -106,16 +158,25 @@ class Viewer:
         return self.target.kind != "none"
 
     def _serve(self, host: str, port: int) -> None:
-        exe = shutil.which("rerun")
-        if exe is None:
-            raise RuntimeError("--viz serve needs the `rerun` command of rerun-sdk on PATH")
+        exe = rerun_executable()
+        reach = host if host not in ("0.0.0.0", "::") else LOOPBACK
+        if _port_in_use(reach, port):
+            raise ValueError(
+                f"--viz serve: port {port} on {reach} is already in use (a rerun server left"
+                " running?); stop it or choose another port with serve:PORT"
+            )
         self.server = subprocess.Popen(
             [exe, "--serve-grpc", "--bind", host, "--port", str(port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            start_new_session=True,  # its own process group, stopped as a whole on close
         )
-        _wait_for_port(host if host not in ("0.0.0.0", "::") else LOOPBACK, port, self.server)
-        url = f"rerun+http://{host if host not in ('0.0.0.0', '::') else LOOPBACK}:{port}/proxy"
+        try:
+            _wait_for_port(reach, port, self.server)
+        except RuntimeError:
+            _stop_group(self.server)
+            raise
+        url = f"rerun+http://{reach}:{port}/proxy"
         self.rec.connect_grpc(url)
         log.warning("rerun is serving on %s; open it with: rerun --connect %s", url, url)
 
@@ -173,8 +234,8 @@ class Viewer:
         self.rec.flush()
         self.rec.disconnect()
         if self.server is not None:
-            self.server.terminate()
-            self.server.wait(timeout=5)
+            _stop_group(self.server)
+            self.server = None
 
 
 def open_viewer(spec: str, settings: VizConfig) -> Viewer:

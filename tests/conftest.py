@@ -1,4 +1,5 @@
-"""Shared fixtures: the real sensor extracts in ../shared/data, unpacked once per session."""
+"""Shared fixtures: the real sensor extracts (``ONLINE_TRAV_DATA``, default ../shared/data),
+unpacked once per session, and a tiny KITTI-layout drive made per test."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import os
 import subprocess
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,3 +45,32 @@ def kitti_dir(tmp_path_factory) -> Path:
         ["tar", "-xJf", str(src / "velodyne_points.tar.xz"), "-C", str(drive)], check=True
     )
     return drive
+
+
+CALIB_CAM = """calib_time: 09-Jan-2012 13:57:47
+R_rect_00: 1 0 0 0 1 0 0 0 1
+P_rect_02: 50 0 16 0 0 50 12 0 0 0 1 0
+"""
+CALIB_VELO = """R: 0 -1 0 0 0 -1 1 0 0
+T: 0 0 0
+"""
+
+
+@pytest.fixture()
+def drive(tmp_path):
+    """A tiny KITTI-layout drive of 5 frames, 32x24 images and 100-point scans."""
+    root = tmp_path / "2011_01_01" / "2011_01_01_drive_0001_sync"
+    (root / "image_02" / "data").mkdir(parents=True)
+    (root / "velodyne_points" / "data").mkdir(parents=True)
+    (root.parent / "calib_cam_to_cam.txt").write_text(CALIB_CAM)  # in the date folder
+    (root.parent / "calib_velo_to_cam.txt").write_text(CALIB_VELO)
+    rng = np.random.default_rng(0)
+    for i in range(5):
+        cv2.imwrite(
+            str(root / "image_02" / "data" / f"{i:010d}.png"),
+            rng.integers(0, 255, (24, 32, 3), dtype=np.uint8),
+        )
+        rng.uniform(-5, 5, (100, 4)).astype(np.float32).tofile(
+            root / "velodyne_points" / "data" / f"{i:010d}.bin"
+        )
+    return root

@@ -12,36 +12,6 @@ from typer.testing import CliRunner
 from online_trav.cli import app
 from online_trav.sources import FrameError, SourceError, open_source
 
-CALIB_CAM = """calib_time: 09-Jan-2012 13:57:47
-R_rect_00: 1 0 0 0 1 0 0 0 1
-P_rect_02: 50 0 16 0 0 50 12 0 0 0 1 0
-"""
-CALIB_VELO = """R: 0 -1 0 0 0 -1 1 0 0
-T: 0 0 0
-"""
-
-
-@pytest.fixture()
-def drive(tmp_path):
-    """A tiny KITTI-layout drive of 5 frames, 32x24 images and 100-point scans."""
-    import cv2
-
-    root = tmp_path / "2011_01_01" / "2011_01_01_drive_0001_sync"
-    (root / "image_02" / "data").mkdir(parents=True)
-    (root / "velodyne_points" / "data").mkdir(parents=True)
-    (root.parent / "calib_cam_to_cam.txt").write_text(CALIB_CAM)  # in the date folder
-    (root.parent / "calib_velo_to_cam.txt").write_text(CALIB_VELO)
-    rng = np.random.default_rng(0)
-    for i in range(5):
-        cv2.imwrite(
-            str(root / "image_02" / "data" / f"{i:010d}.png"),
-            rng.integers(0, 255, (24, 32, 3), dtype=np.uint8),
-        )
-        rng.uniform(-5, 5, (100, 4)).astype(np.float32).tofile(
-            root / "velodyne_points" / "data" / f"{i:010d}.bin"
-        )
-    return root
-
 
 def test_clean_drive_reads_with_calibration_from_the_date_folder(drive):
     source = open_source(f"kitti:{drive}")

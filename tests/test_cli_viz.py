@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +113,78 @@ def test_serve_binds_loopback_only():
         )
     finally:
         viewer.close()
+
+
+def _serve_pids(port: int) -> list[int]:
+    """Processes of a rerun server on ``port`` (launcher and binary), from /proc."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            args = cmdline.read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--serve-grpc" in args and str(port).encode() in args:
+            pids.append(int(cmdline.parent.name))
+    return pids
+
+
+@pytest.fixture()
+def port():
+    """A free port; a server a failing test left on it is stopped, by its process id."""
+    free = _free_port()
+    yield free
+    for pid in _serve_pids(free):
+        os.kill(pid, signal.SIGKILL)
+
+
+def test_close_stops_the_server_and_what_it_started(port):
+    viewer = Viewer(parse_viz(f"serve:{port}"), Config().viz)
+    assert _serve_pids(port)
+    viewer.close()
+    assert not _listening_addresses(port) and not _serve_pids(port)
+
+
+def test_sigterm_of_a_serving_stream_stops_its_server(drive, tmp_path, port):
+    command = [sys.executable, "-m", "online_trav.cli", "stream", f"kitti:{drive}?rate=0.5"]
+    command += ["--realtime", "--no-learn", "--viz", f"serve:{port}", "--out", str(tmp_path)]
+    stream = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not _listening_addresses(port) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)  # past the session's start, into the paced frames
+        stream.send_signal(signal.SIGTERM)
+        assert stream.wait(timeout=60) == 0
+    finally:
+        stream.kill()
+    assert json.loads((tmp_path / "summary.json").read_text())["interrupted"] == "SIGTERM"
+    assert not _listening_addresses(port) and not _serve_pids(port)
+
+
+def test_serve_finds_rerun_beside_the_interpreter_off_path(monkeypatch, port):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    viewer = Viewer(parse_viz(f"serve:{port}"), Config().viz)
+    try:
+        assert _listening_addresses(port)
+    finally:
+        viewer.close()
+
+
+def test_serve_without_rerun_is_one_error_line(monkeypatch, tmp_path, drive, port):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "python"))
+    args = ["stream", f"kitti:{drive}", "--no-learn", "--viz", f"serve:{port}"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "error: --viz serve needs the `rerun` command" in result.output
+
+
+def test_serve_refuses_a_port_in_use(port):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", port))
+        taken.listen()
+        with pytest.raises(ValueError, match=f"port {port} .* already in use"):
+            Viewer(parse_viz(f"serve:{port}"), Config().viz)
 
 
 def test_default_preset_matches_the_models():
