@@ -15,6 +15,33 @@ import numpy as np
 IGNORE = 255
 """Mask code for pixels that carry no information (outside the valid area, unlabelled)."""
 
+ROTATION_TOLERANCE = 1e-2
+"""Largest deviation of ``R R^T`` from the identity accepted as a rotation (calibration files
+round their matrices to a few digits)."""
+
+
+def check_intrinsics(K: np.ndarray, what: str = "K") -> None:
+    """ValueError naming ``what`` when a camera matrix cannot project: a NaN or a zero focal
+    length would otherwise pass silently and make every label empty."""
+    K = np.asarray(K, dtype=np.float64)
+    if not np.isfinite(K).all():
+        raise ValueError(f"{what} has non-finite values (NaN or inf)")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(
+            f"{what} has focal lengths fx {K[0, 0]:g}, fy {K[1, 1]:g}; both must be positive"
+        )
+
+
+def check_rotation(R: np.ndarray, what: str = "rotation") -> None:
+    """ValueError naming ``what`` when a 3x3 matrix is not a proper rotation (non-finite,
+    singular, scaled or mirrored), which would misplace every projected point."""
+    R = np.asarray(R, dtype=np.float64)
+    if not np.isfinite(R).all():
+        raise ValueError(f"{what} has non-finite values (NaN or inf)")
+    det = float(np.linalg.det(R))
+    if det <= 0 or not np.allclose(R @ R.T, np.eye(3), atol=ROTATION_TOLERANCE):
+        raise ValueError(f"{what} is not a rotation matrix (determinant {det:.3g})")
+
 
 @dataclass(frozen=True)
 class Calibration:
@@ -32,6 +59,16 @@ class Calibration:
         T = np.asarray(self.T_cam_lidar, dtype=np.float64).reshape(4, 4)
         object.__setattr__(self, "T_cam_lidar", T)
         object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
+        self._validate()
+
+    def _validate(self) -> None:
+        """Refuse what cannot project, naming the field (callers add the file)."""
+        check_intrinsics(self.K, "K")
+        if not np.isfinite(self.T_cam_lidar).all():
+            raise ValueError("T_cam_lidar has non-finite values (NaN or inf)")
+        check_rotation(self.T_cam_lidar[:3, :3], "the rotation of T_cam_lidar")
+        if min(self.image_size) <= 0:
+            raise ValueError(f"image size {self.image_size} (height, width) must be positive")
 
     @property
     def height(self) -> int:

@@ -47,9 +47,9 @@ def _break(drive, problem):
 @pytest.mark.parametrize(
     "problem, message",
     [
-        ("truncated", "not a whole number of 4-float points"),
+        ("truncated", "not a whole number of 4-float"),
         ("corrupt_png", "not a readable image"),
-        ("nan_scan", "no finite points"),
+        ("nan_scan", "no valid points"),
         ("out_of_order", "out of order"),
     ],
 )

@@ -104,6 +104,12 @@ class Source(ABC):
         calib = self.calibration
         return calib.image_size if calib is not None else None
 
+    @property
+    def labeler(self) -> str:
+        """Where labels come from: ``lidar`` (the trajectory) or ``corridor`` (the fixed
+        driving corridor of image-only sources), so a summary can say which."""
+        return "lidar" if self.has_lidar else "corridor"
+
     def indices(self) -> range:
         return self.selection.indices(self.raw_length())
 
@@ -150,6 +156,7 @@ class Source(ABC):
             "rate_hz": self.rate_hz,
             "image_size": [size[1], size[0]] if size else None,
             "has_lidar": self.has_lidar,
+            "labeler": self.labeler,
             "has_poses": self.has_poses,
             "has_ground_truth": self.has_ground_truth,
             "calibration": calib.summary() if calib is not None else None,

@@ -36,18 +36,29 @@ def read_scan_bin(path: Path, columns: int = 4) -> np.ndarray:
     """A float32 ``.bin`` scan (KITTI / RELLIS layout) as N x 4 (x, y, z, intensity)."""
     if not path.is_file():
         raise FrameError(f"{path}: scan file is missing")
-    raw = np.fromfile(path, dtype=np.float32)
-    if raw.size % columns:
+    point_bytes = columns * np.dtype(np.float32).itemsize
+    size = path.stat().st_size
+    if size % point_bytes:  # reading floats alone would drop a cut point's last 1-3 bytes
         raise FrameError(
-            f"{path}: {path.stat().st_size} bytes is not a whole number of {columns}-float points"
-            " (truncated file?)"
+            f"{path}: {size} bytes is not a whole number of {columns}-float"
+            f" ({point_bytes}-byte) points (truncated file?)"
         )
-    return raw.reshape(-1, columns)[:, :4]
+    return np.fromfile(path, dtype=np.float32).reshape(-1, columns)[:, :4]
 
 
-def finite_points(scan: np.ndarray, origin: str) -> np.ndarray:
-    """Drop points with NaN or infinite coordinates; a scan with none left is a bad frame."""
-    keep = np.isfinite(scan).all(axis=1)
+def valid_rows(scan: np.ndarray) -> np.ndarray:
+    """Which points are returns: finite and not at the origin (where LiDAR drivers put a
+    missing return)."""
+    return np.isfinite(scan).all(axis=1) & np.any(scan[:, :3] != 0, axis=1)
+
+
+def valid_points(scan: np.ndarray, origin: str) -> np.ndarray:
+    """The scan's ``valid_rows``; a scan with none left is a bad frame."""
+    finite = np.isfinite(scan).all(axis=1)
+    keep = valid_rows(scan)
     if not keep.any():
-        raise FrameError(f"{origin}: scan has no finite points ({len(scan)} NaN/inf rows)")
+        raise FrameError(
+            f"{origin}: scan has no valid points ({int((~finite).sum())} NaN/inf rows,"
+            f" {int(finite.sum())} at the origin, of {len(scan)})"
+        )
     return np.ascontiguousarray(scan[keep], dtype=np.float32)

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
-from online_trav.frames import Calibration, Frame
+from online_trav.frames import Calibration, Frame, check_intrinsics, check_rotation
 from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
-from online_trav.sources.io import finite_points, read_image, read_scan_bin
+from online_trav.sources.io import read_image, read_scan_bin, valid_points
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +49,19 @@ def _find_calib(drive: Path, name: str) -> Path:
 def _require(values: dict[str, np.ndarray], key: str, size: int, path: Path) -> np.ndarray:
     if key not in values or values[key].size != size:
         raise SourceError(f"{path}: missing or malformed {key} (expected {size} numbers)")
+    if not np.isfinite(values[key]).all():
+        raise SourceError(f"{path}: {key} has non-finite values (NaN or inf)")
     return values[key]
+
+
+def _checked(check, matrix: np.ndarray, path: Path, key: str) -> np.ndarray:
+    """``matrix`` once ``check`` accepts it; its ValueError becomes a SourceError naming the
+    file and key."""
+    try:
+        check(matrix, f"{path}: {key}")
+    except ValueError as exc:
+        raise SourceError(str(exc)) from None
+    return matrix
 
 
 def kitti_calibration(drive: Path, image_size: tuple[int, int]) -> Calibration:
@@ -60,11 +72,15 @@ def kitti_calibration(drive: Path, image_size: tuple[int, int]) -> Calibration:
     velo = read_calib_file(velo_path)
     P = _require(cam, "P_rect_02", 12, cam_path).reshape(3, 4)
     R_rect = np.eye(4)
-    R_rect[:3, :3] = _require(cam, "R_rect_00", 9, cam_path).reshape(3, 3)
+    R_rect[:3, :3] = _checked(
+        check_rotation, _require(cam, "R_rect_00", 9, cam_path).reshape(3, 3), cam_path, "R_rect_00"
+    )
     T_cam0_velo = np.eye(4)
-    T_cam0_velo[:3, :3] = _require(velo, "R", 9, velo_path).reshape(3, 3)
+    T_cam0_velo[:3, :3] = _checked(
+        check_rotation, _require(velo, "R", 9, velo_path).reshape(3, 3), velo_path, "R"
+    )
     T_cam0_velo[:3, 3] = _require(velo, "T", 3, velo_path)
-    K = P[:, :3]
+    K = _checked(check_intrinsics, P[:, :3], cam_path, "P_rect_02")
     T_cam2_rect0 = np.eye(4)
     T_cam2_rect0[:3, 3] = np.linalg.solve(K, P[:, 3])
     return Calibration(K=K, T_cam_lidar=T_cam2_rect0 @ R_rect @ T_cam0_velo, image_size=image_size)
@@ -101,10 +117,26 @@ class KittiSource(Source):
             raise SourceError(f"kitti:{drive}: {image_dir} holds no PNG images")
         self.scan_dir = drive / LIDAR / "data"
         self.has_lidar = self.scan_dir.is_dir()
+        if not self.has_lidar:
+            log.warning(
+                "kitti:%s has no %s/data folder: image-only, so labels come from the fixed"
+                " driving corridor (corridor.*), not from the vehicle's trajectory",
+                drive,
+                LIDAR,
+            )
         self.rate_hz = rate_hz
-        first = read_image(self.images[0])
-        self._calibration = kitti_calibration(drive, first.shape[:2])
+        self._calibration = kitti_calibration(drive, self._image_size())
         self.times = self._frame_times(drive / CAMERA / "timestamps.txt", rate_hz)
+
+    def _image_size(self) -> tuple[int, int]:
+        """(height, width) of the first readable image: a corrupt one is a frame to skip,
+        like any other bad frame, not a reason to refuse the drive."""
+        for path in self.images:
+            try:
+                return read_image(path).shape[:2]
+            except FrameError as exc:
+                log.warning("%s; taking the image size from a later image", exc)
+        raise SourceError(f"kitti:{self.drive}: none of its {len(self.images)} images is readable")
 
     def _frame_times(self, path: Path, rate_hz: float) -> np.ndarray:
         if path.is_file():
@@ -133,12 +165,12 @@ class KittiSource(Source):
         if image.shape[:2] != self._calibration.image_size:
             raise FrameError(
                 f"{image_path}: image is {image.shape[1]}x{image.shape[0]}, the drive's first "
-                f"image is {self._calibration.width}x{self._calibration.height}"
+                f"readable image is {self._calibration.width}x{self._calibration.height}"
             )
         scan = None
         if self.has_lidar:
             scan_path = self.scan_dir / (image_path.stem + ".bin")
-            scan = finite_points(read_scan_bin(scan_path), str(scan_path))
+            scan = valid_points(read_scan_bin(scan_path), str(scan_path))
         return Frame(
             index=index,
             time=float(self.times[index]),

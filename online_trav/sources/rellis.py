@@ -16,7 +16,7 @@ import yaml
 from online_trav.config import Config, RellisConfig
 from online_trav.frames import Calibration, Frame
 from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
-from online_trav.sources.io import finite_points, read_image, read_mask, read_scan_bin
+from online_trav.sources.io import read_image, read_mask, read_scan_bin, valid_points
 from online_trav.sources.labels import traversability_mask
 
 IMAGE_NAME = re.compile(r"frame(\d+)-(\d+)_(\d+)\.jpg$")
@@ -51,8 +51,11 @@ def rellis_calibration(root: Path, image_size: tuple[int, int]) -> Calibration:
     if not pose or "q" not in pose or "t" not in pose:
         raise SourceError(f"{transforms}: no {TRANSFORM_KEY} entry with q and t")
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
-    T_cam_lidar = np.linalg.inv(quaternion_pose(pose["q"], pose["t"]))
-    return Calibration(K=K, T_cam_lidar=T_cam_lidar, image_size=image_size)
+    try:
+        T_cam_lidar = np.linalg.inv(quaternion_pose(pose["q"], pose["t"]))
+        return Calibration(K=K, T_cam_lidar=T_cam_lidar, image_size=image_size)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise SourceError(f"{info}, {transforms} ({TRANSFORM_KEY}): {exc}") from None
 
 
 class RellisSource(Source):
@@ -82,8 +85,7 @@ class RellisSource(Source):
 
     def read(self, index: int) -> Frame:
         image_path, scan_path, stamp = self.entries[index]
-        scan = read_scan_bin(scan_path)
-        scan = finite_points(scan[np.any(scan[:, :3] != 0, axis=1)], str(scan_path))
+        scan = valid_points(read_scan_bin(scan_path), str(scan_path))
         mask_path = image_path.with_suffix(".png")
         gt = None
         if mask_path.is_file():

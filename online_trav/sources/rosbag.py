@@ -20,7 +20,7 @@ from rosbags.highlevel import AnyReader
 from online_trav.config import Config, RosbagConfig
 from online_trav.frames import Calibration, Frame
 from online_trav.sources.base import FrameError, Selection, Source, SourceError
-from online_trav.sources.io import finite_points
+from online_trav.sources.io import valid_points, valid_rows
 from online_trav.sources.ros_messages import (
     camera_matrix,
     decode_cloud,
@@ -96,7 +96,11 @@ class RosbagSource(Source):
         else:
             raise SourceError(f"rosbag:{self.bag}: give &info=TOPIC or sources.rosbag.K")
         self.t0 = stamp_seconds(image.header)
-        return Calibration(K=K, T_cam_lidar=self._extrinsic(reader, image), image_size=size)
+        T_cam_lidar = self._extrinsic(reader, image)
+        try:
+            return Calibration(K=K, T_cam_lidar=T_cam_lidar, image_size=size)
+        except ValueError as exc:
+            raise SourceError(f"rosbag:{self.bag}: calibration: {exc}") from None
 
     def _extrinsic(self, reader: AnyReader, image) -> np.ndarray:
         if self.settings.T_cam_lidar is not None:
@@ -180,8 +184,8 @@ class RosbagSource(Source):
             if scan_msg is not None:
                 scan, times = decode_cloud(scan_msg[1])
                 if times is not None:
-                    times = times[np.isfinite(scan).all(axis=1)]
-                scan = finite_points(scan, where)
+                    times = times[valid_rows(scan)]
+                scan = valid_points(scan, where)
         except FrameError as exc:
             return FrameError(f"{where}: {exc}")
         return Frame(

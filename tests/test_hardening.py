@@ -1,0 +1,120 @@
+"""What a careful user hits (issue 13): bad calibration, a drive without scans, a corrupt
+first image, cut scans, scans of zeros, odometry jumps, a run folder given twice, foreign
+checkpoints and error lines after progress bars."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from online_trav.cli import app
+from online_trav.frames import Calibration
+from online_trav.sources import FrameError, SourceError, open_source
+
+runner = CliRunner()
+
+
+def _set_line(path: Path, key: str, line: str) -> None:
+    """Replace the ``key:`` line of a KITTI calibration file."""
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(line if x.startswith(f"{key}:") else x for x in lines) + "\n")
+
+
+# --- 3: calibration ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name, key, line, problem",
+    [
+        (
+            "calib_cam_to_cam.txt",
+            "P_rect_02",
+            "P_rect_02: nan 0 16 0 0 50 12 0 0 0 1 0",
+            "non-finite",
+        ),
+        ("calib_cam_to_cam.txt", "P_rect_02", "P_rect_02: 0 0 16 0 0 50 12 0 0 0 1 0", "focal"),
+        ("calib_cam_to_cam.txt", "R_rect_00", "R_rect_00: 1 0 0 0 1 0 0 0 0", "not a rotation"),
+        ("calib_velo_to_cam.txt", "R", "R: 0 -1 0 0 0 -1 -1 0 0", "not a rotation"),
+        ("calib_velo_to_cam.txt", "T", "T: 0 inf 0", "non-finite"),
+    ],
+)
+def test_degenerate_calibration_is_an_error_naming_file_and_key(drive, name, key, line, problem):
+    _set_line(drive.parent / name, key, line)
+    with pytest.raises(SourceError, match=f"{name}: {key} .*{problem}"):
+        open_source(f"kitti:{drive}")
+    result = runner.invoke(app, ["info", f"kitti:{drive}", "--json"])
+    assert result.exit_code == 2 and "NaN" not in result.stdout
+    assert f"error: {drive.parent / name}: {key}" in result.output
+
+
+def test_calibration_refuses_what_cannot_project():
+    good = dict(K=np.diag([50.0, 50.0, 1.0]), T_cam_lidar=np.eye(4), image_size=(24, 32))
+    Calibration(**good)
+    for field, value, problem in [
+        ("K", np.diag([np.nan, 50.0, 1.0]), "K has non-finite"),
+        ("K", np.diag([50.0, 0.0, 1.0]), "focal lengths"),
+        ("T_cam_lidar", np.diag([1.0, 1.0, 0.0, 1.0]), "not a rotation"),
+        ("image_size", (0, 32), "image size"),
+    ]:
+        with pytest.raises(ValueError, match=problem):
+            Calibration(**{**good, field: value})
+
+
+# --- 4, 5: drive layout -----------------------------------------------------------------
+
+
+def test_drive_without_scans_warns_and_says_corridor(drive, tmp_path, caplog):
+    assert open_source(f"kitti:{drive}").info()["labeler"] == "lidar"
+    for scan in (drive / "velodyne_points" / "data").iterdir():
+        scan.unlink()
+    (drive / "velodyne_points" / "data").rmdir()
+    with caplog.at_level(logging.WARNING):
+        source = open_source(f"kitti:{drive}")
+    assert any("velodyne_points" in r.message and "corridor" in r.message for r in caplog.records)
+    info = json.loads(runner.invoke(app, ["info", f"kitti:{drive}", "--json"]).stdout)
+    assert info["labeler"] == "corridor" and info["has_lidar"] is False
+    result = runner.invoke(app, ["label", f"kitti:{drive}", "--out", str(tmp_path / "labels")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "labels" / "summary.json").read_text())
+    assert summary["labeler"] == "corridor" == source.labeler
+
+
+def test_corrupt_first_image_is_a_skipped_frame(drive):
+    first = drive / "image_02" / "data" / "0000000000.png"
+    first.write_bytes(b"\x89PNG\r\n\x1a\n" + b"garbage" * 10)
+    source = open_source(f"kitti:{drive}")
+    assert source.calibration.image_size == (24, 32)
+    assert [f.index for f in source] == [1, 2, 3, 4]
+    assert source.skipped.count == 1 and first.name in source.skipped.reasons[0]
+    for image in (drive / "image_02" / "data").iterdir():
+        image.write_bytes(b"not a png")
+    with pytest.raises(SourceError, match="none of its 5 images is readable"):
+        open_source(f"kitti:{drive}")
+
+
+# --- 6 and scans of zeros ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("extra_bytes", [1, 2, 3])
+def test_scan_with_a_cut_point_is_a_skipped_frame(drive, extra_bytes):
+    path = drive / "velodyne_points" / "data" / "0000000002.bin"
+    path.write_bytes(path.read_bytes()[: 99 * 16 + extra_bytes])  # 99 points and a piece
+    with pytest.raises(FrameError, match=f"{path.name}: {99 * 16 + extra_bytes} bytes .*16-byte"):
+        open_source(f"kitti:{drive}").read(2)
+    source = open_source(f"kitti:{drive}")
+    assert [f.index for f in source] == [0, 1, 3, 4] and source.skipped.count == 1
+
+
+def test_scan_of_zeros_is_a_skipped_frame(drive, caplog):
+    path = drive / "velodyne_points" / "data" / "0000000003.bin"
+    np.zeros((100, 4), np.float32).tofile(path)
+    source = open_source(f"kitti:{drive}")
+    with caplog.at_level(logging.WARNING):
+        assert [f.index for f in source] == [0, 1, 2, 4]
+    assert "100 at the origin" in source.skipped.reasons[3]
+    assert any(path.name in r.message for r in caplog.records)
