@@ -34,12 +34,26 @@ def step_motion(delta: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(delta[:3, 3])), math.degrees(math.acos(cos_angle))
 
 
+def implausible_step(delta: np.ndarray, dt: float, settings: OdometryConfig) -> str | None:
+    """What is wrong with a relative pose ``delta`` taken in ``dt`` seconds when it is faster
+    than the vehicle can move or turn (for warnings and label reasons), else None."""
+    dt = max(dt, 1e-6)
+    metres, degrees = step_motion(delta)
+    if metres / dt <= settings.max_speed_mps and degrees / dt <= settings.max_turn_rate_dps:
+        return None
+    return (
+        f"odometry jumped {metres:.2f} m and {degrees:.1f} deg in {dt:.3f} s"
+        f" ({metres / dt:.0f} m/s, {degrees / dt:.0f} deg/s)"
+    )
+
+
 class Odometry:
     """Registers each frame's scan; frames without a scan pass through without a pose.
 
     A step faster than the configured speed or turn rate is logged as an implausible jump
     and counted in ``jumps``; the pose is still returned because KISS-ICP has already
-    committed it to its map.
+    committed it to its map, and the labeler, applying the same ``implausible_step`` test,
+    leaves the frames whose labels would use it unlabeled.
     """
 
     def __init__(self, settings: OdometryConfig) -> None:
@@ -66,20 +80,12 @@ class Odometry:
     def _check_jump(self, frame: Frame, delta: np.ndarray) -> None:
         if self._last_time is None:
             return
-        dt = max(frame.time - self._last_time, 1e-6)
-        metres, degrees = step_motion(delta)
-        if (
-            metres / dt > self.settings.max_speed_mps
-            or degrees / dt > self.settings.max_turn_rate_dps
-        ):
+        jump = implausible_step(delta, frame.time - self._last_time, self.settings)
+        if jump is not None:
             self.jumps += 1
             log.warning(
-                "frame %d: odometry jumped %.2f m and %.1f deg in %.3f s (%.0f m/s, %.0f deg/s);"
-                " registration is probably wrong here",
+                "frame %d: %s; registration is probably wrong here (the frames around it get"
+                " no label)",
                 frame.index,
-                metres,
-                degrees,
-                dt,
-                metres / dt,
-                degrees / dt,
+                jump,
             )

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,14 @@ import pytest
 from typer.testing import CliRunner
 
 from online_trav.cli import app
+from online_trav.config import load_config
 from online_trav.frames import Calibration
+from online_trav.labeling import Labeler
+from online_trav.labeling import run as label_run
 from online_trav.sources import FrameError, SourceError, open_source
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_labeling import pose, toy_frame, toy_scan  # noqa: E402
 
 runner = CliRunner()
 
@@ -118,3 +125,39 @@ def test_scan_of_zeros_is_a_skipped_frame(drive, caplog):
         assert [f.index for f in source] == [0, 1, 2, 4]
     assert "100 at the origin" in source.skipped.reasons[3]
     assert any(path.name in r.message for r in caplog.records)
+
+
+# --- 8: odometry jumps ------------------------------------------------------------------
+
+
+def test_frames_whose_future_holds_an_odometry_jump_get_no_label():
+    labeler = Labeler(load_config(None, ["labeling.horizon=5"]))
+    scan = toy_scan()
+    out = []
+    for i in range(20):  # 10 m/s along x, and a jump of 100 m at frame 8
+        out += labeler.push(toy_frame(i, scan=scan), pose(i + (100.0 if i >= 8 else 0.0)))
+    out += labeler.flush()
+    assert [lf.frame.index for lf in out] == list(range(20))
+    broken = [
+        lf.frame.index for lf in out if "odometry jump at frame 8" in (lf.info["reason"] or "")
+    ]
+    assert broken == [3, 4, 5, 6, 7, 8] and labeler.unlabeled_around_jumps == 6
+    assert all(out[i].info["positive_pixels"] == 0 for i in broken)
+    assert out[2].info["positive_pixels"] > 0 and out[9].info["positive_pixels"] > 0
+
+
+class JumpingOdometry:
+    """Odometry stand-in: 5 m/s along x, then 100 m off at frame 3."""
+
+    def __init__(self, settings) -> None:
+        self.jumps = 1
+
+    def update(self, frame) -> np.ndarray:
+        return pose(0.5 * frame.index + (100.0 if frame.index >= 3 else 0.0))
+
+
+def test_label_summary_counts_the_frames_left_unlabeled_around_a_jump(drive, tmp_path, monkeypatch):
+    monkeypatch.setattr(label_run, "Odometry", JumpingOdometry)
+    config = load_config(None, ["labeling.horizon=2"])
+    summary = label_run.label_source(open_source(f"kitti:{drive}"), config, tmp_path)
+    assert summary["unlabeled_around_jumps"] == 3 and summary["labeler"] == "lidar"

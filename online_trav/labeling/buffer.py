@@ -18,11 +18,13 @@ from online_trav.frames import Frame
 
 @dataclass
 class Pending:
-    """A frame waiting for its future, with its pose and the path length driven up to it."""
+    """A frame waiting for its future, with its pose and the path length driven up to it;
+    ``broken`` says why its future cannot be trusted (an odometry jump inside it)."""
 
     frame: Frame
     pose: np.ndarray | None
     odometer: float
+    broken: str | None = None
 
 
 @dataclass
@@ -33,6 +35,7 @@ class Ready:
     pose: np.ndarray | None
     future: np.ndarray
     complete: bool
+    broken: str | None = None
 
 
 class TrajectoryBuffer:
@@ -50,8 +53,10 @@ class TrajectoryBuffer:
     def __len__(self) -> int:
         return len(self._pending)
 
-    def push(self, frame: Frame, pose: np.ndarray | None) -> list[Ready]:
-        """Add the newest frame; return the frames whose horizon it completes, oldest first."""
+    def push(self, frame: Frame, pose: np.ndarray | None, broken: str | None = None) -> list[Ready]:
+        """Add the newest frame; return the frames whose horizon it completes, oldest first.
+        ``broken`` (why this pose is wrong) marks it and every waiting frame whose future
+        reaches it, so none of them is labelled from it."""
         if pose is not None:
             pose = np.asarray(pose, dtype=np.float64)
             if pose.shape != (4, 4) or not np.isfinite(pose).all():
@@ -59,7 +64,12 @@ class TrajectoryBuffer:
             if self._last_position is not None:
                 self._odometer += float(np.linalg.norm(pose[:3, 3] - self._last_position))
             self._last_position = pose[:3, 3].copy()
-        self._pending.append(Pending(frame, pose, self._odometer))
+        newest = Pending(frame, pose, self._odometer, broken)
+        if broken is not None:
+            for waiting in self._pending:
+                if waiting.broken is None and not self._beyond_caps(waiting, newest):
+                    waiting.broken = broken
+        self._pending.append(newest)
         ready = []
         while self._pending and self._head_complete():
             ready.append(self._emit(complete=True))
@@ -92,4 +102,4 @@ class TrajectoryBuffer:
             if later.pose is not None:
                 future.append(later.pose)
         poses = np.array(future).reshape(-1, 4, 4)
-        return Ready(head.frame, head.pose, poses, complete)
+        return Ready(head.frame, head.pose, poses, complete, head.broken)

@@ -20,6 +20,7 @@ from online_trav.labeling.contacts import wheel_contacts
 from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
+from online_trav.odometry import implausible_step
 
 
 @dataclass
@@ -63,6 +64,34 @@ def _visibility(
     return ~hidden, noise
 
 
+def empty_label(
+    frame: Frame,
+    T_world_lidar: np.ndarray | None,
+    lab: LabelingConfig,
+    future_poses: int = 0,
+    reason: str | None = None,
+) -> LabeledFrame:
+    """A label without positives (ignore margins only), with zeroed counts and ``reason``."""
+    if frame.calibration is not None:
+        size = frame.calibration.image_size
+    else:
+        size = frame.image.shape[:2] if frame.image is not None else (0, 0)
+    info: dict = {
+        "index": frame.index,
+        "future_poses": future_poses,
+        "contacts": 0,
+        "contacts_in_view": 0,
+        "occluded": 0,
+        "examined_returns": 0,
+        "denoised": 0,
+        "positive_pixels": 0,
+        "positive_fraction": 0.0,
+        "reason": reason,
+        "timing_ms": {},
+    }
+    return LabeledFrame(frame, blank_mask(size, lab), T_world_lidar, info)
+
+
 def label_frame(
     frame: Frame,
     T_world_lidar: np.ndarray | None,
@@ -83,25 +112,8 @@ def label_frame(
     lab = config.labeling
     future = np.asarray(future, dtype=np.float64).reshape(-1, 4, 4)
     calib = frame.calibration
-    if calib is not None:
-        size = calib.image_size
-    else:
-        size = frame.image.shape[:2] if frame.image is not None else (0, 0)
-    mask = blank_mask(size, lab)
-    info: dict = {
-        "index": frame.index,
-        "future_poses": len(future),
-        "contacts": 0,
-        "contacts_in_view": 0,
-        "occluded": 0,
-        "examined_returns": 0,
-        "denoised": 0,
-        "positive_pixels": 0,
-        "positive_fraction": 0.0,
-        "reason": None,
-        "timing_ms": {},
-    }
-    labeled = LabeledFrame(frame, mask, T_world_lidar, info)
+    labeled = empty_label(frame, T_world_lidar, lab, len(future))
+    mask, info = labeled.pu_mask, labeled.info
     if calib is None:
         info["reason"] = "no camera calibration"
     elif T_world_lidar is None:
@@ -147,20 +159,45 @@ def label_frame(
 
 class Labeler:
     """Streaming labeler: push frames with their poses, get labels once their horizon is
-    driven (in order); ``flush`` at the end labels the rest from the future they have."""
+    driven (in order); ``flush`` at the end labels the rest from the future they have.
+
+    A pose the odometry jumped to (``implausible_step``) would put wrong contacts into every
+    label whose future holds it: that frame and the frames waiting for it get an empty
+    label instead, counted in ``unlabeled_around_jumps``.
+    """
 
     def __init__(self, config: Config, detail: bool = False) -> None:
         self.config = config
         self.detail = detail
         self.buffer = TrajectoryBuffer(config.labeling)
+        self.unlabeled_around_jumps = 0
+        self._last_posed: tuple[float, np.ndarray] | None = None
 
     def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
-        return [self._label(ready) for ready in self.buffer.push(frame, T_world_lidar)]
+        broken = self._jump(frame, T_world_lidar)
+        return [self._label(ready) for ready in self.buffer.push(frame, T_world_lidar, broken)]
+
+    def _jump(self, frame: Frame, pose: np.ndarray | None) -> str | None:
+        """Why the step from the previous pose to this one cannot be trusted, or None."""
+        if pose is None:
+            return None
+        last, self._last_posed = self._last_posed, (frame.time, np.asarray(pose, np.float64))
+        if last is None:
+            return None
+        step = implausible_step(
+            np.linalg.inv(last[1]) @ self._last_posed[1], frame.time - last[0], self.config.odometry
+        )
+        return None if step is None else f"odometry jump at frame {frame.index}: {step}"
 
     def flush(self) -> list[LabeledFrame]:
         return [self._label(ready) for ready in self.buffer.flush()]
 
     def _label(self, ready: Ready) -> LabeledFrame:
+        if ready.broken is not None:
+            self.unlabeled_around_jumps += 1
+            return empty_label(
+                ready.frame, ready.pose, self.config.labeling, len(ready.future), ready.broken
+            )
         horizon = self.config.labeling.horizon
         min_future = 1 if ready.complete else self.config.labeling.flush_min_future
         labeled = label_frame(

@@ -1,6 +1,8 @@
 """``online-trav label SOURCE --out DIR``: a whole source labelled into a label set on disk.
 
-Poses come from LiDAR odometry; sources without LiDAR fall back to corridor labels. Frames
+Poses come from LiDAR odometry; sources without LiDAR fall back to corridor labels
+(``labeler`` in the summary says which; frames left unlabeled around an odometry jump are
+counted in ``unlabeled_around_jumps``). Frames
 whose label is empty are not written as images but listed, with their reason, in
 ``summary.json``, which holds the overall figures at the top level (``frames``,
 ``positive_fraction``, ``precision``, ``recall``, ...) and the per-frame entries
@@ -110,14 +112,18 @@ def label_source(
                     emit(labeled)
             for labeled in labeler.flush():
                 emit(labeled)
-            extra = {"odometry_jumps": odometry.jumps}
+            extra = {
+                "odometry_jumps": odometry.jumps,
+                "unlabeled_around_jumps": labeler.unlabeled_around_jumps,
+            }
         else:
             for frame in frames:
                 emit(corridor.label_frame(frame, config.corridor))
-            extra = {"labeler": "corridor"}
+            extra = {}
         overall = {
             "source": source.spec,
             **tally.summary(),
+            "labeler": source.labeler,
             **extra,
             "skipped": source.skipped.count,
             "skipped_frames": {str(k): v for k, v in source.skipped.reasons.items()},
