@@ -59,10 +59,18 @@ def user_errors(command: Callable) -> Callable:
             with logging_redirect_tqdm():
                 return command(*args, **kwargs)
         except USER_ERRORS as exc:
+            _finish_progress_bars()
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
 
     return wrapper
+
+
+def _finish_progress_bars() -> None:
+    """Close the progress bars a failing command left open, so that its error line starts
+    a line of its own instead of continuing the bar's."""
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
 
 
 def write_summary(summary: dict, out: Path | None) -> None:
@@ -97,6 +105,7 @@ def info(
     typer.echo(f"rate         {details['rate_hz']:.2f} Hz")
     typer.echo(f"image        {'x'.join(map(str, width_height)) if width_height else 'unknown'}")
     typer.echo(f"lidar        {'yes' if details['has_lidar'] else 'no'}")
+    typer.echo(f"labels       {details['labeler']}")
     typer.echo(f"poses        {'yes' if details['has_poses'] else 'no'}")
     typer.echo(f"ground truth {'yes' if details['has_ground_truth'] else 'no'}")
     calib = details["calibration"]
@@ -177,11 +186,16 @@ def stream(
 ) -> None:
     """Stream a source (default: the synthetic world), predicting and learning as it drives."""
     from online_trav.pacing import RealtimePacer
-    from online_trav.session import Session
+    from online_trav.session import REPLAY_NAME, Session
     from online_trav.viz import open_viewer
 
     if resume is not None and out is not None and resume != out:
         raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
+    if resume is None and out is not None and (out / REPLAY_NAME).exists():
+        raise ValueError(
+            f"--out {out} already holds a run ({REPLAY_NAME}): continue it with --resume {out},"
+            " or give a new folder"
+        )
     overrides = list(set_ or [])
     for key, value in (
         ("lockstep", lockstep), ("lockstep_encoder", encoder_steps), ("adapt", adapt)

@@ -11,13 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+import typer
+from tqdm import tqdm
 from typer.testing import CliRunner
 
-from online_trav.cli import app
+from online_trav.cli import app, user_errors
 from online_trav.config import load_config
 from online_trav.frames import Calibration
 from online_trav.labeling import Labeler
 from online_trav.labeling import run as label_run
+from online_trav.learning.checkpoint import load_checkpoint
 from online_trav.sources import FrameError, SourceError, open_source
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -161,3 +165,60 @@ def test_label_summary_counts_the_frames_left_unlabeled_around_a_jump(drive, tmp
     config = load_config(None, ["labeling.horizon=2"])
     summary = label_run.label_source(open_source(f"kitti:{drive}"), config, tmp_path)
     assert summary["unlabeled_around_jumps"] == 3 and summary["labeler"] == "lidar"
+
+
+# --- 9: a run folder given twice --------------------------------------------------------
+
+
+def test_stream_refuses_an_out_folder_that_holds_a_run(drive, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "replay.db").write_bytes(b"an earlier run")
+    result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--out", str(run)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert (
+        f"--out {run} already holds a run" in result.output and f"--resume {run}" in result.output
+    )
+    assert (run / "replay.db").read_bytes() == b"an earlier run"
+    assert not (run / "summary.json").exists()
+
+
+# --- 10: checkpoints load weights only --------------------------------------------------
+
+
+class Payload:
+    """A pickled object: loading it would run code of the file's choosing."""
+
+
+@pytest.mark.parametrize("make", ["text", "object", "cut"])
+def test_a_foreign_checkpoint_is_one_error_line(make, drive, tmp_path):
+    path = tmp_path / "model.pt"
+    if make == "text":
+        path = Path(__file__).parents[1] / "README.md"
+    else:
+        torch.save({"format": 1, "model": Payload()}, path)
+        if make == "cut":
+            path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ValueError, match=f"checkpoint {path} is not a readable torch checkpoint"):
+        load_checkpoint(path)
+    result = runner.invoke(app, ["eval", f"kitti:{drive}", "--model", str(path)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"\nerror: checkpoint {path} is not a readable" in result.output  # after the bar
+
+
+# --- 11: error lines after progress bars ------------------------------------------------
+
+
+def test_error_line_starts_a_line_after_a_progress_bar():
+    demo = typer.Typer()
+
+    @demo.command()
+    @user_errors
+    def fail() -> None:
+        bar = tqdm(total=4, desc="frames")  # a bar being iterated closes as the loop unwinds
+        bar.update(2)
+        raise ValueError("frame 2 is bad")
+
+    result = runner.invoke(demo, [])
+    assert result.exit_code == 2
+    assert "\nerror: frame 2 is bad" in result.output and "frames" in result.output

@@ -6,6 +6,9 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import os
+import pickle
+import re
+import zipfile
 from pathlib import Path
 
 import torch
@@ -42,12 +45,28 @@ def save_checkpoint(path: str | Path, model: TravModel, config: Config, **state)
     os.replace(tmp, path)
 
 
+def _load_failure(exc: Exception) -> str:
+    """The telling part of a torch.load error: its weights_only messages open with advice to
+    load without that protection, which is not ours to take."""
+    text = str(exc).strip()
+    found = re.search(r"WeightsUnpickler error:\s*(.+?)(?:\.\s|\n\n|$)", text, re.S)
+    return (found.group(1) if found else text.split(". ")[0]).strip() or type(exc).__name__
+
+
 def load_checkpoint(path: str | Path) -> dict:
-    """The raw checkpoint dict; raises naming the file when it is missing or foreign."""
+    """The raw checkpoint dict; raises naming the file when it is missing or foreign.
+
+    ``weights_only`` loading: a checkpoint from elsewhere holds tensors and plain values,
+    never code that unpickling would run; anything else is a ValueError naming the file."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError) as exc:
+        raise ValueError(
+            f"checkpoint {path} is not a readable torch checkpoint ({_load_failure(exc)})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"checkpoint {path} is not an online-trav checkpoint (format {FORMAT})")
     return payload
