@@ -222,3 +222,24 @@ def test_error_line_starts_a_line_after_a_progress_bar():
     result = runner.invoke(demo, [])
     assert result.exit_code == 2
     assert "\nerror: frame 2 is bad" in result.output and "frames" in result.output
+
+
+# --- the prequential plot ---------------------------------------------------------------
+
+
+def _legend(fig) -> list[str]:
+    return [text.get_text() for text in fig.axes[0].get_legend().get_texts()]
+
+
+def test_prequential_plot_labels_the_target_and_marks_where_training_starts():
+    from online_trav.eval.prequential import Prequential
+
+    prequential = Prequential(load_config(None, []))
+    gt = np.zeros((8, 8), np.uint8)
+    gt[4:] = 1
+    for index, version in enumerate([0, 0, 0, 1, 1, 2]):
+        prequential.add(index, None, np.linspace(0, 1, 64).reshape(8, 8), gt, version)
+    inferred = _legend(prequential.figure())
+    assert "recovery target (AUROC 0.9)" in inferred
+    assert "first trained weights (frame 3)" in inferred
+    assert "training starts (frame 2)" in _legend(prequential.figure(training_start=2))

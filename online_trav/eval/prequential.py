@@ -147,8 +147,23 @@ class Prequential:
             "recovery_auroc": self.recovery_auroc,
         }
 
-    def plot(self, path: Path, title: str = "prequential AUROC") -> None:
-        """Running AUROC over frames, the row prior dashed, condition changes marked."""
+    def plot(
+        self, path: Path, title: str = "prequential AUROC", training_start: int | None = None
+    ) -> None:
+        """Write ``figure`` as a PNG."""
+        import matplotlib.pyplot as plt
+
+        fig = self.figure(title, training_start)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+
+    def figure(self, title: str = "prequential AUROC", training_start: int | None = None):
+        """Running AUROC over frames, the row prior dashed, the recovery target and where
+        training starts labelled, condition changes marked. ``training_start`` is the first
+        frame the trainer stepped on; without it the plot marks the first frame scored with
+        trained weights (a model version above the first frame's), which is where training
+        starts to show."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -158,7 +173,18 @@ class Prequential:
         fig, ax = plt.subplots(figsize=(10, 4))
         ax.plot(frames, [r["auroc"] for r in self.series], label="online model")
         ax.plot(frames, [r["reference_auroc"] for r in self.series], "--", label="row prior")
-        ax.axhline(self.recovery_auroc, color="grey", lw=0.8)
+        ax.axhline(
+            self.recovery_auroc,
+            color="grey",
+            lw=0.8,
+            ls=":",
+            label=f"recovery target (AUROC {self.recovery_auroc:g})",
+        )
+        start, what = training_start, "training starts"
+        if start is None:
+            start, what = self._first_trained_frame(), "first trained weights"
+        if start is not None:
+            ax.axvline(start, color="tab:green", lw=1.2, ls="--", label=f"{what} (frame {start})")
         for seg in self.segments:
             ax.axvline(seg.start, color="k", lw=0.8)
             ax.text(seg.start, 1.0, f" {seg.condition}", va="top", fontsize=9)
@@ -170,6 +196,12 @@ class Prequential:
         )
         ax.legend(loc="lower right")
         fig.tight_layout()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        return fig
+
+    def _first_trained_frame(self) -> int | None:
+        """The first frame scored with a newer model version than the first frame's."""
+        if not self.series or self.series[0]["version"] is None:
+            return None
+        first = self.series[0]["version"]
+        later = (r["frame"] for r in self.series if (r["version"] or first) > first)
+        return next(later, None)
