@@ -252,6 +252,10 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     _stream(config, tmp_path / "run", frames=12, source="synthetic:unpaved,snowy@6")
     labels = toy_labelset(tmp_path / "labels", count=4, seed=0)
     offline = train_offline(labels, config, tmp_path / "offline")["checkpoint"]
+    frozen = Session(config, tmp_path / "frozen", learn=False, init=Path(offline))
+    for frame in open_source("synthetic:unpaved,snowy@6", config, stop=12):
+        frozen.push(frame)
+    frozen.close()
     sets = [a for s in TINY for a in ("--set", s)]
     result = CliRunner().invoke(
         app,
@@ -262,6 +266,8 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
             "12",
             "--online",
             str(tmp_path / "run"),
+            "--online",
+            str(tmp_path / "frozen"),
             "--offline",
             offline,
             "--out",
@@ -273,10 +279,15 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     summary = json.loads((tmp_path / "cmp" / "summary.json").read_text())
     assert set(summary["conditions"]) == {"all", "unpaved", "snowy"}
     row = summary["conditions"]["snowy"]
-    assert {"online", "offline", "reference", "online_prequential"} <= set(row)
-    assert 0 <= row["online"]["auroc"] <= 1 and row["online"]["auroc"] != row["offline"]["auroc"]
+    assert set(row) == {"run", "frozen", "offline", "row prior"}
+    assert 0 <= row["run"]["auroc"] <= 1 and row["run"]["auroc"] != row["offline"]["auroc"]
+    assert row["frozen"] == row["offline"]  # a frozen run is scored with its init weights
+    segments = summary["prequential_segments"]
+    assert set(segments) == {"run", "frozen"}
+    assert [s["segment"] for s in segments["run"]] == ["unpaved@0", "snowy@6"]
+    assert "recovery_to_tail_frames" in segments["frozen"][1]
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
-    assert "online_prequential" in result.output
+    assert "snowy@6" in result.output and "final weights" in result.output
 
 
 def test_stale_frames_are_labeled_but_not_scored(tmp_path):

@@ -42,19 +42,35 @@ def evaluate_model(
     for the row prior), ``conditions`` {name: {..., reference}} when frames carry conditions,
     and the frame counts.
     """
-    model, _ = load_model(checkpoint)
-    ours, prior = Accumulator(config.evaluation.bins), Accumulator(config.evaluation.bins)
+    return evaluate_models({"model": checkpoint}, frames, config)["model"]
+
+
+def evaluate_models(
+    checkpoints: dict[str, str | Path], frames: Iterable[Frame], config: Config
+) -> dict[str, dict]:
+    """``evaluate_model`` for several checkpoints in one pass over the frames (a source is
+    read, or a synthetic world rendered, once for all of them); keyed like ``checkpoints``."""
+    models = {name: load_model(path)[0] for name, path in checkpoints.items()}
+    bins = config.evaluation.bins
+    ours = {name: Accumulator(bins) for name in models}
+    prior = Accumulator(bins)
     used = skipped = 0
     for frame in frames:
         if frame.gt_mask is None or frame.image is None:
             skipped += 1
             continue
-        scores = model.score(frame.image)[0].numpy()
-        ours.add(frame.condition, scores, frame.gt_mask)
+        for name, model in models.items():
+            ours[name].add(frame.condition, model.score(frame.image)[0].numpy(), frame.gt_mask)
         prior.add(frame.condition, row_prior(*frame.gt_mask.shape), frame.gt_mask)
         used += 1
     if not used:
         raise ValueError("evaluation needs frames with ground truth; none of the frames has one")
+    return {
+        name: _result(ours[name], prior, checkpoints[name], used, skipped) for name in models
+    }
+
+
+def _result(ours: Accumulator, prior: Accumulator, checkpoint, used: int, skipped: int) -> dict:
     result = {**ours.metrics(OVERALL), "reference": prior.metrics(OVERALL)}
     conditions = sorted(k for k in ours.groups if k != OVERALL)
     if conditions:

@@ -46,6 +46,7 @@ class Segment:
     tail: int
     end: int = 0
     frames: int = 0
+    best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
     model: ScoreHistogram = None
     prior: ScoreHistogram = None
     recent: deque = field(default_factory=deque)
@@ -63,6 +64,7 @@ class Prequential:
         self.window = online.eval_window
         self.tail = online.eval_tail
         self.recovery_auroc = online.recovery_auroc
+        self.recovery_margin = online.recovery_margin
         self.segments: list[Segment] = []
         self.overall = (ScoreHistogram(self.bins), ScoreHistogram(self.bins))
         self.series: list[dict] = []
@@ -90,7 +92,12 @@ class Prequential:
         seg.recent.append(small)
         seg.frames += 1
         seg.end = index
-        window = list(seg.recent)[-self.window :]
+        recent = list(seg.recent)
+        if len(recent) >= self.tail:  # a stable segment ends near its best window
+            tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
+            if tail and (seg.best_tail_auroc is None or tail["auroc"] > seg.best_tail_auroc):
+                seg.best_tail_auroc = tail["auroc"]
+        window = recent[-self.window :]
         run = _metrics(_merged((w[0] for w in window), self.window_bins))
         run_prior = _metrics(_merged((w[1] for w in window), self.window_bins))
         self.series.append(
@@ -104,16 +111,18 @@ class Prequential:
             }
         )
 
-    def _recovery(self, seg: Segment) -> int | None:
+    def _recovery(self, seg: Segment, target: float | None) -> int | None:
         """Frames from the segment's start until the running AUROC over a full window of
-        the new condition first reaches the target (a part-filled window lets a few lucky
+        the new condition first reaches ``target`` (a part-filled window lets a few lucky
         frames decide it), or None if it never does."""
+        if target is None:
+            return None
         for row in self.series:
             if (
                 row["condition"] == seg.condition
                 and seg.start <= row["frame"] <= seg.end
                 and row["window_frames"] >= self.window
-                and (row["auroc"] or 0) >= self.recovery_auroc
+                and (row["auroc"] or 0) >= target
             ):
                 return row["frame"] - seg.start
         return None
@@ -122,6 +131,10 @@ class Prequential:
         segments = []
         for seg in self.segments:
             tail = list(seg.recent)[-self.tail :]
+            tail_metrics = _metrics(_merged((w[0] for w in tail), self.window_bins)) or {}
+            tail_level = tail_metrics.get("auroc")
+            if tail_level is not None:
+                tail_level -= self.recovery_margin
             segments.append(
                 {
                     "condition": seg.condition,
@@ -132,10 +145,12 @@ class Prequential:
                     "reference": _metrics(seg.prior),
                     "tail": {
                         "frames": len(tail),
-                        **(_metrics(_merged((w[0] for w in tail), self.window_bins)) or {}),
+                        **tail_metrics,
                         "reference": _metrics(_merged((w[1] for w in tail), self.window_bins)),
                     },
-                    "recovery_frames": self._recovery(seg),
+                    "best_tail_auroc": seg.best_tail_auroc,
+                    "recovery_frames": self._recovery(seg, self.recovery_auroc),
+                    "recovery_to_tail_frames": self._recovery(seg, tail_level),
                 }
             )
         return {
