@@ -209,13 +209,14 @@ def stream(
     if resume is not None and not resume.is_dir():
         raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
     src = open_source(source, cfg, start, stop, stride)
+    # before the viewer starts: a SIGTERM during start-up must still close its server
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     session = Session(
         cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
         init=init,
     )
     pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
     interrupted = None
-    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         bar = tqdm(src, total=len(src), desc="stream", unit="frame")
         for frame in bar:
@@ -227,6 +228,7 @@ def stream(
         summary = session.close(
             extra={
                 "source": src.spec,
+                "labeler": src.labeler,
                 "skipped": src.skipped.count + session.stats.skipped_predictions,
                 "skipped_bad_frames": src.skipped.count,
                 "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
@@ -240,8 +242,21 @@ def stream(
 @user_errors
 def compare(
     source: SourceArg,
-    online: Annotated[Path, typer.Option(help="run folder of `online-trav stream`")],
-    offline: Annotated[Path, typer.Option(help="checkpoint of `online-trav train`")],
+    online: Annotated[
+        list[Path] | None,
+        typer.Option(help="run folder of `online-trav stream` (repeatable)"),
+    ] = None,
+    offline: Annotated[
+        list[Path] | None,
+        typer.Option(help="checkpoint of `online-trav train` (repeatable)"),
+    ] = None,
+    score: Annotated[
+        bool,
+        typer.Option(
+            "--score/--no-score",
+            help="score every model's final weights on the frames (off: prequential only)",
+        ),
+    ] = True,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     start: StartOpt = 0,
@@ -249,16 +264,17 @@ def compare(
     stride: StrideOpt = 1,
     out: OutOpt = None,
 ) -> None:
-    """Online run versus offline model on the same frames: a table per condition and a plot."""
+    """Online runs and offline models on the same frames: per condition segment, each run's
+    prequential tail and recovery, and every model's final weights; a table and a plot."""
     from online_trav.eval.compare import compare_runs, format_table, plot_comparison
 
     cfg = load_config(config, set_ or [])
-
-    def frames(model: str) -> tqdm:
+    frames = None
+    if score:
         src = open_source(source, cfg, start, stop, stride)
-        return tqdm(src, total=len(src), desc=model, unit="frame")
-
-    result = compare_runs(online, offline, frames, cfg)
+        frames = tqdm(src, total=len(src), desc="score", unit="frame")
+    result = compare_runs(list(online or []), list(offline or []), frames, cfg)
+    result["source"] = source
     typer.echo(format_table(result))
     if out is not None:
         plot_comparison(result, out / "compare.png")

@@ -618,10 +618,28 @@ class OnlineConfig(Section):
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
     head_batch_size: int = Field(8, gt=0, description="cached frames per head step")
     head_lr: float = Field(
-        1e-4,
+        1e-3, gt=0, description="Adam learning rate of the heads in two_speed and heads (full: lr)"
+    )
+    warm_start_lr_scale: float = Field(
+        0.1,
         gt=0,
-        description="Adam learning rate of the heads in two_speed and heads (full: lr);"
-        " 1e-3 drifts and forgets within minutes on cached features",
+        le=1,
+        description="--init multiplies lr and head_lr by this: a trained network is fine-tuned,"
+        " not relearned (at 1e-3 the encoder steps took a warm start below its frozen self)",
+    )
+    head_cluster_into_flow: bool = Field(
+        False,
+        description="head steps: let L_CE's gradient reach the flow (as in whole-network"
+        " steps) instead of training only the prototypes; on cached features the encoder"
+        " cannot move, and re-fitting z to the prototypes cost a warm start 0.02-0.05 AUROC"
+        " within 100 steps",
+    )
+    head_logdet_cap: float | None = Field(
+        1.0,
+        gt=0,
+        description="head steps reward the per-dimension log|det J| of positive cells only"
+        " up to this (None: no bound); unbounded, it grew without end and the heads drifted"
+        " (caps 1.0 to 2.5 measured alike)",
     )
     encoder_share: float = Field(
         0.5,
@@ -671,6 +689,12 @@ class OnlineConfig(Section):
     eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
     recovery_auroc: float = Field(
         0.9, gt=0, le=1, description="running AUROC that counts as recovered after a change"
+    )
+    recovery_margin: float = Field(
+        0.01,
+        ge=0,
+        description="recovery_to_tail_frames: the running AUROC counts as back at its"
+        " segment's tail level within this margin",
     )
     seed: int = Field(0, description="seed of initialisation and augmentation")
 

@@ -105,6 +105,7 @@ class Session:
         # features of scored frames, kept until their label exists (fast path only)
         self._cache_features = learn and config.online.adapt != "full"
         self._pending: dict[int, Scored] = {}
+        self.training_start: int | None = None  # the frame after which the trainer stepped
         torch.set_num_threads(config.online.foreground_threads)
         if learn:
             rc = config.replay
@@ -153,6 +154,8 @@ class Session:
         self._remember(labeled)
         if self.trainer is not None and self.config.online.lockstep is not None:
             self.trainer.lockstep_frame()
+        if self.training_start is None and self.trainer is not None and self.trainer.steps:
+            self.training_start = frame.index
         self._count(frame, pose, latency, len(labeled))
         info = scored.info if scored is not None else None
         self._show(frame, pose, score, labeled, latency, info)
@@ -299,6 +302,7 @@ class Session:
             "final_position_m": final[:3, 3].round(3).tolist(),
             "final_heading_deg": round(float(np.degrees(np.arctan2(final[1, 0], final[0, 0]))), 3),
             "odometry_jumps": self.odometry.jumps,
+            "unlabeled_around_jumps": self.labeler.unlabeled_around_jumps,
             "latency_ms": {
                 "p50": round(float(np.percentile(lat, 50)), 2),
                 "p95": round(float(np.percentile(lat, 95)), 2),
@@ -306,7 +310,7 @@ class Session:
             "wall_s": round(wall, 3),
             "realtime_factor": round(sensor / wall, 3) if wall > 0 and sensor > 0 else None,
         }
-        out["init"] = self.init
+        out |= {"init": self.init, "training_start": self.training_start}
         if self.trainer is not None:
             trainer, online = self.trainer, self.config.online
             out |= {
@@ -332,7 +336,7 @@ class Session:
         if self.prequential.segments:
             out["prequential"] = self.prequential.summary()
             if self.run_dir is not None:
-                self.prequential.plot(self.run_dir / PLOT_NAME)
+                self.prequential.plot(self.run_dir / PLOT_NAME, training_start=self.training_start)
                 out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
         return out
 

@@ -7,9 +7,12 @@ Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 250] 
 Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
 frames; latency percentiles and rates are medians over runs. For each kind of step (head
 steps on cached features, encoder steps on images) it prints the rate of one step
-(``*_steps_per_s``, from the median step time) and the steps per frame the trainer actually
-took while it ran (``*_steps_per_frame``): the real-time pace to give lockstep runs, as
-``--lockstep HEAD --encoder-steps ENCODER`` (``--lockstep ENCODER`` with adapt full).
+(``*_step_rate``, from the median step time), the steps the trainer took per second of wall
+time while it ran (``*_steps_per_s``) and those divided by the sensor rate
+(``*_steps_per_frame``): the real-time pace to give lockstep runs, as ``--lockstep HEAD
+--encoder-steps ENCODER`` (``--lockstep ENCODER`` with adapt full). Per second of wall time,
+not per frame streamed: the synthetic renderer alone runs below the sensor rate here, and
+the trainer's share of the machine does not depend on how fast frames come.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +33,7 @@ from online_trav.session import Session
 from online_trav.sources import open_source
 
 
-def one_run(source: str, frames: int, config) -> dict:
+def one_run(source: str, frames: int, config, rate_hz: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-online-") as run:
         session = Session(config, Path(run))
         pacer = RealtimePacer(stale_after_s=float("inf"))
@@ -42,13 +46,13 @@ def one_run(source: str, frames: int, config) -> dict:
             # exist (hence 250 frames by default, about 140 measured per run)
             trainer = session.trainer
             if trainer.steps > 0:
-                if not latencies:  # steps per frame count from here
-                    start = {"frame": frame.index, "head": trainer.head_steps,
+                if not latencies:  # steps per second of wall time count from here
+                    start = {"time": time.monotonic(), "head": trainer.head_steps,
                              "encoder": trainer.encoder_steps}
                 latencies.append(prediction.latency_ms)
+        wall = time.monotonic() - start["time"]
         summary = session.close()
     lat = np.array(latencies)
-    trained_frames = max(1, summary["frames"] - start["frame"])
     out = {
         "p50": float(np.percentile(lat, 50)),
         "p95": float(np.percentile(lat, 95)),
@@ -58,8 +62,9 @@ def one_run(source: str, frames: int, config) -> dict:
         steps = summary[f"{kind}_steps"] - start[kind]
         out |= {
             f"{kind}_steps": steps,
-            f"{kind}_steps_per_s": summary[f"{kind}_steps_per_s"],
-            f"{kind}_steps_per_frame": steps / trained_frames,
+            f"{kind}_step_rate": summary[f"{kind}_steps_per_s"],  # 1 / median step time
+            f"{kind}_steps_per_s": steps / wall,
+            f"{kind}_steps_per_frame": steps / wall / rate_hz,
         }
     return out
 
@@ -73,19 +78,20 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("bench_results/online.json"))
     args = parser.parse_args()
     config = load_config(None, args.overrides)
-    runs = [one_run(args.source, args.frames, config) for _ in range(args.runs)]
+    rate_hz = open_source(args.source, config).rate_hz
+    runs = [one_run(args.source, args.frames, config, rate_hz) for _ in range(args.runs)]
     result = {
         "source": args.source,
         "frames": args.frames,
         "adapt": config.online.adapt,
-        "rate_hz": open_source(args.source, config).rate_hz,
+        "rate_hz": rate_hz,
         "runs": runs,
         "latency_ms_p50": round(statistics.median(r["p50"] for r in runs), 1),
         "latency_ms_p95": round(statistics.median(r["p95"] for r in runs), 1),
         "goal_latency_ms_p95": 150.0,
     }
-    for key in ("head_steps_per_s", "encoder_steps_per_s", "head_steps_per_frame",
-                "encoder_steps_per_frame"):
+    for key in ("head_step_rate", "encoder_step_rate", "head_steps_per_s",
+                "encoder_steps_per_s", "head_steps_per_frame", "encoder_steps_per_frame"):
         values = [r[key] for r in runs if r[key] is not None]
         result[key] = round(statistics.median(values), 4) if values else None
     emit(result, args.out)

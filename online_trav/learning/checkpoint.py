@@ -82,13 +82,27 @@ def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
     )
 
 
+# model settings that only weigh or shape the losses: a warm start takes them from the
+# config it runs with; every other model setting (the architecture and its input scaling)
+# from the checkpoint, since the weights only mean something with those
+LOSS_SETTINGS = (
+    "prototype_temperature",
+    "sinkhorn_iterations",
+    "sinkhorn_epsilon",
+    "logdet_weight",
+    "unlabeled_loss",
+    "contrastive_temperature",
+)
+
+
 def init_weights(config: Config, path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
     """A warm start: the checkpoint's scoring weights, and ``config`` with the checkpoint's
-    model section (the architecture must be the one the weights were trained with)."""
+    architecture (its model section but for the loss settings, which stay ``config``'s)."""
     weights, made_with = scoring_weights(path)
-    wanted = made_with.model.model_copy(update={"weights": None})
+    losses = {k: getattr(config.model, k) for k in LOSS_SETTINGS}
+    wanted = made_with.model.model_copy(update={"weights": None, **losses})
     if wanted != config.model.model_copy(update={"weights": None}):
-        log.warning("--init %s: using the model settings it was trained with", path)
+        log.warning("--init %s: using the model architecture it was trained with", path)
     return weights, config.model_copy(update={"model": wanted})
 
 

@@ -76,12 +76,13 @@ class OnlineTrainer:
         if self.adapt == "heads":
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
+        scale = online.warm_start_lr_scale if init is not None else 1.0
         head_lr = online.lr if self.adapt == "full" else online.head_lr
-        self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr)
+        self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr * scale)
         self.encoder_optimizer = None
         if self.adapt != "heads":
             self.encoder_optimizer = torch.optim.Adam(
-                self.model.encoder_parameters(), lr=online.lr
+                self.model.encoder_parameters(), lr=online.lr * scale
             )
         self.gen = torch.Generator().manual_seed(online.seed + 1)
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
@@ -160,7 +161,8 @@ class OnlineTrainer:
         if not records:
             return None
         features, cells = feature_batch(records)
-        losses = total_loss(self.model.heads(features), cells, features, self.config.model)
+        out = self.model.heads(features, cluster_into_flow=online.head_cluster_into_flow)
+        losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         self.head_optimizer.step()

@@ -39,13 +39,23 @@ def sinkhorn(scores: torch.Tensor, epsilon: float, iterations: int) -> torch.Ten
 
 
 def occ_loss(
-    p: torch.Tensor, logdet: torch.Tensor, positive: torch.Tensor, dim: int, weight: float
+    p: torch.Tensor,
+    logdet: torch.Tensor,
+    positive: torch.Tensor,
+    dim: int,
+    weight: float,
+    cap: float | None = None,
 ) -> torch.Tensor:
     """mean(1 - p) over positive cells minus ``weight`` * mean(log|det J|) / d: the log-det
-    term keeps the flow from shrinking everything onto C_p (a constant flow)."""
+    term keeps the flow from shrinking everything onto C_p (a constant flow). ``cap``
+    bounds the per-dimension log-det that is rewarded, so the flow cannot keep gaining by
+    expanding volume (it does, without end, when nothing else shapes it)."""
     if not positive.any():
         return p.sum() * 0.0
-    return (1.0 - p[positive]).mean() - weight * logdet[positive].mean() / dim
+    volume = logdet[positive] / dim
+    if cap is not None:
+        volume = volume.clamp(max=cap)
+    return (1.0 - p[positive]).mean() - weight * volume.mean()
 
 
 def prototype_loss(logits: torch.Tensor, unlabeled: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
@@ -70,14 +80,20 @@ def nt_xent(a: torch.Tensor, b: torch.Tensor, temperature: float) -> torch.Tenso
 
 
 def total_loss(
-    out: dict[str, torch.Tensor], masks: torch.Tensor, inputs: torch.Tensor, cfg: ModelConfig
+    out: dict[str, torch.Tensor],
+    masks: torch.Tensor,
+    inputs: torch.Tensor,
+    cfg: ModelConfig,
+    logdet_cap: float | None = None,
 ) -> dict[str, torch.Tensor]:
     """Sum of the three means for a batch of 2N views (view i and i + N are one image).
 
     Returns ``total`` and the terms ``occ``, ``ce``, ``view`` (detached copies for logging).
     """
     labels = cell_labels(masks, tuple(out["p"].shape[-2:]))
-    occ = occ_loss(out["p"], out["logdet"], labels == 1, cfg.feature_dim, cfg.logdet_weight)
+    occ = occ_loss(
+        out["p"], out["logdet"], labels == 1, cfg.feature_dim, cfg.logdet_weight, logdet_cap
+    )
     zero = out["p"].new_zeros(())  # a switched-off term (not occ * 0, which logs as -0.000)
     ce = zero
     if cfg.unlabeled_loss:

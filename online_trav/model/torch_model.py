@@ -63,10 +63,15 @@ class TravModel(nn.Module):
         """Encoder features f (B x d x h x w) of normalised images."""
         return self.encoder(self.backbone(x))
 
-    def heads(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+    def heads(
+        self, features: torch.Tensor, cluster_into_flow: bool = True
+    ) -> dict[str, torch.Tensor]:
         """What the losses need from encoder features: flow z, logdet, p, prototype
-        similarities; the fast path of online learning calls it on cached features."""
+        similarities; the fast path of online learning calls it on cached features.
+        ``cluster_into_flow=False`` keeps the clustering loss's gradient out of the flow
+        (it then trains the prototypes alone)."""
         z, logdet = self.flow(features)
+        clustered = z if self.cfg.cluster_on == "flow" else features
         return {
             "features": features,
             "flow": z,
@@ -74,7 +79,9 @@ class TravModel(nn.Module):
             "p": self.centre(z),
             # clustering the encoder's features keeps f from collapsing; the flow's log-det
             # keeps g from collapsing f; together p cannot become constant
-            "prototype_logits": self.prototypes(z if self.cfg.cluster_on == "flow" else features),
+            "prototype_logits": self.prototypes(
+                clustered if cluster_into_flow else clustered.detach()
+            ),
         }
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:

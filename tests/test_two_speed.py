@@ -1,0 +1,125 @@
+"""Two-speed online learning: cached features, the three adapt modes, warm start, lockstep
+with both rates, and replay memories written before features were cached."""
+
+from __future__ import annotations
+
+import sqlite3
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from online_trav.learning.checkpoint import load_model
+from online_trav.learning.features import CELLS, FEATURES
+from online_trav.learning.offline import train_offline
+from online_trav.session import Session
+from online_trav.sources import open_source
+from replay import ReplayMemory
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_online import SOURCE, tiny  # noqa: E402
+from toy_world import toy_labelset  # noqa: E402
+
+
+def _drive(config, run_dir, frames=20, **session_args):
+    session = Session(config, run_dir, **session_args)
+    predictions = [session.push(f) for f in open_source(SOURCE, config, stop=frames)]
+    return session, predictions
+
+
+@pytest.fixture(scope="module")
+def offline_checkpoint(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("offline")
+    config = tiny("train.epochs=1", "train.batch_size=2", "train.max_minutes=null")
+    labels = toy_labelset(root / "labels", count=4, seed=0)
+    return Path(train_offline(labels, config, root / "run")["checkpoint"])
+
+
+def test_cached_features_equal_a_fresh_encoder_pass_of_their_version(tmp_path):
+    config = tiny("online.lockstep=1", "online.lockstep_encoder=0.5")
+    session, _ = _drive(config, tmp_path / "run")
+    trainer = session.trainer
+    assert trainer.encoder_steps > 0 and trainer.head_steps > 0
+    current = trainer.info.encoder_steps
+    checked = 0
+    for record in session.replay.sample_derived(16, min_version=current):
+        item = session.replay.get(record.frame_id)
+        _, fresh = trainer.scoring_model.score_with_features(item.image)
+        cached = torch.from_numpy(record.arrays[FEATURES].astype(np.float32))
+        torch.testing.assert_close(cached, fresh[0], atol=2e-3, rtol=2e-3)  # float16
+        assert record.arrays[CELLS].shape == tuple(fresh.shape[-2:])
+        checked += 1
+    assert checked > 0
+    session.close()
+
+
+def test_heads_mode_leaves_the_encoder_bit_identical(tmp_path, offline_checkpoint):
+    config = tiny("online.lockstep=2", "online.adapt=heads")
+    session, _ = _drive(config, tmp_path / "run", init=offline_checkpoint)
+    summary = session.close()
+    assert summary["head_steps"] > 0 and summary["encoder_steps"] == 0
+    before, _ = load_model(offline_checkpoint)
+    after, _ = load_model(tmp_path / "run" / "online_checkpoint.pt")
+    old = before.state_dict()
+    changed = {n for n, p in after.state_dict().items() if not torch.equal(p, old[n])}
+    assert changed and all(before.is_head(n) for n in changed)  # only the heads learned
+
+
+def test_full_mode_takes_only_whole_network_steps(tmp_path):
+    session, _ = _drive(tiny("online.lockstep=1", "online.adapt=full"), tmp_path / "run")
+    summary = session.close()
+    assert summary["encoder_steps"] > 0 and summary["head_steps"] == 0
+    with ReplayMemory(tmp_path / "run" / "replay.db") as memory:
+        assert memory.derived_count(min_version=0) == 0  # no features cached for nothing
+
+
+def test_init_scores_frame_zero_as_the_offline_model_does(tmp_path, offline_checkpoint):
+    config = tiny("online.lockstep=1")
+    frame = next(iter(open_source(SOURCE, config, stop=1)))
+    model, _ = load_model(offline_checkpoint)
+    expected = model.score(frame.image)[0].numpy()
+    for learn in (True, False):
+        session = Session(config, tmp_path / f"run-{learn}", learn=learn, init=offline_checkpoint)
+        prediction = session.push(frame)
+        np.testing.assert_allclose(prediction.score, expected, atol=1e-5)
+        summary = session.close()
+        assert summary["init"] == str(offline_checkpoint)
+
+
+def test_train_init_fine_tunes_from_the_checkpoint_weights(tmp_path, offline_checkpoint):
+    config = tiny("train.epochs=1", "train.batch_size=2", "train.max_minutes=null")
+    labels = toy_labelset(tmp_path / "labels", count=2, seed=1)
+    summary = train_offline(labels, config, tmp_path / "tuned", init=offline_checkpoint)
+    assert summary["init"] == str(offline_checkpoint) and summary["steps"] == 1
+    with pytest.raises(ValueError, match="--init"):
+        train_offline(labels, config, tmp_path / "tuned", resume=True, init=offline_checkpoint)
+
+
+def test_lockstep_with_both_rates_is_reproducible(tmp_path):
+    config = tiny("online.lockstep=1.5", "online.lockstep_encoder=0.25")
+    runs = []
+    for name in ("a", "b"):
+        session, predictions = _drive(config, tmp_path / name, frames=16)
+        runs.append((predictions[-1], session.close()))
+    (a, sa), (b, sb) = runs
+    np.testing.assert_array_equal(a.score, b.score)
+    assert (sa["head_steps"], sa["encoder_steps"]) == (sb["head_steps"], sb["encoder_steps"])
+    assert sa["encoder_steps"] > 0 and sa["head_steps"] > sa["encoder_steps"]
+    assert a.snapshot.head_steps > 0  # the prediction says which path made its weights
+
+
+def test_a_replay_memory_from_before_feature_caching_still_trains(tmp_path):
+    config = tiny("online.lockstep=1", "online.lockstep_encoder=0.5")
+    session, _ = _drive(config, tmp_path / "run", frames=14)
+    session.close()
+    db = tmp_path / "run" / "replay.db"
+    with sqlite3.connect(db) as raw:  # what an older version of online-trav wrote
+        raw.execute("DROP TABLE derived")
+    session = Session(config, tmp_path / "run", resume=True)
+    assert len(session.replay) > 0 and session.replay.derived_count(min_version=0) == 0
+    session.trainer.encoder_step()  # re-encodes stale frames, so head steps have features
+    assert session.replay.derived_count(min_version=0) > 0
+    assert session.trainer.head_step() is not None
+    session.close()
