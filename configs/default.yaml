@@ -469,14 +469,24 @@ replay:
   recent_window: 40  # how many newest frames count as recent
   seed: 0  # seed of insertion and sampling draws
 online:
+  adapt: two_speed  # what online learning updates: two_speed (heads on cached features often, the whole network on images seldom), heads (encoder frozen), full (every step the whole network)
   min_frames: 8  # replay frames before training starts
-  batch_size: 4  # images per online step (two views each)
+  batch_size: 4  # images per encoder (whole-network) step (two views each)
   lr: 0.001  # Adam learning rate (paper: 1e-3)
+  head_batch_size: 8  # cached frames per head step
+  head_lr: 0.001  # Adam learning rate of the heads in two_speed and heads (full: lr)
+  warm_start_lr_scale: 0.1  # --init multiplies lr and head_lr by this: a trained network is fine-tuned, not relearned (at 1e-3 the encoder steps took a warm start below its frozen self)
+  head_cluster_into_flow: false  # head steps: let L_CE's gradient reach the flow (as in whole-network steps) instead of training only the prototypes; on cached features the encoder cannot move, and re-fitting z to the prototypes cost a warm start 0.02-0.05 AUROC within 100 steps
+  head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound); unbounded, it grew without end and the heads drifted (caps 1.0 to 2.5 measured alike)
+  encoder_share: 0.5  # two_speed, background trainer: share of its time spent on encoder steps
+  lockstep_encoder: 0.03  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
+  feature_max_age: 10  # cached features more than this many encoder steps behind the scoring model are not trained on until refreshed
+  refresh_per_encoder_step: 2  # stale or missing cached features re-encoded after each encoder step
   average_decay: 0.95  # the predictor scores with this moving average of the weights (0: off)
-  snapshot_every_steps: 5  # publish weights every N steps
+  snapshot_every_steps: 5  # publish weights every N head steps (full: encoder steps)
   snapshot_every_s: 5.0  # or at least every T seconds
   checkpoint_every_s: 60.0  # write a checkpoint this often
-  lockstep: null  # trainer steps per frame of sensor time (reproducible mode)
+  lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
   foreground_threads: 1  # torch threads of the predictor
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
@@ -484,4 +494,5 @@ online:
   eval_window_bins: 1000  # score bins of per-frame histograms
   eval_tail: 100  # last frames of a segment reported apart
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
+  recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin
   seed: 0  # seed of initialisation and augmentation
