@@ -46,6 +46,8 @@ StrideOpt = Annotated[int, typer.Option(help="read every N-th frame")]
 OutOpt = Annotated[Path | None, typer.Option("--out", "-o", help="folder for summary.json")]
 VizOpt = Annotated[str, typer.Option(help="save:PATH.rrd | serve[:PORT] | serve:HOST:PORT | none")]
 
+log = logging.getLogger("online_trav")
+
 USER_ERRORS = (ConfigError, SourceError, FrameError, ValueError, FileNotFoundError)
 
 
@@ -217,9 +219,21 @@ def stream(
     )
     pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
     interrupted = None
+    stored_up_to = None  # --resume: frames of this source the replay memory already holds
+    already_stored = 0
     try:
         bar = tqdm(src, total=len(src), desc="stream", unit="frame")
         for frame in bar:
+            if resume is not None and session.replay is not None:
+                if stored_up_to is None:
+                    stored_up_to = session.replay.last_frame_index(frame.sequence)
+                    stored_up_to = -1 if stored_up_to is None else stored_up_to
+                    if stored_up_to >= 0:
+                        log.warning("--resume: frames up to %d are stored; going on after it",
+                                    stored_up_to)
+                if frame.index <= stored_up_to:
+                    already_stored += 1
+                    continue
             prediction = session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
             bar.set_postfix(session.progress(prediction), refresh=False)
     except KeyboardInterrupt as exc:
@@ -233,6 +247,7 @@ def stream(
                 "skipped_bad_frames": src.skipped.count,
                 "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
                 "interrupted": interrupted,
+                "already_stored": already_stored,
             }
         )
     write_summary(summary, None)  # the session wrote it to the run folder

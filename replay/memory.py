@@ -113,6 +113,14 @@ class ReplayMemory:
         with self._lock:
             return self._meta("seen")
 
+    def last_frame_index(self, sequence: str) -> int | None:
+        """The highest frame index stored for a sequence (None: none of its frames)."""
+        with self._lock:
+            row = self._db.execute(
+                "SELECT MAX(frame_index) FROM frames WHERE sequence = ?", (sequence,)
+            ).fetchone()
+        return row[0]
+
     def ids(self) -> list[int]:
         with self._lock:
             return [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]

@@ -301,3 +301,28 @@ def test_stale_frames_are_labeled_but_not_scored(tmp_path):
     summary = session.close()
     assert summary["skipped_predictions"] == 2 and summary["latency_ms"]["p50"] > 0
     assert summary["labeled"] == 4
+
+
+def test_resume_goes_on_after_the_frames_already_stored(tmp_path):
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+
+    run = tmp_path / "run"
+    sets = [a for s in TINY for a in ("--set", s)]
+    first = CliRunner().invoke(
+        app, ["stream", SOURCE, "--stop", "14", "--out", str(run), "--lockstep", "1", *sets]
+    )
+    assert first.exit_code == 0, first.output
+    with ReplayMemory(run / "replay.db") as memory:
+        before = len(memory)
+        stored = memory.last_frame_index(memory.get(memory.ids()[0]).sequence)
+    again = CliRunner().invoke(
+        app, ["stream", SOURCE, "--stop", "20", "--resume", str(run), "--lockstep", "1", *sets]
+    )
+    assert again.exit_code == 0, again.output
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["already_stored"] == stored + 1 and summary["frames"] == 19 - stored
+    with ReplayMemory(run / "replay.db") as memory:
+        keys = [(item.sequence, item.frame_index) for item in map(memory.get, memory.ids())]
+    assert len(keys) == len(set(keys)) and len(keys) > before  # nothing stored twice
