@@ -476,10 +476,11 @@ online:
   head_batch_size: 8  # cached frames per head step
   head_lr: 0.001  # Adam learning rate of the heads in two_speed and heads (full: lr)
   warm_start_lr_scale: 0.1  # --init multiplies lr and head_lr by this: a trained network is fine-tuned, not relearned (at 1e-3 the encoder steps took a warm start below its frozen self)
-  head_cluster_into_flow: false  # head steps: let L_CE's gradient reach the flow (as in whole-network steps) instead of training only the prototypes; on cached features the encoder cannot move, and re-fitting z to the prototypes cost a warm start 0.02-0.05 AUROC within 100 steps
+  head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init. From scratch it is what shapes z (heads on a random encoder: seed-1 AUROC 0.92 after 100 steps, 0.84 without); on a trained flow it re-fits z to the prototypes (0.917 to 0.882 in 400 steps, 0.929 without)
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound); unbounded, it grew without end and the heads drifted (caps 1.0 to 2.5 measured alike)
+  freeze_batchnorm: true  # encoder steps normalise with the BatchNorm running statistics and leave them as they are: a few images per step are too few to re-estimate them, and every re-estimate moved the features the cached ones were made with (from scratch, last-100 AUROC 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854)
   encoder_share: 0.5  # two_speed, background trainer: share of its time spent on encoder steps
-  lockstep_encoder: 0.03  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
+  lockstep_encoder: 0.05  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
   feature_max_age: 10  # cached features more than this many encoder steps behind the scoring model are not trained on until refreshed
   refresh_per_encoder_step: 2  # stale or missing cached features re-encoded after each encoder step
   average_decay: 0.95  # the predictor scores with this moving average of the weights (0: off)

@@ -76,7 +76,8 @@ class OnlineTrainer:
         if self.adapt == "heads":
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
-        scale = online.warm_start_lr_scale if init is not None else 1.0
+        self.warm_start = init is not None  # a resumed run keeps its own, from its checkpoint
+        scale = online.warm_start_lr_scale if self.warm_start else 1.0
         head_lr = online.lr if self.adapt == "full" else online.head_lr
         self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr * scale)
         self.encoder_optimizer = None
@@ -91,6 +92,8 @@ class OnlineTrainer:
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
         state = self._resume() if resume else {}
+        into = online.head_cluster_into_flow
+        self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         decay = online.average_decay
         # a run resumed from a checkpoint without an average starts one from its weights
         self.average = WeightAverage(self.model, decay) if decay > 0 else None
@@ -120,6 +123,7 @@ class OnlineTrainer:
             )
             self.encoder_steps = int(state["step"])
         self.version = int(state["model_version"])
+        self.warm_start = bool(state.get("warm_start", False))
         self.gen.set_state(state["generator"])
         log.warning(
             "resumed online training at %d head and %d encoder steps (model version %d) from %s",
@@ -161,7 +165,7 @@ class OnlineTrainer:
         if not records:
             return None
         features, cells = feature_batch(records)
-        out = self.model.heads(features, cluster_into_flow=online.head_cluster_into_flow)
+        out = self.model.heads(features, cluster_into_flow=self.cluster_into_flow)
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -181,6 +185,10 @@ class OnlineTrainer:
         images = [torch.from_numpy(it.image).permute(2, 0, 1).float() / 255.0 for it in items]
         masks = [torch.from_numpy(it.mask) for it in items]
         self.model.train()
+        if self.config.online.freeze_batchnorm:
+            for module in self.model.modules():
+                if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+                    module.eval()
         losses = train_step(self.model, images, masks, self.config, self.gen, torch.device("cpu"))
         self.encoder_optimizer.zero_grad(set_to_none=True)
         self.head_optimizer.zero_grad(set_to_none=True)
@@ -281,6 +289,7 @@ class OnlineTrainer:
             head_optimizer=self.head_optimizer.state_dict(),
             encoder_optimizer=encoder.state_dict() if encoder is not None else None,
             credit=self._credit,
+            warm_start=self.warm_start,
             generator=self.gen.get_state(),
             **({"average": self.average.state_dict()} if self.average is not None else {}),
         )
