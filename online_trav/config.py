@@ -644,10 +644,12 @@ class OnlineConfig(Section):
     )
     freeze_batchnorm: bool = Field(
         True,
-        description="encoder steps normalise with the BatchNorm running statistics and"
-        " leave them as they are: a few images per step are too few to re-estimate them, and"
-        " every re-estimate moved the features the cached ones were made with (from scratch,"
-        " last-100 AUROC 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854)",
+        description="two_speed: encoder steps normalise with the BatchNorm running"
+        " statistics and leave them as they are, since every re-estimate from a few images"
+        " moved the features the cached ones were made with (from scratch, last-100 AUROC"
+        " 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854). full keeps training"
+        " them: frozen there, the warm start's segment tails fell from 0.894/0.864/0.879 to"
+        " 0.843/0.816/0.748",
     )
     encoder_share: float = Field(
         0.5,

@@ -185,7 +185,7 @@ class OnlineTrainer:
         images = [torch.from_numpy(it.image).permute(2, 0, 1).float() / 255.0 for it in items]
         masks = [torch.from_numpy(it.mask) for it in items]
         self.model.train()
-        if self.config.online.freeze_batchnorm:
+        if self.config.online.freeze_batchnorm and self.adapt == "two_speed":
             for module in self.model.modules():
                 if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
                     module.eval()
