@@ -59,8 +59,10 @@ def _stream(config, run_dir, frames=24, source=SOURCE):
 def test_session_predicts_labels_and_learns_in_lockstep(tmp_path):
     predictions, summary = _stream(tiny("online.lockstep=1"), tmp_path / "run")
     assert summary["frames"] == 24 and summary["labeled"] == 24
-    # labels start after the horizon (8 frames); training once 2 are in: frames 9..23
-    assert summary["trainer_steps"] == 15 and summary["model_version"] == 15
+    # labels start after the horizon (8 frames); training once 2 are in: frames 9..23, a
+    # head step each, and the encoder step that 0.05 a frame adds up to by frame 19
+    assert (summary["head_steps"], summary["encoder_steps"]) == (15, 1)
+    assert summary["trainer_steps"] == 16 and summary["model_version"] == 16
     first, last = predictions[0], predictions[-1]
     assert first.score.shape == (48, 128) and 0 <= first.score.min() <= first.score.max() <= 1
     assert first.model_version == 0 and last.model_version > 0

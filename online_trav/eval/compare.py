@@ -164,9 +164,7 @@ def plot_comparison(result: dict, path: Path) -> None:
     if result["prequential_segments"]:
         runs = result["prequential_segments"]
         segments = [row["segment"] for row in next(iter(runs.values()))]
-        bars = {
-            name: {row["segment"]: row["auroc"] for row in rows} for name, rows in runs.items()
-        }
+        bars = {name: {row["segment"]: row["auroc"] for row in rows} for name, rows in runs.items()}
         first = next(iter(runs.values()))
         bars[REFERENCE] = {row["segment"]: row["reference"]["auroc"] for row in first}
         panels.append(("prequential tail AUROC per segment", segments, bars))
