@@ -33,7 +33,8 @@ vehicle:
   rear_axle_x: -1.5  # rear axle position along x from the LiDAR (m)
   ground_z: -1.73  # wheel-ground contact height below LiDAR (m)
 viz:
-  max_points: 60000  # scan points logged per frame (subsampled)
+  max_points: 20000  # scan points logged per frame (subsampled; a 32 x 1024 scan is logged at every second point)
+  jpeg_quality: 85  # camera images and score heatmaps are logged as JPEG of this quality (None: raw RGB, about 4 times the size)
   score_threshold: 0.5  # score shown as traversable in the thresholded mask
 model:
   backbone: resnet18  # ResNet trunk (paper: resnet50; resnet18 is the CPU preset)

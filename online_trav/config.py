@@ -93,7 +93,19 @@ class VehicleConfig(Section):
 
 
 class VizConfig(Section):
-    max_points: int = Field(60000, gt=0, description="scan points logged per frame (subsampled)")
+    max_points: int = Field(
+        20000,
+        gt=0,
+        description="scan points logged per frame (subsampled; a 32 x 1024 scan is logged at"
+        " every second point)",
+    )
+    jpeg_quality: int | None = Field(
+        85,
+        ge=1,
+        le=100,
+        description="camera images and score heatmaps are logged as JPEG of this quality"
+        " (None: raw RGB, about 4 times the size)",
+    )
     score_threshold: float = Field(
         0.5, ge=0, le=1, description="score shown as traversable in the thresholded mask"
     )

@@ -31,7 +31,7 @@ from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
 from online_trav.model.preprocess import working_size
 from online_trav.odometry import Odometry
-from online_trav.viz import Viewer, log_label, log_prediction, log_scalars
+from online_trav.viz import Viewer, log_ground_truth, log_label, log_prediction, log_scalars
 from replay import ReplayItem, ReplayMemory
 
 REPLAY_NAME = "replay.db"
@@ -228,6 +228,7 @@ class Session:
         if viewer is None or not viewer.enabled:
             return
         viewer.log_frame(frame, pose)
+        log_ground_truth(viewer, frame)
         for item in labeled:
             log_label(viewer, item)
         if score is not None:
@@ -273,6 +274,9 @@ class Session:
             flushed = self.labeler.flush()
             self._remember(flushed)
             self.stats.labeled += len(flushed)
+            if self.viewer is not None and self.viewer.enabled:
+                for item in flushed:  # the last horizon's labels belong in the recording too
+                    log_label(self.viewer, item)
             if self.trainer is not None:
                 self.trainer.stop()
         finally:

@@ -223,7 +223,13 @@ class Viewer:
                 "world/lidar/camera",
                 rr.Pinhole(image_from_camera=calib.K, resolution=[calib.width, calib.height]),
             )
-        self.rec.log(self.image_path(calib is not None), rr.Image(frame.image))
+        self.rec.log(self.image_path(calib is not None), self.rgb(frame.image))
+
+    def rgb(self, image: np.ndarray) -> rr.Image | rr.EncodedImage:
+        """An RGB image as the recording stores it: JPEG unless ``viz.jpeg_quality`` is None."""
+        picture = rr.Image(image)
+        quality = self.settings.jpeg_quality
+        return picture if quality is None else picture.compress(jpeg_quality=quality)
 
     @staticmethod
     def image_path(has_calibration: bool = True) -> str:
@@ -280,11 +286,28 @@ def log_prediction(viewer: Viewer, frame: Frame, score: np.ndarray, threshold: f
     viewer.set_frame(frame)
     path = viewer.image_path(frame.calibration is not None).rsplit("/", 1)[0]
     heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-    viewer.rec.log(f"{path}/score", rr.Image(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
+    viewer.rec.log(f"{path}/score", viewer.rgb(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
     viewer.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
     viewer.rec.log(
         f"{path}/traversable", rr.SegmentationImage((score >= threshold).astype(np.uint8))
     )
+
+
+GROUND_TRUTH_CLASSES = [
+    rr.AnnotationInfo(0, "not traversable", (220, 40, 40, 110)),
+    rr.AnnotationInfo(1, "traversable", (40, 120, 255, 110)),
+    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 110)),
+]
+
+
+def log_ground_truth(viewer: Viewer, frame: Frame) -> None:
+    """The source's ground-truth mask over the frame's image, where the source has one."""
+    if not viewer.enabled or frame.gt_mask is None:
+        return
+    viewer.set_frame(frame)
+    path = viewer.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+    viewer.rec.log(f"{path}/ground_truth", rr.AnnotationContext(GROUND_TRUTH_CLASSES), static=True)
+    viewer.rec.log(f"{path}/ground_truth", rr.SegmentationImage(frame.gt_mask))
 
 
 def log_scalars(viewer: Viewer, frame: Frame, values: dict[str, float | None]) -> None:

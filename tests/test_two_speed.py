@@ -123,3 +123,39 @@ def test_a_replay_memory_from_before_feature_caching_still_trains(tmp_path):
     assert session.replay.derived_count(min_version=0) > 0
     assert session.trainer.head_step() is not None
     session.close()
+
+
+class RecordingSpy:
+    """Stands in for a rerun recording: which entity was logged at which frame."""
+
+    def __init__(self) -> None:
+        self.logged: list[tuple[int, str]] = []
+        self.frame = -1
+
+    def set_time(self, timeline: str, **value) -> None:
+        if timeline == "frame":
+            self.frame = value["sequence"]
+
+    def log(self, path: str, *args, **kwargs) -> None:
+        self.logged.append((self.frame, path))
+
+    def flush(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        pass
+
+
+def test_recording_holds_ground_truth_the_closing_labels_and_both_step_counts(tmp_path):
+    from online_trav.viz import open_viewer
+
+    config = tiny("online.lockstep=1", "online.lockstep_encoder=0.5")
+    viewer = open_viewer(f"save:{tmp_path / 'x.rrd'}", config.viz)
+    viewer.rec = spy = RecordingSpy()
+    session, _ = _drive(config, tmp_path / "run", frames=14, viewer=viewer)
+    session.close()
+    paths = {path for _, path in spy.logged}
+    assert any(p.endswith("/ground_truth") for p in paths)
+    assert {"metrics/model/head_steps", "metrics/model/encoder_steps"} <= paths
+    labeled = {frame for frame, path in spy.logged if path.endswith("/label")}
+    assert max(labeled) == 13  # the frames the closing flush labels are in the recording
