@@ -25,7 +25,7 @@ from torch.utils.data import Dataset
 
 from online_trav.config import ModelConfig
 from online_trav.frames import IGNORE, Frame, LabeledFrame
-from online_trav.model.preprocess import working_size
+from online_trav.model.preprocess import to_working_size
 from online_trav.sources.io import read_image, read_mask
 
 PU_CODES = (0, 1, IGNORE)
@@ -186,8 +186,6 @@ class LabelSetDataset(Dataset):
                 f"label set {self.labels.root} frame {self.labels.names[i]}: mask {mask.shape}"
                 f" and image {image.shape[:2]} differ in size"
             )
-        h, w = working_size(*image.shape[:2], self.cfg.image_height, self.cfg.output_stride)
-        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
-        mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
+        image, mask = to_working_size(image, mask, self.cfg.image_height, self.cfg.output_stride)
         x = torch.from_numpy(image).permute(2, 0, 1).float() / 255.0
         return x, torch.from_numpy(mask)

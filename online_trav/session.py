@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
@@ -29,7 +28,7 @@ from online_trav.learning.online import OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
-from online_trav.model.preprocess import working_size
+from online_trav.model.preprocess import to_working_size
 from online_trav.odometry import Odometry
 from online_trav.viz import Viewer, log_ground_truth, log_label, log_prediction, log_scalars
 from replay import ReplayItem, ReplayMemory
@@ -176,15 +175,16 @@ class Session:
         model = self.config.model
         for item in labeled:
             frame = item.frame
-            h, w = working_size(*frame.image.shape[:2], model.image_height, model.output_stride)
-            mask = cv2.resize(item.pu_mask, (w, h), interpolation=cv2.INTER_NEAREST)
+            image, mask = to_working_size(
+                frame.image, item.pu_mask, model.image_height, model.output_stride
+            )
             scored = self._pending.pop(frame.index, None)
             derived = None
             if scored is not None:
                 derived = feature_record(scored.features, mask, scored.info.encoder_steps)
             self.replay.insert(
                 ReplayItem(
-                    image=cv2.resize(frame.image, (w, h), interpolation=cv2.INTER_AREA),
+                    image=image,
                     mask=mask,
                     time=frame.time,
                     pose=item.pose,
@@ -235,9 +235,8 @@ class Session:
             log_prediction(viewer, frame, score, self.config.viz.score_threshold)
         scalars = {"latency_ms": latency}
         if self.trainer is not None:
-            losses = self.trainer.losses
-            kind = losses.get("kind", "none")
-            scalars |= {f"loss/{kind}/{k}": v for k, v in losses.items() if k != "kind"}
+            kind = self.trainer.last_kind
+            scalars |= {f"loss/{kind}/{k}": v for k, v in self.trainer.losses.items()}
             scalars |= {
                 "replay_frames": len(self.replay),
                 "trainer/head_steps": self.trainer.head_steps,

@@ -18,7 +18,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from bench_output import emit  # tools/ is on sys.path when run as a script
@@ -28,7 +27,7 @@ from online_trav.config import load_config
 from online_trav.learning.features import feature_record
 from online_trav.learning.online import OnlineTrainer
 from online_trav.model import TravModel
-from online_trav.model.preprocess import working_size
+from online_trav.model.preprocess import to_working_size
 from online_trav.sources import open_source
 from replay import ReplayItem, ReplayMemory
 
@@ -45,11 +44,10 @@ def _filled_memory(path: Path, config, frames: int) -> ReplayMemory:
         unit="frame",
         leave=False,
     ):
-        h, w = working_size(
-            *frame.image.shape[:2], config.model.image_height, config.model.output_stride
+        mask = rng.choice(np.array([0, 1], np.uint8), size=frame.image.shape[:2], p=[0.85, 0.15])
+        image, mask = to_working_size(
+            frame.image, mask, config.model.image_height, config.model.output_stride
         )
-        image = cv2.resize(frame.image, (w, h), interpolation=cv2.INTER_AREA)
-        mask = rng.choice(np.array([0, 1], np.uint8), size=(h, w), p=[0.85, 0.15])
         _, features = model.score_with_features(image)
         memory.insert(
             ReplayItem(

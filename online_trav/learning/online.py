@@ -88,6 +88,7 @@ class OnlineTrainer:
         self.gen = torch.Generator().manual_seed(online.seed + 1)
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
         self.losses: dict[str, float] = {}
+        self.last_kind: str | None = None  # "head" or "encoder": the step behind ``losses``
         self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
@@ -202,7 +203,7 @@ class OnlineTrainer:
 
     def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
-        self.losses["kind"] = kind
+        self.last_kind = kind
         if kind == "encoder" and self.adapt == "two_speed":
             self.version += 1  # a new encoder: cached features are measured against it
             self._publish()

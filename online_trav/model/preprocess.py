@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
@@ -14,6 +15,18 @@ def working_size(height: int, width: int, target_height: int, multiple: int) -> 
     h = max(multiple, round(target_height / multiple) * multiple)
     w = max(multiple, round(width * target_height / height / multiple) * multiple)
     return h, w
+
+
+def to_working_size(
+    image: np.ndarray, mask: np.ndarray, target_height: int, multiple: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """An RGB image (area-averaged) and its label mask (nearest, codes kept) at the working
+    size: how labeled frames are stored for training, online and offline alike."""
+    h, w = working_size(*image.shape[:2], target_height, multiple)
+    return (
+        cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),
+        cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST),
+    )
 
 
 def to_float_batch(images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
