@@ -93,7 +93,7 @@ def test_checkpoint_round_trips_to_identical_scores(tmp_path):
     torch.manual_seed(0)
     model = TravModel(config.model).eval()
     image = toy_frame(0, np.random.default_rng(1)).frame.image
-    save_checkpoint(tmp_path / "c.pt", model, config, step=7, epoch=1)
+    save_checkpoint(tmp_path / "c.pt", model.state_dict(), config, step=7, epoch=1)
     loaded, loaded_config = load_model(tmp_path / "c.pt")
     assert loaded_config == config
     assert torch.equal(model.score(image), loaded.score(image))

@@ -14,6 +14,7 @@ import torch
 from online_trav.learning.checkpoint import load_model
 from online_trav.learning.features import CELLS, FEATURES
 from online_trav.learning.offline import train_offline
+from online_trav.learning.online import CHECKPOINT_NAME
 from online_trav.session import Session
 from online_trav.sources import open_source
 from replay import ReplayMemory
@@ -95,6 +96,29 @@ def test_train_init_fine_tunes_from_the_checkpoint_weights(tmp_path, offline_che
     assert summary["init"] == str(offline_checkpoint) and summary["steps"] == 1
     with pytest.raises(ValueError, match="--init"):
         train_offline(labels, config, tmp_path / "tuned", resume=True, init=offline_checkpoint)
+
+
+def test_the_online_checkpoint_keeps_only_what_resuming_needs(tmp_path, offline_checkpoint):
+    config = tiny("online.lockstep=1", "online.lockstep_encoder=0.5")
+    session, _ = _drive(config, tmp_path / "run", frames=14, init=offline_checkpoint)
+    trainer = session.trainer
+    weights = trainer.model.state_dict()
+    heads = {k: v.clone() for k, v in weights.items() if trainer.model.is_head(k)}
+    average = {k: v.clone() for k, v in trainer.average.model.state_dict().items()}
+    summary = session.close()
+    assert summary["encoder_steps"] > 0
+    stored = torch.load(tmp_path / "run" / CHECKPOINT_NAME, weights_only=True)
+    assert set(stored["model"]) == set(heads)  # no second copy of the encoder
+    assert "encoder_optimizer" not in stored
+    resumed = Session(config, tmp_path / "run", resume=True)
+    model = resumed.trainer.model.state_dict()
+    for name, value in model.items():  # heads: the trainer's own; encoder: the average's
+        torch.testing.assert_close(value, heads.get(name, average[name]), rtol=0, atol=0)
+    assert resumed.trainer.warm_start  # and with it the warm start's learning rates
+    lrs = [g["lr"] for g in resumed.trainer.encoder_optimizer.param_groups]
+    assert lrs == [config.online.lr * config.online.warm_start_lr_scale]
+    resumed.trainer.encoder_step()
+    resumed.close()
 
 
 def test_lockstep_with_both_rates_is_reproducible(tmp_path):

@@ -28,7 +28,9 @@ def package_version() -> str:
         return "unknown"
 
 
-def save_checkpoint(path: str | Path, model: TravModel, config: Config, **state) -> None:
+def save_checkpoint(
+    path: str | Path, weights: dict[str, torch.Tensor], config: Config, **state
+) -> None:
     """Write atomically (temporary file, then rename) so an interrupted save never leaves a
     broken checkpoint behind; ``state`` holds step, epoch, optimizer, scheduler, ..."""
     path = Path(path)
@@ -37,7 +39,7 @@ def save_checkpoint(path: str | Path, model: TravModel, config: Config, **state)
         "format": FORMAT,
         "version": package_version(),
         "config": config.model_dump(mode="json"),
-        "model": model.state_dict(),
+        "model": weights,
         **state,
     }
     tmp = path.with_suffix(path.suffix + ".tmp")

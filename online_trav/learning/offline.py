@@ -137,7 +137,7 @@ def train_offline(
     def checkpoint() -> None:
         if rank == 0:
             save_checkpoint(
-                ckpt_path, model, config, step=step, epoch=epoch,
+                ckpt_path, model.state_dict(), config, step=step, epoch=epoch,
                 optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
             )
 

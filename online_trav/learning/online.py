@@ -70,13 +70,15 @@ class OnlineTrainer:
         self.replay = replay
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
+        state = load_checkpoint(self.checkpoint_path) if resume else {}
         self.model = TravModel(config.model)
         if init is not None:
             self.model.load_state_dict(init)
         if self.adapt == "heads":
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
-        self.warm_start = init is not None  # a resumed run keeps its own, from its checkpoint
+        # a resumed run keeps its own warm start (and learning rates), from its checkpoint
+        self.warm_start = bool(state.get("warm_start", False)) if resume else init is not None
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
         head_lr = online.lr if self.adapt == "full" else online.head_lr
         self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr * scale)
@@ -92,7 +94,8 @@ class OnlineTrainer:
         self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
-        state = self._resume() if resume else {}
+        if resume:
+            self._resume(state)
         into = online.head_cluster_into_flow
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         decay = online.average_decay
@@ -107,10 +110,20 @@ class OnlineTrainer:
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
-    def _resume(self) -> dict:
-        """Load weights, optimisers, counters and generator; returns the checkpoint."""
-        state = load_checkpoint(self.checkpoint_path)
-        self.model.load_state_dict(state["model"])
+    def _resume(self, state: dict) -> None:
+        """Weights, optimisers, counters and generator from the run's checkpoint.
+
+        The checkpoint keeps the scoring average whole but only the trainer's heads (see
+        ``save``): the trainer's encoder goes on from the average's, with a fresh Adam."""
+        average = state.get("average")
+        if average is not None:
+            self.model.load_state_dict(average["model"])
+        missing, unexpected = self.model.load_state_dict(state["model"], strict=False)
+        if unexpected or (missing and average is None):
+            raise ValueError(
+                f"{self.checkpoint_path} does not fit the model: "
+                f"missing {missing[:3]}, unexpected {unexpected[:3]}"
+            )
         if "head_optimizer" in state:
             self.head_optimizer.load_state_dict(state["head_optimizer"])
             if self.encoder_optimizer is not None and state.get("encoder_optimizer"):
@@ -124,7 +137,6 @@ class OnlineTrainer:
             )
             self.encoder_steps = int(state["step"])
         self.version = int(state["model_version"])
-        self.warm_start = bool(state.get("warm_start", False))
         self.gen.set_state(state["generator"])
         log.warning(
             "resumed online training at %d head and %d encoder steps (model version %d) from %s",
@@ -133,7 +145,6 @@ class OnlineTrainer:
             self.version,
             self.checkpoint_path,
         )
-        return state
 
     @property
     def steps(self) -> int:
@@ -279,16 +290,21 @@ class OnlineTrainer:
             self.save()
 
     def save(self) -> None:
-        encoder = self.encoder_optimizer
+        """Only what resuming needs: the scoring average whole, the trainer's heads and
+        their Adam state. The trainer's encoder differs from the average's only by the last
+        few steps' noise, and its Adam moments rebuild within a few steps; storing both
+        tripled the file (214 MB against 66 MB for the default model)."""
+        weights = self.model.state_dict()
+        if self.average is not None:
+            weights = {k: v for k, v in weights.items() if self.model.is_head(k)}
         save_checkpoint(
             self.checkpoint_path,
-            self.model,
+            weights,
             self.config,
             head_steps=self.head_steps,
             encoder_steps=self.encoder_steps,
             model_version=self.version,
             head_optimizer=self.head_optimizer.state_dict(),
-            encoder_optimizer=encoder.state_dict() if encoder is not None else None,
             credit=self._credit,
             warm_start=self.warm_start,
             generator=self.gen.get_state(),
