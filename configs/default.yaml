@@ -216,7 +216,7 @@ synthetic:
       specular: 0.0
   presets:
     paved:
-      surface: asphalt
+      surfaces: [asphalt, grass]
       obstacle_mix: {tree: 2.0, pole: 2.0, car: 3.0, wall: 2.0, bush: 2.0, fence: 1.0}
       palette:
         grass: [0.2, 0.45, 0.12]
@@ -248,7 +248,7 @@ synthetic:
       lidar_dropout: 0.0
       intensity_scale: 1.0
     unpaved:
-      surface: dirt
+      surfaces: [dirt, grass]
       obstacle_mix: {tree: 4.0, rock: 3.0, bush: 3.0, pole: 1.0, fence: 1.0}
       palette: {}
       sun_elevation_deg: 40.0
@@ -278,7 +278,7 @@ synthetic:
       lidar_dropout: 0.0
       intensity_scale: 1.0
     snowy:
-      surface: dirt
+      surfaces: [dirt, grass]
       obstacle_mix: {tree: 4.0, rock: 3.0, bush: 3.0, pole: 1.0, fence: 1.0}
       palette:
         dirt: [0.55, 0.52, 0.5]
@@ -315,7 +315,7 @@ synthetic:
       lidar_dropout: 0.02
       intensity_scale: 1.0
     rainy:
-      surface: dirt
+      surfaces: [dirt, grass]
       obstacle_mix: {tree: 4.0, rock: 3.0, bush: 3.0, pole: 1.0, fence: 1.0}
       palette:
         dirt: [0.3, 0.22, 0.15]
@@ -347,7 +347,7 @@ synthetic:
       lidar_dropout: 0.05
       intensity_scale: 0.7
     night:
-      surface: dirt
+      surfaces: [dirt, grass]
       obstacle_mix: {tree: 4.0, rock: 3.0, bush: 3.0, pole: 1.0, fence: 1.0}
       palette: {}
       sun_elevation_deg: 30.0
@@ -396,6 +396,7 @@ synthetic:
     sample_step_m: 0.25
     behind_m: 150.0  # trail drawn behind the start
     ahead_m: 200.0  # trail drawn beyond the last frame
+    stretch_m: [10.0, 22.0]  # length range of one stretch of one trail material
     rut_darkening: 0.3  # albedo loss in the wheel ruts
     rut_width_m: 0.35
   ground:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 
 class Section(BaseModel):
@@ -353,7 +353,11 @@ def _materials() -> dict[str, SynthMaterialConfig]:
 class SynthPresetConfig(Section):
     """One condition of the synthetic world: what the ground is made of and how it looks."""
 
-    surface: Literal["dirt", "asphalt"] = Field("dirt", description="material of the trail")
+    surfaces: list[Literal["dirt", "asphalt", "grass"]] = Field(
+        ["dirt", "grass"],
+        min_length=1,
+        description="trail materials, taken in turn stretch by stretch (grass: a two-track)",
+    )
     obstacle_mix: dict[str, float] = Field(
         default_factory=lambda: {"tree": 4, "rock": 3, "bush": 3, "pole": 1, "fence": 1},
         description="relative frequency of each obstacle kind",
@@ -397,7 +401,7 @@ def _presets() -> dict[str, SynthPresetConfig]:
     p = SynthPresetConfig
     return {
         "paved": p(
-            surface="asphalt",
+            surfaces=["asphalt", "grass"],
             obstacle_mix={"tree": 2, "pole": 2, "car": 3, "wall": 2, "bush": 2, "fence": 1},
             palette={"grass": (0.2, 0.45, 0.12), "tall_grass": (0.18, 0.3, 0.1)},
             sun_elevation_deg=55.0,
@@ -491,8 +495,18 @@ class SynthTrailConfig(Section):
     sample_step_m: float = Field(0.25, gt=0)
     behind_m: float = Field(150.0, ge=0, description="trail drawn behind the start")
     ahead_m: float = Field(200.0, ge=0, description="trail drawn beyond the last frame")
+    stretch_m: tuple[float, float] = Field(
+        (10.0, 22.0), description="length range of one stretch of one trail material"
+    )
     rut_darkening: float = Field(0.3, ge=0, le=1, description="albedo loss in the wheel ruts")
     rut_width_m: float = Field(0.35, gt=0)
+
+    @field_validator("stretch_m")
+    @classmethod
+    def _ordered_range(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if not 0 < value[0] <= value[1]:
+            raise ValueError(f"needs 0 < shortest <= longest, got {value}")
+        return value
 
 
 class SynthGroundConfig(Section):

@@ -28,6 +28,8 @@ PRESETS = ("paved", "unpaved", "snowy", "rainy", "night")
 ROW_PRIOR_MAX = 0.85
 GT_CONSISTENCY_MIN = 0.98
 DRIFT_MAX = 0.02
+MATERIAL_SHARE_MIN = 0.2
+"""Each trail material of a preset lies under the vehicle this much of the first 300 frames."""
 STAT_MARGIN = 10.0
 """Smallest distance (0-255 units) between any two presets' (mean R, G, B, brightness,
 contrast) vectors."""
@@ -182,6 +184,20 @@ def test_same_seed_same_frames_different_seed_different_world():
 
 
 @pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_route_drives_on_every_trail_material_of_its_preset(preset, seed):
+    src = source(f"synthetic:{preset}@300?seed={seed}", "small")
+    times = np.arange(300) / src.rate_hz
+    xy = src.route.poses(times)[:, :2, 3]
+    under = src.terrain.classify(src.terrain.fields(xy)[0])  # the ground beneath the vehicle
+    wanted = src.cfg.presets[preset].surfaces
+    assert len(wanted) >= 2
+    for name in wanted:
+        assert (under == mat.ID[name]).mean() >= MATERIAL_SHARE_MIN, name
+    assert np.isin(under, [mat.ID[n] for n in wanted]).all()
+
+
+@pytest.mark.parametrize("preset", PRESETS)
 def test_row_prior_does_not_solve_it(preset):
     scores, labels = [], []
     for s in samples(preset):
@@ -297,10 +313,16 @@ def test_kitti_layout_round_trip(tmp_path):
     np.testing.assert_allclose(
         kitti.calibration.T_cam_lidar, direct.calibration.T_cam_lidar, atol=1e-12
     )
+    assert kitti.has_ground_truth and kitti.has_poses
     for i in range(3):
         a, b = direct.read(i), kitti.read(i)
         assert np.array_equal(a.image, b.image)
         assert np.array_equal(a.scan, b.scan)
         assert b.time == pytest.approx(a.time, abs=1e-6)
-    poses = np.loadtxt(out / "poses.txt").reshape(-1, 3, 4)
-    np.testing.assert_allclose(poses[2], direct.read(2).gt_pose[:3], atol=1e-12)
+        # what prequential figures and deskewing need comes back too
+        assert np.array_equal(a.gt_mask, b.gt_mask) and b.condition == a.condition == "rainy"
+        np.testing.assert_allclose(b.point_times, a.point_times, atol=1e-7)
+        np.testing.assert_allclose(b.gt_pose, a.gt_pose, atol=1e-12)
+    (out / "conditions.txt").write_text("rainy\n")
+    with pytest.raises(SourceError, match="1 lines for 3 images"):
+        open_source(f"kitti:{out}", small_config())

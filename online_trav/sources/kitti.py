@@ -1,5 +1,11 @@
 """KITTI raw "sync" drives: ``image_02`` colour camera and Velodyne scans.
 
+Optional extras in the drive folder, as ``tools/make_synthetic.py`` writes them, so that a
+pre-rendered synthetic sequence streams from disk like a recorded drive, with prequential
+figures: ``gt_mask/data/NAME.png`` (1 traversable, 0 not, 255 ignore),
+``velodyne_points/times/NAME.npy`` (per-point times for deskewing), ``poses.txt`` (12
+numbers of T_world_lidar per frame) and ``conditions.txt`` (one name per frame).
+
 Calibration comes from ``calib_cam_to_cam.txt`` and ``calib_velo_to_cam.txt`` in the drive
 folder or its parent date folder (where KITTI ships them). The camera matrix of
 ``image_02`` is ``P_rect_02[:, :3]``; its extrinsic composes the rectified-camera baseline
@@ -17,12 +23,19 @@ import numpy as np
 from online_trav.config import Config
 from online_trav.frames import Calibration, Frame, check_intrinsics, check_rotation
 from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
-from online_trav.sources.io import read_image, read_scan_bin, valid_points
+from online_trav.sources.io import (
+    read_image,
+    read_mask,
+    read_scan_bin,
+    valid_points,
+    valid_rows,
+)
 
 log = logging.getLogger(__name__)
 
 CAMERA = "image_02"
 LIDAR = "velodyne_points"
+MASKS = "gt_mask"
 
 
 def read_calib_file(path: Path) -> dict[str, np.ndarray]:
@@ -127,6 +140,12 @@ class KittiSource(Source):
         self.rate_hz = rate_hz
         self._calibration = kitti_calibration(drive, self._image_size())
         self.times = self._frame_times(drive / CAMERA / "timestamps.txt", rate_hz)
+        self.mask_dir = drive / MASKS / "data"
+        self.has_ground_truth = self.mask_dir.is_dir()
+        self.point_time_dir = drive / LIDAR / "times"
+        self.poses = self._per_frame_lines(drive / "poses.txt")
+        self.has_poses = self.poses is not None
+        self.conditions = self._per_frame_lines(drive / "conditions.txt")
 
     def _image_size(self) -> tuple[int, int]:
         """(height, width) of the first readable image: a corrupt one is a frame to skip,
@@ -156,6 +175,38 @@ class KittiSource(Source):
             log.warning("kitti:%s has no %s; assuming %.1f Hz", self.drive, path.name, rate_hz)
         return np.arange(len(self.images)) / rate_hz
 
+    def _per_frame_lines(self, path: Path) -> list[str] | None:
+        """The lines of an optional per-frame file; one per image, or it is an error."""
+        if not path.is_file():
+            return None
+        lines = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+        if len(lines) != len(self.images):
+            raise SourceError(f"{path}: {len(lines)} lines for {len(self.images)} images")
+        return lines
+
+    def _pose(self, index: int) -> np.ndarray | None:
+        if self.poses is None:
+            return None
+        try:
+            top = np.array(self.poses[index].split(), dtype=np.float64).reshape(3, 4)
+        except ValueError:
+            where = f"{self.drive / 'poses.txt'}:{index + 1}"
+            raise FrameError(f"{where}: expected 12 numbers") from None
+        return np.concatenate([top, [[0.0, 0.0, 0.0, 1.0]]])
+
+    def _point_times(self, stem: str, raw: np.ndarray) -> np.ndarray | None:
+        """Per-point times of the scan's valid rows, where the drive has them."""
+        path = self.point_time_dir / f"{stem}.npy"
+        if not path.is_file():
+            return None
+        try:
+            times = np.load(path, allow_pickle=False).astype(np.float64).ravel()
+        except (OSError, ValueError) as exc:
+            raise FrameError(f"{path}: unreadable point times ({exc})") from None
+        if len(times) != len(raw):
+            raise FrameError(f"{path}: {len(times)} point times for {len(raw)} points")
+        return times[valid_rows(raw)]
+
     def raw_length(self) -> int:
         return len(self.images)
 
@@ -167,16 +218,26 @@ class KittiSource(Source):
                 f"{image_path}: image is {image.shape[1]}x{image.shape[0]}, the drive's first "
                 f"readable image is {self._calibration.width}x{self._calibration.height}"
             )
-        scan = None
+        scan = point_times = gt_mask = None
         if self.has_lidar:
             scan_path = self.scan_dir / (image_path.stem + ".bin")
-            scan = valid_points(read_scan_bin(scan_path), str(scan_path))
+            raw = read_scan_bin(scan_path)
+            scan = valid_points(raw, str(scan_path))
+            point_times = self._point_times(image_path.stem, raw)
+        if self.has_ground_truth:
+            gt_mask = read_mask(self.mask_dir / image_path.name)
+            if gt_mask.shape != image.shape[:2]:
+                raise FrameError(f"{self.mask_dir / image_path.name}: mask and image sizes differ")
         return Frame(
             index=index,
             time=float(self.times[index]),
             image=image,
             scan=scan,
+            point_times=point_times,
             calibration=self._calibration,
+            gt_mask=gt_mask,
+            gt_pose=self._pose(index),
+            condition=None if self.conditions is None else self.conditions[index],
             sequence=str(self.drive),
         )
 

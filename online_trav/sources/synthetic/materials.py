@@ -8,6 +8,8 @@ from online_trav.config import SyntheticConfig
 from online_trav.sources.base import SourceError
 
 GROUND = ("dirt", "asphalt", "grass", "tall_grass", "water", "rocks")
+ROAD = ("dirt", "asphalt", "grass")
+"""Ground materials a trail can be made of (``synthetic.presets.*.surfaces``)."""
 OBJECTS = ("bark", "foliage", "stone", "bush", "metal", "wood", "car", "concrete")
 NAMES = GROUND + OBJECTS
 ID = {name: i for i, name in enumerate(NAMES)}
@@ -26,6 +28,12 @@ def check(cfg: SyntheticConfig) -> None:
         bad = [n for n in p.palette if n not in ID]
         if bad:
             raise SourceError(f"synthetic.presets.{preset}.palette: unknown material {bad}")
+        untraversable = [n for n in p.surfaces if n not in cfg.traversable]
+        if untraversable:
+            raise SourceError(
+                f"synthetic.presets.{preset}.surfaces: {untraversable} are not in"
+                " synthetic.traversable; the vehicle drives on its trail"
+            )
     bad = [n for n in cfg.traversable if n not in GROUND]
     if bad:
         raise SourceError(f"synthetic.traversable: {bad} are not ground materials {GROUND}")

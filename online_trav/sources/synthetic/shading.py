@@ -38,7 +38,8 @@ class Look:
         self.scale = mat.table(cfg, "texture_scale_m")
         self.specular = mat.table(cfg, "specular")
         self.sun = sun_direction(preset)
-        self.road = np.isin(np.arange(len(mat.NAMES)), [mat.ID["dirt"], mat.ID["asphalt"]])
+        # materials a trail can be made of: their wheel ruts are darker
+        self.road = np.isin(np.arange(len(mat.NAMES)), [mat.ID[m] for m in mat.ROAD])
 
     def sky(self, dirs: np.ndarray) -> np.ndarray:
         p = self.preset

@@ -37,6 +37,7 @@ from online_trav.sources.synthetic.lidar import Lidar, Scan
 from online_trav.sources.synthetic.obstacles import ObstacleField
 from online_trav.sources.synthetic.schedule import Schedule, parse_schedule
 from online_trav.sources.synthetic.shading import Look, tonemap
+from online_trav.sources.synthetic.surfaces import SurfacePlan
 from online_trav.sources.synthetic.terrain import Terrain
 from online_trav.sources.synthetic.trail import Trail
 from online_trav.sources.synthetic.vehicle import Route
@@ -75,13 +76,15 @@ class SyntheticSource(Source):
         self.seed = seed
         route_m = schedule.length * cfg.speed_mps / cfg.rate_hz
         self.trail = Trail(cfg.trail, route_m, seed)
-        surface = np.array(
-            [mat.ID[cfg.presets[p].surface] for p in schedule.presets], dtype=np.uint8
-        )
         step_m = cfg.speed_mps / cfg.rate_hz
-        self.terrain = Terrain(
-            cfg, self.trail, seed, lambda s: surface[schedule.condition_index(s / step_m)]
+        self.surfaces = SurfacePlan(
+            cfg.trail,
+            [[mat.ID[m] for m in cfg.presets[p].surfaces] for p in schedule.presets],
+            lambda s: schedule.condition_index(s / step_m),
+            (float(self.trail.s[0]), float(self.trail.s[-1])),
+            seed,
         )
+        self.terrain = Terrain(cfg, self.trail, seed, self.surfaces)
         mixes = [cfg.presets[p].obstacle_mix for p in schedule.presets]
         self.obstacles = ObstacleField(
             cfg,
@@ -126,6 +129,14 @@ class SyntheticSource(Source):
             rng = np.random.default_rng([self.seed, index, 2])
             scan = self.lidar.scan(self.world, self.route.poses, t, preset, rng, self.max_slope_cos)
         return Sample(index, condition, pose, image, mask, scan)
+
+    def material_map(self, index: int) -> np.ndarray:
+        """Material id of each camera pixel of frame ``index`` (``materials.SKY``: no hit),
+        without shading: what labels and ground truth are weighed by per material."""
+        pose = self.route.poses(np.array([self.frame_time(index)]))[0]
+        self.world.ensure(pose[:2, 3])
+        origin, dirs = self.camera.rays(pose)
+        return self.world.cast(origin, dirs).material.reshape(self.cfg.camera.height, -1)
 
     def _render(
         self, index: int, pose: np.ndarray, condition: str

@@ -36,12 +36,12 @@ class GroundFields:
     kind: np.ndarray
     """Index into ROUGH_KINDS of the rough ground here."""
     surface: np.ndarray
-    """Material id of the trail surface here (dirt or asphalt, by schedule)."""
+    """Material id of the trail surface here (see ``surfaces.SurfacePlan``)."""
 
 
 class Terrain:
     """Height and ground material of the world; ``surface_at(s)`` gives the trail's
-    material id (dirt or asphalt) by arc length, so schedules can pave part of the route."""
+    material id by arc length (stretches of each condition's trail materials)."""
 
     def __init__(
         self,
