@@ -337,12 +337,16 @@ def train(
         Path | None,
         typer.Option(help="fine-tune from this checkpoint's weights (fresh optimiser, schedule)"),
     ] = None,
+    supervised: Annotated[
+        bool,
+        typer.Option(help="train on the ground-truth masks (gt/): the supervised upper bound"),
+    ] = False,
 ) -> None:
     """Train offline on a finished label set (torchrun: python -m online_trav.learning.offline)."""
     from online_trav.learning.offline import train_offline
 
     cfg = load_config(config, set_ or [])
-    write_summary(train_offline(labels, cfg, out, resume=resume, init=init), out)
+    write_summary(train_offline(labels, cfg, out, resume, init, supervised), out)
 
 
 @app.command("eval")
@@ -356,14 +360,19 @@ def evaluate(
     stop: StopOpt = None,
     stride: StrideOpt = 1,
     out: OutOpt = None,
+    reference: Annotated[
+        Path | None,
+        typer.Option(help="a second checkpoint (e.g. the supervised bound) scored beside it"),
+    ] = None,
 ) -> None:
     """AUROC, MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to
-    the row prior, overall and per condition."""
+    the row prior (and a reference checkpoint), overall and per condition."""
     from online_trav.eval.evaluate import evaluate_model
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
-    result = evaluate_model(model, tqdm(src, total=len(src), desc="eval", unit="frame"), cfg)
+    frames = tqdm(src, total=len(src), desc="eval", unit="frame")
+    result = evaluate_model(model, frames, cfg, reference=reference)
     write_summary({"source": src.spec, **result}, out)
 
 

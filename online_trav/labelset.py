@@ -170,17 +170,28 @@ class LabelSet:
 
 
 class LabelSetDataset(Dataset):
-    """(image 3 x h x w float in [0, 1], PU mask h x w uint8) at the model's working size."""
+    """(image 3 x h x w float in [0, 1], mask h x w uint8) at the model's working size: the
+    PU label, or with ``ground_truth`` the gt mask (the supervised upper bound's target)."""
 
-    def __init__(self, root: str | Path, cfg: ModelConfig):
+    def __init__(self, root: str | Path, cfg: ModelConfig, ground_truth: bool = False):
         self.labels = LabelSet(root)
         self.cfg = cfg
+        self.ground_truth = ground_truth
+        if ground_truth:
+            gt = self.labels.root / "gt"
+            missing = [n for n in self.labels.names if not (gt / f"{n}.png").is_file()]
+            if missing:
+                raise FileNotFoundError(
+                    f"label set {self.labels.root}: no ground truth (gt/) for frames"
+                    f" {missing[:5]}; supervised training needs a source with masks"
+                )
 
     def __len__(self) -> int:
         return len(self.labels)
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
-        image, mask = self.labels.image(i), self.labels.label(i)
+        image = self.labels.image(i)
+        mask = self.labels.gt(i) if self.ground_truth else self.labels.label(i)
         if mask.shape != image.shape[:2]:
             raise ValueError(
                 f"label set {self.labels.root} frame {self.labels.names[i]}: mask {mask.shape}"

@@ -22,6 +22,7 @@ from online_trav.labelset import LabelSet, LabelSetDataset
 from online_trav.learning.checkpoint import load_model, save_checkpoint
 from online_trav.learning.offline import train_offline
 from online_trav.model import TravModel
+from online_trav.model.preprocess import to_working_size
 
 sys.path.insert(0, str(Path(__file__).parent))
 from toy_world import TINY_MODEL, toy_frame, toy_labelset  # noqa: E402
@@ -112,6 +113,40 @@ def test_train_resume_and_evaluate(labels, tmp_path):
         assert 0 <= result[key] <= 1 and 0 <= result["reference"][key] <= 1
     assert result["frames"] == 4 and set(result["conditions"]) == {"dusk"}
     assert result["conditions"]["dusk"]["pixels"] < result["pixels"]
+
+
+def test_supervised_bound_trains_on_the_gt_masks_and_eval_scores_it_beside(labels, tmp_path):
+    config = tiny_config()
+    data = LabelSetDataset(labels, config.model, ground_truth=True)
+    _, target = data[0]
+    ls, m = LabelSet(labels), config.model
+    gt = to_working_size(ls.image(0), ls.gt(0), m.image_height, m.output_stride)[1]
+    assert np.array_equal(target.numpy(), gt)  # not the PU label
+    first = train_offline(labels, config, tmp_path / "sup", supervised=True)
+    assert first["supervised"] and set(first["last_epoch_losses"]) == {"bce"}
+    again = train_offline(labels, tiny_config(epochs=6), tmp_path / "sup", resume=True,
+                          supervised=True)
+    assert again["last_epoch_losses"]["bce"] < first["last_epoch_losses"]["bce"]
+    with pytest.raises(ValueError, match="supervised run"):
+        train_offline(labels, tiny_config(epochs=7), tmp_path / "sup", resume=True)
+    ours = train_offline(labels, config, tmp_path / "ours")
+    frames = list(LabelSet(labels).frames())
+    frames[0].condition = "dusk"
+    result = evaluate_model(ours["checkpoint"], frames, config, reference=again["checkpoint"])
+    bound = result["reference_model"]
+    assert bound["checkpoint"] == again["checkpoint"] and bound["pixels"] == result["pixels"]
+    alone = evaluate_model(again["checkpoint"], frames, config)
+    assert bound["auroc"] == pytest.approx(alone["auroc"])
+    assert result["conditions"]["dusk"]["reference_model"]["pixels"] < result["pixels"]
+
+
+def test_supervised_training_needs_ground_truth(labels, tmp_path):
+    bare = tmp_path / "bare"
+    toy_labelset(bare, count=2, seed=3)
+    for gt in (bare / "gt").glob("*.png"):
+        gt.unlink()
+    with pytest.raises(FileNotFoundError, match="no ground truth"):
+        train_offline(bare, tiny_config(), tmp_path / "run", supervised=True)
 
 
 def test_budget_ends_with_a_checkpoint(labels, tmp_path):

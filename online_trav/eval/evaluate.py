@@ -15,6 +15,7 @@ from online_trav.frames import Frame
 from online_trav.learning.checkpoint import load_model
 
 OVERALL = "all"
+REFERENCE = "reference_model"
 
 
 class Accumulator:
@@ -34,15 +35,31 @@ class Accumulator:
 
 
 def evaluate_model(
-    checkpoint: str | Path, frames: Iterable[Frame], config: Config
+    checkpoint: str | Path,
+    frames: Iterable[Frame],
+    config: Config,
+    reference: str | Path | None = None,
 ) -> dict:
     """Metrics of the checkpoint's model on ``frames`` (those without gt_mask are skipped).
 
     Returns auroc, maxf, ap, pre, rec, fpr, fnr, threshold (overall), ``reference`` (the same
     for the row prior), ``conditions`` {name: {..., reference}} when frames carry conditions,
-    and the frame counts.
+    and the frame counts. A ``reference`` checkpoint (the supervised upper bound, say) is
+    scored on the same pixels and reported as ``reference_model`` at each level.
     """
-    return evaluate_models({"model": checkpoint}, frames, config)["model"]
+    if reference is None:
+        return evaluate_models({"model": checkpoint}, frames, config)["model"]
+    both = evaluate_models({"model": checkpoint, REFERENCE: reference}, frames, config)
+    result, bound = both["model"], both[REFERENCE]
+    result[REFERENCE] = _without_prior(bound) | {"checkpoint": str(reference)}
+    for name, metrics in result.get("conditions", {}).items():
+        metrics[REFERENCE] = _without_prior(bound["conditions"][name])
+    return result
+
+
+def _without_prior(metrics: dict) -> dict:
+    skip = ("reference", "conditions", "frames", "frames_without_gt", "checkpoint")
+    return {k: v for k, v in metrics.items() if k not in skip}
 
 
 def evaluate_models(

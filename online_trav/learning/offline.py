@@ -28,10 +28,12 @@ from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
+from online_trav.model.loss import supervised_loss
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOSS_TERMS = ("occ", "ce", "view")
+SUPERVISED_TERMS = ("bce",)
 
 
 def _as_lists(batch: list) -> tuple[list, list]:
@@ -66,12 +68,16 @@ def train_step(
     config: Config,
     gen: torch.Generator,
     device: torch.device,
+    supervised: bool = False,
 ) -> dict[str, torch.Tensor]:
-    """Two augmented views per image, one forward pass over the 2N views; returns losses."""
+    """Two augmented views per image, one forward pass over the 2N views; returns losses:
+    the paper's on PU labels, or with ``supervised`` the cross-entropy on gt masks."""
     x1, m1 = augment_views(images, masks, config.augment, gen)
     x2, m2 = augment_views(images, masks, config.augment, gen)
     x = normalise(torch.cat([x1, x2]).to(device), config.model.pixel_mean, config.model.pixel_std)
     m = torch.cat([m1, m2]).to(device)
+    if supervised:
+        return supervised_loss(model(x)["p"], m)
     return total_loss(model(x), m, x, config.model)
 
 
@@ -81,12 +87,15 @@ def train_offline(
     out_dir: str | Path,
     resume: bool = False,
     init: str | Path | None = None,
+    supervised: bool = False,
 ) -> dict:
     """Train on the label set in ``labels_dir``; checkpoints go to ``out_dir``. ``init``
     fine-tunes from a checkpoint's weights with a fresh optimiser and schedule.
+    ``supervised`` trains the same network on the set's ground-truth masks instead of its
+    PU labels: the upper bound that self-supervision is measured against.
 
     Returns a summary: epochs and steps done, minutes, why it stopped, the mean loss terms
-    of the last epoch, the init and the checkpoint path.
+    of the last epoch, the init, whether supervised, and the checkpoint path.
     """
     if resume and init is not None:
         raise ValueError("--resume continues the run's own checkpoint; leave out --init")
@@ -101,7 +110,8 @@ def train_offline(
     out_dir = Path(out_dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     torch.manual_seed(tc.seed)  # same initial weights on every rank
-    data = LabelSetDataset(labels_dir, config.model)
+    data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
+    terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
     model = TravModel(config.model)
     if weights is not None:
         model.load_state_dict(weights)
@@ -125,45 +135,50 @@ def train_offline(
         if not ckpt_path.is_file():
             raise FileNotFoundError(f"--resume: {ckpt_path} does not exist")
         state = load_checkpoint(ckpt_path)
+        if bool(state.get("supervised", False)) != supervised:
+            kind = "supervised" if state.get("supervised") else "self-supervised"
+            raise ValueError(f"--resume: {ckpt_path} holds a {kind} run; train it the same way")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         epoch, step = state["epoch"], state["step"]
-    net = DistributedDataParallel(model) if world > 1 else model
+    # the supervised loss leaves the prototypes and the view head without gradients
+    net = DistributedDataParallel(model, find_unused_parameters=supervised) if world > 1 else model
     budget_s = math.inf if tc.max_minutes is None else tc.max_minutes * 60.0
     stopped_by = "epochs"
-    means = dict.fromkeys(LOSS_TERMS, float("nan"))
+    means = dict.fromkeys(terms, float("nan"))
 
     def checkpoint() -> None:
         if rank == 0:
             save_checkpoint(
                 ckpt_path, model.state_dict(), config, step=step, epoch=epoch,
                 optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
+                supervised=supervised,
             )
 
     bar = tqdm(total=total_steps, initial=step, disable=rank != 0, desc="train", unit="step")
     while epoch < tc.epochs and stopped_by == "epochs":
         if isinstance(sampler, DistributedSampler):
             sampler.set_epoch(epoch)
-        sums = dict.fromkeys(LOSS_TERMS, 0.0)
+        sums = dict.fromkeys(terms, 0.0)
         count = 0
         net.train()
         for images, masks in loader:
-            losses = train_step(net, images, masks, config, gen, device)
+            losses = train_step(net, images, masks, config, gen, device, supervised)
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimizer.step()
             scheduler.step()
             step += 1
             count += 1
-            for k in LOSS_TERMS:
+            for k in terms:
                 sums[k] += float(losses[k])
             bar.update(1)
-            bar.set_postfix({k: f"{float(losses[k]):.3f}" for k in LOSS_TERMS}, epoch=epoch)
+            bar.set_postfix({k: f"{float(losses[k]):.3f}" for k in terms}, epoch=epoch)
             if _any_rank(time.monotonic() - started > budget_s, device):
                 stopped_by = "budget"
                 break
-        means = {k: sums[k] / max(1, count) for k in LOSS_TERMS}
+        means = {k: sums[k] / max(1, count) for k in terms}
         if stopped_by == "epochs":
             epoch += 1
         checkpoint()
@@ -173,6 +188,7 @@ def train_offline(
     return {
         "labels": str(labels_dir),
         "init": None if init is None else str(init),
+        "supervised": supervised,
         "frames": len(data),
         "processes": world,
         "epochs_done": epoch,
@@ -193,9 +209,12 @@ def main() -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--init", default=None, help="fine-tune from this checkpoint's weights")
+    parser.add_argument("--supervised", action="store_true", help="train on the gt masks")
     args = parser.parse_args()
     config = load_config(args.config, args.overrides)
-    summary = train_offline(args.labels, config, args.out, resume=args.resume, init=args.init)
+    summary = train_offline(
+        args.labels, config, args.out, args.resume, args.init, args.supervised
+    )
     if not dist.is_initialized() or dist.get_rank() == 0:
         (Path(args.out) / "train_summary.json").write_text(json.dumps(summary, indent=2))
         print(json.dumps(summary, indent=2))

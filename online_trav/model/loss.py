@@ -106,3 +106,17 @@ def total_loss(
         view = F.mse_loss(out["reconstruction"], inputs)
     total = occ + ce + view
     return {"total": total, "occ": occ.detach(), "ce": ce.detach(), "view": view.detach()}
+
+
+def supervised_loss(p: torch.Tensor, masks: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The supervised upper bound's objective: binary cross-entropy of the score p against
+    ground-truth masks (1 traversable, 0 not, 255 ignore), taken on feature cells as
+    ``total_loss`` takes the PU labels."""
+    labels = cell_labels(masks, tuple(p.shape[-2:]))
+    known = labels != IGNORE
+    if not known.any():
+        bce = p.sum() * 0.0
+    else:
+        eps = 1e-6
+        bce = F.binary_cross_entropy(p[known].clamp(eps, 1 - eps), labels[known].float())
+    return {"total": bce, "bce": bce.detach()}
