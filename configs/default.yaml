@@ -491,6 +491,7 @@ online:
   checkpoint_every_s: 60.0  # write a checkpoint this often
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
+  device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics

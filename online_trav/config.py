@@ -716,6 +716,12 @@ class OnlineConfig(Section):
         " (two_speed, heads) or whole-network steps (full); fractions accumulate",
     )
     trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
+    device: str = Field(
+        "auto",
+        pattern=r"^(auto|cpu|cuda(:\d+)?)$",
+        description="predictor and trainer: auto (the GPU when torch sees one), cpu or"
+        " cuda[:N] (an error without one, never a silent fall back)",
+    )
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
     realtime_stale_s: float = Field(
         0.15, gt=0, description="--realtime: a frame this far behind the clock is not scored"

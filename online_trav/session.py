@@ -23,6 +23,7 @@ from online_trav.frames import Frame, LabeledFrame
 from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights
+from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_record
 from online_trav.learning.online import OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
@@ -348,6 +349,7 @@ def _frozen_board(config: Config, weights: dict) -> SnapshotBoard:
     """A board holding one model that never changes: the frozen, init-only predictor."""
     model = TravModel(config.model)
     model.load_state_dict(weights)
+    model.to(resolve_device(config.online.device))
     board = SnapshotBoard()
     board.publish(model, SnapshotInfo())
     return board

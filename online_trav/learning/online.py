@@ -24,6 +24,7 @@ machine is.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -35,6 +36,7 @@ import torch
 from online_trav.config import Config
 from online_trav.learning.averaging import WeightAverage
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
+from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_batch, feature_record
 from online_trav.learning.offline import LOSS_TERMS, train_step
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
@@ -71,9 +73,11 @@ class OnlineTrainer:
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
         state = load_checkpoint(self.checkpoint_path) if resume else {}
+        self.device = resolve_device(online.device)
         self.model = TravModel(config.model)
         if init is not None:
             self.model.load_state_dict(init)
+        self.model.to(self.device)
         if self.adapt == "heads":
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
@@ -176,7 +180,7 @@ class OnlineTrainer:
         records = self.replay.sample_derived(online.head_batch_size, oldest)
         if not records:
             return None
-        features, cells = feature_batch(records)
+        features, cells = (t.to(self.device) for t in feature_batch(records))
         out = self.model.heads(features, cluster_into_flow=self.cluster_into_flow)
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         self.head_optimizer.zero_grad(set_to_none=True)
@@ -201,7 +205,7 @@ class OnlineTrainer:
             for module in self.model.modules():
                 if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
                     module.eval()
-        losses = train_step(self.model, images, masks, self.config, self.gen, torch.device("cpu"))
+        losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
         self.encoder_optimizer.zero_grad(set_to_none=True)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -237,7 +241,7 @@ class OnlineTrainer:
             except KeyError:  # evicted since
                 continue
             _, features = model.score_with_features(item.image)
-            record = feature_record(features[0].numpy(), item.mask, current)
+            record = feature_record(features[0].cpu().numpy(), item.mask, current)
             self.refreshed += int(self.replay.put_derived(frame_id, record))
 
     # -- schedules -------------------------------------------------------------------------
@@ -320,9 +324,13 @@ class OnlineTrainer:
     def _loop(self) -> None:
         torch.set_num_threads(self.config.online.trainer_threads)
         try:
-            while not self._stop.is_set():
-                if self.step() is None:
-                    self._stop.wait(IDLE_WAIT_S)
+            # on a GPU the trainer queues its kernels on a stream of its own, so the
+            # predictor's frames never wait behind a training step
+            stream = torch.cuda.Stream(self.device) if self.device.type == "cuda" else None
+            with torch.cuda.stream(stream) if stream is not None else contextlib.nullcontext():
+                while not self._stop.is_set():
+                    if self.step() is None:
+                        self._stop.wait(IDLE_WAIT_S)
         except BaseException as exc:  # handed to the foreground by raise_if_failed
             self._error = exc
 

@@ -45,4 +45,4 @@ class Predictor:
         self.refresh()
         with torch.inference_mode():
             score, features = self.model.score_with_features(image)
-        return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).numpy())
+        return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).cpu().numpy())

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import torch
 
+from online_trav.learning.device import synchronize
+
 
 @dataclass(frozen=True)
 class SnapshotInfo:
@@ -42,6 +44,8 @@ class SnapshotBoard:
         # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
         # frame: 147 -> 127 ms)
         snapshot = snapshot.eval().requires_grad_(False).to(memory_format=torch.channels_last)
+        # copied on the publisher's device (and stream): complete before anyone scores
+        synchronize(next(snapshot.parameters()).device)
         with self._lock:
             self._model, self._info = snapshot, info
 
