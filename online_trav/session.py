@@ -63,6 +63,14 @@ class SessionStats:
     first_time: float | None = None
     last_time: float | None = None
     latencies_ms: list[float] = field(default_factory=list)
+    stage_ms: dict[str, list[float]] = field(default_factory=dict)
+    """Foreground time per frame of each of ``STAGES`` (what real time is spent on)."""
+
+    def lap(self, stage: str, since: float) -> float:
+        """Record the time of ``stage`` that began at ``since``; returns now."""
+        now = time.perf_counter()
+        self.stage_ms.setdefault(stage, []).append((now - since) * 1e3)
+        return now
 
 
 class Session:
@@ -131,7 +139,7 @@ class Session:
     def push(self, frame: Frame, predict: bool = True) -> Prediction:
         """Score the frame, then odometry, labels, replay; ``predict=False`` skips scoring
         (a stale frame in real-time mode) but still labels it."""
-        start = time.perf_counter()
+        start = mark = time.perf_counter()
         score = version = None
         if self.trainer is not None:
             self.trainer.raise_if_failed()
@@ -143,22 +151,31 @@ class Session:
             else:
                 self.stats.skipped_predictions += 1
         latency = (time.perf_counter() - start) * 1e3 if score is not None else None
+        stats = self.stats
+        mark = stats.lap("predict", mark)
         if score is not None and frame.gt_mask is not None:
             self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
+        mark = stats.lap("evaluate", mark)
         pose = self.odometry.update(frame)
+        mark = stats.lap("odometry", mark)
         if self.predictor is None:  # without a model the output is the pose
             latency = (time.perf_counter() - start) * 1e3
         if scored is not None and self._cache_features:
             self._pending[frame.index] = scored
         labeled = self._labels(frame, pose)
+        mark = stats.lap("labeling", mark)
         self._remember(labeled)
+        mark = stats.lap("replay", mark)
         if self.trainer is not None and self.config.online.lockstep is not None:
             self.trainer.lockstep_frame()
+            mark = stats.lap("lockstep", mark)
         if self.training_start is None and self.trainer is not None and self.trainer.steps:
             self.training_start = frame.index
         self._count(frame, pose, latency, len(labeled))
         info = scored.info if scored is not None else None
         self._show(frame, pose, score, labeled, latency, info)
+        stats.lap("viewer", mark)
+        stats.lap("total", start)
         return Prediction(frame.index, score, version, pose, latency, len(labeled), info)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
@@ -311,6 +328,7 @@ class Session:
                 "p50": round(float(np.percentile(lat, 50)), 2),
                 "p95": round(float(np.percentile(lat, 95)), 2),
             },
+            "foreground_ms": stage_percentiles(stats.stage_ms),
             "wall_s": round(wall, 3),
             "realtime_factor": round(sensor / wall, 3) if wall > 0 and sensor > 0 else None,
         }
@@ -343,6 +361,18 @@ class Session:
                 self.prequential.plot(self.run_dir / PLOT_NAME, training_start=self.training_start)
                 out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
         return out
+
+
+def stage_percentiles(stage_ms: dict[str, list[float]], first: int = 0) -> dict[str, dict]:
+    """p50 and p95 (ms) of each foreground stage over the frames from ``first`` on."""
+    return {
+        stage: {
+            "p50": round(float(np.percentile(ms[first:], 50)), 2),
+            "p95": round(float(np.percentile(ms[first:], 95)), 2),
+        }
+        for stage, ms in stage_ms.items()
+        if len(ms) > first
+    }
 
 
 def _frozen_board(config: Config, weights: dict) -> SnapshotBoard:

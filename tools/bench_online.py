@@ -4,6 +4,11 @@ background trainer runs, and the trainer's steps per second, on a synthetic stre
 Usage: python tools/bench_online.py [--source synthetic:unpaved] [--frames 250] [--runs 3]
        [--set key=value ...] [--out bench_results/online.json]
 
+Each run is repeated with a trainer that never steps, so one report holds the foreground
+time per frame split into prediction, prequential evaluation, odometry, labeling, replay
+insert and viewer (p50/p95, ``foreground_ms``), with and without the trainer beside it. It
+runs on ``online.device`` (the GPU when torch sees one).
+
 Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
 frames; latency percentiles and rates are medians over runs. For each kind of step (head
 steps on cached features, encoder steps on images) it prints the rate of one step
@@ -29,34 +34,43 @@ from tqdm import tqdm
 
 from online_trav.config import load_config
 from online_trav.pacing import RealtimePacer
-from online_trav.session import Session
+from online_trav.session import Session, stage_percentiles
 from online_trav.sources import open_source
 
 
-def one_run(source: str, frames: int, config, rate_hz: float) -> dict:
+def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first: int) -> dict:
+    """One paced stream. With ``train`` the figures count from the trainer's first step
+    (about frame 110, once labels exist; hence 250 frames by default); without, the trainer
+    never becomes ready and they count from frame ``first``."""
+    if not train:  # the same session and foreground work, with a trainer that never steps
+        config = config.model_copy(deep=True)
+        config.online.min_frames = 10**9
     with tempfile.TemporaryDirectory(prefix="bench-online-") as run:
         session = Session(config, Path(run))
         pacer = RealtimePacer(stale_after_s=float("inf"))
-        latencies = []
+        latencies, start = [], None
         src = open_source(source, config, stop=frames)
         for frame in tqdm(src, total=len(src), desc="bench", unit="frame", leave=False):
             pacer.wait(frame.time)
             prediction = session.push(frame)
-            # only while the trainer runs: from about frame 110, once the first labels
-            # exist (hence 250 frames by default, about 140 measured per run)
             trainer = session.trainer
-            if trainer.steps > 0:
-                if not latencies:  # steps per second of wall time count from here
-                    start = {"time": time.monotonic(), "head": trainer.head_steps,
-                             "encoder": trainer.encoder_steps}
+            if start is None and (trainer.steps > 0 if train else frame.index >= first):
+                start = {"time": time.monotonic(), "head": trainer.head_steps,
+                         "encoder": trainer.encoder_steps, "frame": session.stats.frames - 1}
+            if start is not None:
                 latencies.append(prediction.latency_ms)
         wall = time.monotonic() - start["time"]
+        stages = stage_percentiles(session.stats.stage_ms, start["frame"])
+        device = str(session.trainer.device)
         summary = session.close()
     lat = np.array(latencies)
     out = {
         "p50": float(np.percentile(lat, 50)),
         "p95": float(np.percentile(lat, 95)),
         "measured_frames": len(lat),
+        "first_measured_frame": start["frame"],
+        "foreground_ms": stages,
+        "device": device,
     }
     for kind in ("head", "encoder"):
         steps = summary[f"{kind}_steps"] - start[kind]
@@ -69,6 +83,15 @@ def one_run(source: str, frames: int, config, rate_hz: float) -> dict:
     return out
 
 
+def _median_stages(runs: list[dict]) -> dict:
+    stages = runs[0]["foreground_ms"]
+    return {
+        stage: {q: round(statistics.median(r["foreground_ms"][stage][q] for r in runs), 1)
+                for q in ("p50", "p95")}
+        for stage in stages
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default="synthetic:unpaved")
@@ -79,16 +102,25 @@ def main() -> None:
     args = parser.parse_args()
     config = load_config(None, args.overrides)
     rate_hz = open_source(args.source, config).rate_hz
-    runs = [one_run(args.source, args.frames, config, rate_hz) for _ in range(args.runs)]
+    runs = [one_run(args.source, args.frames, config, rate_hz, True, 0) for _ in range(args.runs)]
+    first = int(statistics.median(r["first_measured_frame"] for r in runs))
+    alone = [one_run(args.source, args.frames, config, rate_hz, False, first)
+             for _ in range(args.runs)]
     result = {
         "source": args.source,
         "frames": args.frames,
         "adapt": config.online.adapt,
+        "device": runs[0]["device"],
         "rate_hz": rate_hz,
         "runs": runs,
+        "runs_without_trainer": alone,
         "latency_ms_p50": round(statistics.median(r["p50"] for r in runs), 1),
         "latency_ms_p95": round(statistics.median(r["p95"] for r in runs), 1),
-        "goal_latency_ms_p95": 150.0,
+        "goal_foreground_ms_p95": 1e3 / rate_hz,
+        # per frame: predict, evaluate (prequential), odometry, labeling, replay insert,
+        # viewer and their total, with the trainer running and with it idle
+        "foreground_ms": _median_stages(runs),
+        "foreground_ms_without_trainer": _median_stages(alone),
     }
     for key in ("head_step_rate", "encoder_step_rate", "head_steps_per_s",
                 "encoder_steps_per_s", "head_steps_per_frame", "encoder_steps_per_frame"):
