@@ -105,3 +105,23 @@ def test_recovery_needs_a_full_window_of_the_new_condition():
     rec = {s["condition"]: s["recovery_frames"] for s in pq.summary()["segments"]}
     assert rec["a"] == 4  # first full window: frames 0..4
     assert rec["b"] == 9  # the window 15..19 is the first full one above target
+
+
+@pytest.mark.parametrize("window_bins", [1000, 999])  # coarsened from the fine bins, or not
+def test_prequential_histograms_equal_binning_each_one_alone(window_bins):
+    config = load_config(None, [f"online.eval_window_bins={window_bins}"])
+    pre = Prequential(config)
+    rng = np.random.default_rng(3)
+    gt = (rng.random((24, 40)) < 0.4).astype(np.uint8)
+    gt[:3] = IGNORE
+    score = rng.random((24, 40)).astype(np.float32)
+    pre.add(0, "a", score, gt, 0)
+    seg = pre.segments[0]
+    for hist, values in ((seg.model, score), (seg.prior, row_prior(24, 40))):
+        alone = ScoreHistogram(hist.bins)
+        alone.add(values, gt)
+        assert np.array_equal(hist.pos, alone.pos) and np.array_equal(hist.neg, alone.neg)
+    window = ScoreHistogram(window_bins)
+    window.add(score, gt)
+    assert np.array_equal(seg.recent[-1][0].pos, window.pos)
+    assert np.array_equal(seg.recent[-1][0].neg, window.neg)

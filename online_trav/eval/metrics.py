@@ -17,7 +17,7 @@ METRIC_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr", "threshold")
 
 
 def _valid(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    scores, gt = np.asarray(scores, dtype=np.float64), np.asarray(gt)
+    scores, gt = np.asarray(scores), np.asarray(gt)
     if scores.shape != gt.shape:
         raise ValueError(f"score shape {scores.shape} differs from ground truth {gt.shape}")
     keep = gt != IGNORE
@@ -61,6 +61,19 @@ def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     return _from_counts(tp, fp, s[last_of_tie])
 
 
+def valid_pixels(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(scores, is-positive) of the pixels whose ground truth is not ignore."""
+    return _valid(scores, gt)
+
+
+def binned_counts(s: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positives and negatives per score bin of valid pixels, in one pass (a single
+    bincount over bin + bins * class)."""
+    idx = np.clip((s * bins).astype(np.int64), 0, bins - 1)
+    counts = np.bincount(idx + bins * y, minlength=2 * bins)
+    return counts[bins:], counts[:bins]
+
+
 class ScoreHistogram:
     """Streaming metrics: positives and negatives counted in ``bins`` equal score bins on
     [0, 1]; a bin's lower edge is its threshold."""
@@ -73,10 +86,13 @@ class ScoreHistogram:
         self.neg = np.zeros(bins, dtype=np.int64)
 
     def add(self, scores: np.ndarray, gt: np.ndarray) -> None:
-        s, y = _valid(scores, gt)
-        idx = np.clip((s * self.bins).astype(np.int64), 0, self.bins - 1)
-        self.pos += np.bincount(idx[y], minlength=self.bins)
-        self.neg += np.bincount(idx[~y], minlength=self.bins)
+        self.add_counts(*binned_counts(*_valid(scores, gt), self.bins))
+
+    def add_counts(self, pos: np.ndarray, neg: np.ndarray) -> None:
+        """Add counts that ``binned_counts`` made at this histogram's bins: one binning of a
+        frame then feeds every histogram of that size (the prequential figures keep six)."""
+        self.pos += pos
+        self.neg += neg
 
     def merge(self, other: ScoreHistogram) -> None:
         if other.bins != self.bins:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
-from online_trav.eval.metrics import ScoreHistogram, row_prior
+from online_trav.eval.metrics import ScoreHistogram, binned_counts, row_prior, valid_pixels
 
 SUMMARY_KEYS = ("auroc", "maxf", "ap")
 
@@ -78,17 +78,22 @@ class Prequential:
                 Segment(condition, index, self.bins, self.window_bins, self.window, self.tail)
             )
         seg = self.segments[-1]
-        prior = row_prior(*gt.shape)
         small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
-        for hist, values in (
-            (seg.model, score),
-            (seg.prior, prior),
-            (self.overall[0], score),
-            (self.overall[1], prior),
-            (small[0], score),
-            (small[1], prior),
+        # each score map is binned once per histogram size, not once per histogram: six
+        # masked passes over a 512 x 192 frame took 50 to 100 ms of the foreground
+        for values, fine, window in (
+            (score, (seg.model, self.overall[0]), small[0]),
+            (row_prior(*gt.shape), (seg.prior, self.overall[1]), small[1]),
         ):
-            hist.add(values, gt)
+            s, y = valid_pixels(values, gt)
+            counts = binned_counts(s, y, self.bins)
+            for hist in fine:
+                hist.add_counts(*counts)
+            if self.bins % self.window_bins == 0:  # coarse bins are sums of fine ones
+                ratio = self.bins // self.window_bins
+                window.add_counts(*(c.reshape(-1, ratio).sum(axis=1) for c in counts))
+            else:
+                window.add_counts(*binned_counts(s, y, self.window_bins))
         seg.recent.append(small)
         seg.frames += 1
         seg.end = index
