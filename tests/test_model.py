@@ -16,6 +16,7 @@ from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
 from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
+from online_trav.model.inference import fold_batchnorm
 from online_trav.model.loss import cell_labels, nt_xent, sinkhorn
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -212,3 +213,23 @@ def test_geometric_augmentation_keeps_mask_codes():
     all_ignore = torch.full((30, 40), IGNORE, dtype=torch.uint8)
     _, y = augment_views([image], [all_ignore], cfg, gen)
     assert (y == IGNORE).all()
+
+
+@pytest.mark.parametrize("backbone", ["resnet18", "resnet50"])
+def test_folding_batchnorm_keeps_the_scores_and_leaves_no_batchnorm(backbone):
+    torch.manual_seed(0)
+    model = TravModel(tiny_config(backbone=backbone))
+    for module in model.modules():  # statistics that are not the identity
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.5, 0.5)
+            module.running_var.uniform_(0.5, 2.0)
+    model.eval()
+    images = torch.rand(2, 3, 48, 64)
+    before, features = model.score_with_features(images)
+    with pytest.raises(ValueError, match="eval mode"):
+        fold_batchnorm(TravModel(tiny_config()))
+    folded = fold_batchnorm(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    after, folded_features = folded.score_with_features(images)
+    torch.testing.assert_close(after, before, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(folded_features, features, atol=1e-4, rtol=1e-4)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import torch
 
 from online_trav.learning.device import synchronize
+from online_trav.model.inference import fold_batchnorm
 
 
 @dataclass(frozen=True)
@@ -36,14 +37,15 @@ class SnapshotBoard:
         self._model: torch.nn.Module | None = None
 
     def publish(self, model: torch.nn.Module, info: SnapshotInfo) -> None:
-        """Post a copy of the model (so later steps do not change it); about 70 ms of the
-        publisher's time for the default model."""
+        """Post a copy of the model (so later steps do not change it), BatchNorms folded into
+        their convolutions; about 70 ms of the publisher's time for the default model."""
         snapshot = copy.deepcopy(model)
         for p in snapshot.parameters():
             p.grad = None
         # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
         # frame: 147 -> 127 ms)
-        snapshot = snapshot.eval().requires_grad_(False).to(memory_format=torch.channels_last)
+        snapshot = fold_batchnorm(snapshot.eval()).requires_grad_(False)
+        snapshot = snapshot.to(memory_format=torch.channels_last)
         # copied on the publisher's device (and stream): complete before anyone scores
         synchronize(next(snapshot.parameters()).device)
         with self._lock:
