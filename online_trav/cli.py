@@ -376,6 +376,50 @@ def evaluate(
     write_summary({"source": src.spec, **result}, out)
 
 
+@app.command()
+@user_errors
+def report(
+    spec: Annotated[
+        str, typer.Argument(help="synthetic training spec, e.g. synthetic:paved,unpaved@300")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="report folder (cells cached here)")],
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    minutes: Annotated[
+        float | None, typer.Option(help="training budget per cell (train.max_minutes)")
+    ] = None,
+    rows: Annotated[
+        str | None, typer.Option(help="comma-separated rows (default all; ours always)")
+    ] = None,
+    eval_frames: Annotated[int, typer.Option(help="held-out frames per condition")] = 101,
+    eval_stride: Annotated[int, typer.Option(help="every Nth held-out frame")] = 2,
+    also: Annotated[
+        list[str] | None, typer.Option(help="a real source with ground truth to score on too")
+    ] = None,
+) -> None:
+    """The paper's tables: methods x conditions and the ablation rows, trained and
+    evaluated on the synthetic world; resumes from the cells already in --out."""
+    from online_trav.eval.report import ReportPlan, run_report, select_rows
+
+    if not spec.startswith("synthetic:"):
+        raise ValueError(f"report: {spec!r} is not a synthetic: spec")
+    base = [*(set_ or []), *([f"train.max_minutes={minutes}"] if minutes is not None else [])]
+    plan = ReportPlan(
+        spec=spec,
+        out=out,
+        config=load_config(config, base),
+        configure=lambda extra: load_config(config, [*base, *extra]),
+        rows=select_rows(rows),
+        eval_frames=eval_frames,
+        eval_stride=eval_stride,
+        also=tuple(also or ()),
+    )
+    result = run_report(plan)
+    typer.echo((out / "report.md").read_text())
+    typer.echo(f"computed {len(result['computed'])} cells: {', '.join(result['computed']) or '-'}")
+    typer.echo(f"wrote {out / 'report.md'}, {out / 'report.json'}, {len(result['grids'])} grids")
+
+
 def main() -> None:
     app()
 

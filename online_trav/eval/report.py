@@ -1,0 +1,339 @@
+"""The paper's two tables on the synthetic world: methods against each other per condition,
+and the ablation of every part, with the paper's published figures beside ours.
+
+Every cell is cached in the report folder, so an interrupted report resumes and a long one
+can be finished over several runs:
+
+    DIR/labels/VARIANT/      a label set (done when its summary.json exists)
+    DIR/models/ROW/          a trained model (done when train_summary.json exists; a
+                             checkpoint without it resumes)
+    DIR/cells/ROW.json       the row's evaluation on the held-out frames, per condition
+    DIR/report.md, report.json, grid_CONDITION.png
+
+One model per row is trained on labels from every preset of the spec (as the paper trains
+one model on all its conditions) and evaluated per preset on another seed of the world.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from online_trav.config import Config
+from online_trav.eval.evaluate import evaluate_models
+from online_trav.labeling.run import label_source
+from online_trav.labelset import LabelSet
+from online_trav.learning.checkpoint import load_model
+from online_trav.learning.offline import CHECKPOINT_NAME, train_offline
+from online_trav.sources import open_source
+
+SUMMARY_NAME = "train_summary.json"
+MAIN_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr")
+SHORT_KEYS = ("auroc", "maxf", "ap")
+ALL = "all"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of a table: what its labels and its model change against ``ours``."""
+
+    name: str
+    title: str
+    table: str  # "main" or "ablation"
+    labeling: tuple[str, ...] = ()
+    model: tuple[str, ...] = ()
+    supervised: bool = False
+    paper: dict[str, float] | None = None  # published figures on the paper's own data
+
+    @property
+    def label_variant(self) -> str:
+        return self.name if self.labeling else "base"
+
+
+ROWS = (
+    Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
+    Row("supervised", "Supervised upper bound (gt masks)", "main", supervised=True),
+    Row("no_occlusion", "without occlusion filtering", "ablation",
+        labeling=("labeling.occlusion.enabled=false",), paper={"auroc": 0.927}),
+    Row("no_denoise", "without denoising", "ablation",
+        labeling=("labeling.denoise.enabled=false",), paper={"auroc": 0.886}),
+    Row("horizon30", "horizon 30", "ablation", labeling=("labeling.horizon=30",),
+        paper={"auroc": 0.950}),
+    Row("horizon50", "horizon 50", "ablation", labeling=("labeling.horizon=50",),
+        paper={"auroc": 0.963}),
+    Row("mlp_flow", "MLP instead of flow", "ablation", model=("model.flow=mlp",),
+        paper={"auroc": 0.595}),
+    Row("no_unlabeled", "without unlabeled pixels", "ablation",
+        model=("model.unlabeled_loss=false",), paper={"auroc": 0.502}),
+    Row("no_contrastive", "without contrastive loss", "ablation",
+        model=("model.view_loss=none",), paper={"auroc": 0.927}),
+    Row("reconstruction", "reconstruction loss instead", "ablation",
+        model=("model.view_loss=reconstruction",), paper={"auroc": 0.935}),
+)
+NOT_YET = (
+    ("main", "Real-NVP on a frozen encoder (after Wellhausen et al.)",
+     {"auroc": 0.654, "maxf": 0.533, "ap": 0.448}),
+    ("main", "Autoencoder (after Schmid et al.)", {"auroc": 0.726, "maxf": 0.585, "ap": 0.534}),
+    ("ablation", "Real-NVP instead of FastFlow", {"auroc": 0.950}),
+)
+"""Rows of the paper that this project cannot compute yet: listed with the paper's figures."""
+BY_NAME = {r.name: r for r in ROWS}
+
+
+@dataclass
+class ReportPlan:
+    spec: str
+    out: Path
+    config: Config
+    """The base configuration; ``train.max_minutes`` is the per-cell training budget."""
+    configure: Callable[[tuple[str, ...]], Config]
+    """The base configuration with more ``dotted.key=value`` overrides."""
+    rows: tuple[Row, ...] = ROWS
+    eval_frames: int = 101
+    eval_stride: int = 2
+    eval_seed: int = 1
+    also: tuple[str, ...] = ()
+    """Further sources with ground truth (real data) every main-table row is scored on."""
+
+
+def eval_spec(spec: str, frames: int, seed: int, config: Config) -> str:
+    """The spec's presets on another seed of the world: held-out frames of each."""
+    presets = open_source(spec, config).schedule.presets
+    return f"synthetic:{','.join(presets)}@{frames}?seed={seed}"
+
+
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _labels(plan: ReportPlan, row: Row, log: list[str]) -> Path:
+    out = plan.out / "labels" / row.label_variant
+    if not (out / "summary.json").is_file():
+        config = plan.configure(row.labeling)
+        label_source(open_source(plan.spec, config), config, out)
+        log.append(f"labels/{row.label_variant}")
+    return out
+
+
+def _train(plan: ReportPlan, row: Row, labels: Path, log: list[str]) -> dict:
+    out = plan.out / "models" / row.name
+    done = _read(out / SUMMARY_NAME)
+    if done is None:
+        resume = (out / CHECKPOINT_NAME).is_file()
+        done = train_offline(labels, plan.configure(row.model), out, resume, None, row.supervised)
+        (out / SUMMARY_NAME).write_text(json.dumps(done, indent=2) + "\n")
+        log.append(f"models/{row.name}")
+    return done
+
+
+def run_report(plan: ReportPlan) -> dict:
+    """Compute what is missing, then write report.md, report.json and the grids; returns
+    report.json's content plus ``computed`` (the cells this run made)."""
+    computed: list[str] = []
+    trained = {}
+    for row in plan.rows:
+        trained[row.name] = _train(plan, row, _labels(plan, row, computed), computed)
+    cells_dir = plan.out / "cells"
+    cells_dir.mkdir(parents=True, exist_ok=True)
+    missing = {r.name: trained[r.name]["checkpoint"] for r in plan.rows
+               if not (cells_dir / f"{r.name}.json").is_file()}
+    spec = eval_spec(plan.spec, plan.eval_frames, plan.eval_seed, plan.config)
+    if missing:  # one pass over the held-out frames for every row still to score
+        frames = open_source(spec, plan.config, stride=plan.eval_stride)
+        for name, result in evaluate_models(missing, frames, plan.config).items():
+            (cells_dir / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
+            computed.append(f"cells/{name}")
+    cells = {r.name: _read(cells_dir / f"{r.name}.json") for r in plan.rows}
+    other = _score_elsewhere(plan, trained, computed)
+    report = {
+        "spec": plan.spec,
+        "eval": {"source": spec, "stride": plan.eval_stride},
+        "conditions": list(open_source(plan.spec, plan.config).schedule.presets),
+        "budget_minutes": plan.config.train.max_minutes,
+        "max_epochs": plan.config.train.epochs,
+        "rows": {
+            r.name: {"title": r.title, "table": r.table, "paper": r.paper,
+                     "train": trained[r.name], "conditions": _by_condition(cells[r.name])}
+            for r in plan.rows
+        },
+        "row_prior": _by_condition(cells[plan.rows[0].name], prior=True),
+        "other_data": other,
+        "not_yet": [{"table": t, "title": title, "paper": paper} for t, title, paper in NOT_YET],
+    }
+    (plan.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (plan.out / "report.md").write_text(markdown(report))
+    report["grids"] = write_grids(plan, trained)
+    return {**report, "computed": computed}
+
+
+def _slug(spec: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in spec).strip("_")
+
+
+def _score_elsewhere(plan: ReportPlan, trained: dict, computed: list[str]) -> dict:
+    """{source: {row or 'row_prior': metrics}} of the main-table rows on ``plan.also``."""
+    rows = [r for r in plan.rows if r.table == "main"]
+    out = {}
+    for spec in plan.also:
+        paths = {r.name: plan.out / "cells" / f"{r.name}.{_slug(spec)}.json" for r in rows}
+        missing = {
+            r.name: trained[r.name]["checkpoint"] for r in rows if not paths[r.name].is_file()
+        }
+        if missing:
+            source = open_source(spec, plan.config)
+            for name, result in evaluate_models(missing, source, plan.config).items():
+                paths[name].write_text(json.dumps(result, indent=2) + "\n")
+                computed.append(f"cells/{paths[name].stem}")
+        results = {name: _read(path) for name, path in paths.items()}
+        out[spec] = {name: {k: r[k] for k in SHORT_KEYS} for name, r in results.items()}
+        out[spec]["row_prior"] = {k: results[rows[0].name]["reference"][k] for k in SHORT_KEYS}
+    return out
+
+
+def _by_condition(cell: dict, prior: bool = False) -> dict[str, dict]:
+    """{condition or 'all': metrics} of one evaluation (the row prior's with ``prior``)."""
+    pick = (lambda m: m["reference"]) if prior else (lambda m: m)
+    out = {ALL: {k: pick(cell)[k] for k in MAIN_KEYS}}
+    for name, metrics in cell.get("conditions", {}).items():
+        out[name] = {k: pick(metrics)[k] for k in MAIN_KEYS}
+    return out
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
+def markdown(report: dict) -> str:
+    """The two tables in the paper's layout, the paper's figures beside ours."""
+    rows = report["rows"]
+    conditions = report["conditions"]
+    budget = report["budget_minutes"]
+    lines = [
+        "# The paper's tables on the synthetic world",
+        "",
+        f"Trained on `{report['spec']}` (one model per row, every condition's labels), "
+        f"evaluated on `{report['eval']['source']}` stride {report['eval']['stride']}. "
+        f"Training budget per cell: {budget if budget is not None else 'none'} min "
+        f"(at most {report['max_epochs']} epochs).",
+        "",
+        "## Methods",
+        "",
+        "| method | " + " | ".join(f"{c} AUROC / MaxF / AP" for c in conditions)
+        + " | all AUROC | all MaxF | all AP | PRE | REC | FPR | FNR | paper AUROC / MaxF / AP |",
+        "|---|" + "---|" * (len(conditions) + 8),
+    ]
+
+    def main_line(title: str, by: dict | None, paper: dict | None) -> str:
+        per = [" / ".join(_fmt(by[c][k]) if by else "–" for k in SHORT_KEYS)
+               for c in conditions]
+        overall = [_fmt(by[ALL][k]) if by else "–" for k in MAIN_KEYS]
+        published = " / ".join(_fmt((paper or {}).get(k)) for k in SHORT_KEYS) if paper else "–"
+        return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
+
+    for row in rows.values():
+        if row["table"] == "main":
+            lines.append(main_line(row["title"], row["conditions"], row["paper"]))
+    lines.append(main_line("Row prior (reference)", report["row_prior"], None))
+    for item in report["not_yet"]:
+        if item["table"] == "main":
+            lines.append(main_line(item["title"] + " (not implemented yet)", None, item["paper"]))
+    lines += [
+        "",
+        "## Ablations (all conditions)",
+        "",
+        "| variant | AUROC | MaxF | AP | paper AUROC |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows.values():
+        if row["table"] == "ablation" or row["title"] == "Ours":
+            by = row["conditions"][ALL]
+            paper = (row["paper"] or {}).get("auroc")
+            lines.append(f"| {row['title']} | " + " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
+                         + f" | {_fmt(paper)} |")
+    for item in report["not_yet"]:
+        if item["table"] == "ablation":
+            lines.append(f"| {item['title']} (not implemented yet) | – | – | – "
+                         f"| {_fmt(item['paper']['auroc'])} |")
+    if report["other_data"]:
+        lines += [
+            "",
+            "## Real data (models trained on the synthetic world)",
+            "",
+            "| source | " + " | ".join(rows[n]["title"] if n in rows else "Row prior"
+                                        for n in next(iter(report["other_data"].values())))
+            + " |",
+            "|---|" + "---|" * len(next(iter(report["other_data"].values()))),
+        ]
+        for spec, by in report["other_data"].items():
+            lines.append(f"| `{spec}` | " + " | ".join(
+                " / ".join(_fmt(m[k]) for k in SHORT_KEYS) for m in by.values()) + " |")
+        lines.append("")
+        lines.append("Each cell: AUROC / MaxF / AP. The paper on RELLIS-3D (trained there): "
+                     "Ours 0.904 / 0.862 / 0.916, Real-NVP 0.563 / 0.700 / 0.571, "
+                     "AE 0.735 / 0.744 / 0.708.")
+    return "\n".join(lines) + "\n"
+
+
+def _color(score: np.ndarray) -> np.ndarray:
+    """A score map in [0, 1] as an RGB image (turbo colour map)."""
+    gray = np.clip(score * 255, 0, 255).astype(np.uint8)
+    return cv2.applyColorMap(gray, cv2.COLORMAP_TURBO)[..., ::-1]
+
+
+def _mask_image(mask: np.ndarray) -> np.ndarray:
+    """1 white, 0 black, 255 (ignore) grey."""
+    out = np.where(mask == 1, 255, 0).astype(np.uint8)
+    out[mask == 255] = 128
+    return np.repeat(out[..., None], 3, axis=2)
+
+
+def _titled(tile: np.ndarray, title: str) -> np.ndarray:
+    """The tile with its title written in its top-left corner."""
+    tile = np.ascontiguousarray(tile)
+    scale = max(tile.shape[0] / 400, 0.3)
+    for color, width in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+        cv2.putText(tile, title, (4, int(16 * scale) + 4), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    color, width, cv2.LINE_AA)
+    return tile
+
+
+def write_grids(plan: ReportPlan, trained: dict[str, dict]) -> list[str]:
+    """Per condition, the middle labeled frame of the base label set: image, PU label,
+    ground truth, then every main-table row's score map. Returns the files written."""
+    labels = LabelSet(plan.out / "labels" / "base")
+    models = {r.title: load_model(trained[r.name]["checkpoint"])[0]
+              for r in plan.rows if r.table == "main"}
+    by_condition: dict[str, list[int]] = {}
+    for i, name in enumerate(labels.names):
+        condition = labels.entries.get(name, {}).get("condition") or ALL
+        by_condition.setdefault(condition, []).append(i)
+    written = []
+    for condition, indices in by_condition.items():
+        i = indices[len(indices) // 2]
+        frame = labels.frame(i)
+        tiles = [_titled(frame.image, f"{condition} frame {frame.index}"),
+                 _titled(_mask_image(labels.label(i)), "PU label")]
+        if frame.gt_mask is not None:
+            tiles.append(_titled(_mask_image(frame.gt_mask), "ground truth"))
+        tiles += [_titled(_color(m.score(frame.image)[0].numpy()), title)
+                  for title, m in models.items()]
+        path = plan.out / f"grid_{condition}.png"
+        cv2.imwrite(str(path), np.concatenate(tiles, axis=0)[..., ::-1])
+        written.append(str(path))
+    return written
+
+
+def select_rows(names: str | None) -> tuple[Row, ...]:
+    """Rows by comma-separated name (None: all); ``ours`` always comes first."""
+    if names is None:
+        return ROWS
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in BY_NAME]
+    if unknown:
+        raise ValueError(f"--rows: unknown {', '.join(unknown)}; known: {', '.join(BY_NAME)}")
+    return tuple(r for r in ROWS if r.name in {"ours", *wanted})

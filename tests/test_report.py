@@ -1,0 +1,55 @@
+"""`online-trav report`: a tiny report end to end (two presets, tiny model, one epoch per
+cell), resumed after one cell is removed: only that cell is made again."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from online_trav.cli import app
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_online import TINY  # noqa: E402
+
+SETS = [*TINY, "train.epochs=1", "train.batch_size=2", "train.threads=1"]
+ARGS = ["synthetic:unpaved,snowy@14", "--rows", "supervised,no_occlusion,mlp_flow",
+        "--eval-frames", "4", "--eval-stride", "2", *[a for s in SETS for a in ("--set", s)]]
+
+
+def _report(out: Path) -> dict:
+    result = CliRunner().invoke(app, ["report", *ARGS, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return json.loads((out / "report.json").read_text()), result.output
+
+
+def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
+    out = tmp_path / "report"
+    report, output = _report(out)
+    assert set(report["rows"]) == {"ours", "supervised", "no_occlusion", "mlp_flow"}
+    for row in report["rows"].values():
+        assert set(row["conditions"]) == {"all", "unpaved", "snowy"}
+        assert 0 <= row["conditions"]["all"]["auroc"] <= 1
+    assert set(report["row_prior"]) == {"all", "unpaved", "snowy"}
+    assert report["rows"]["supervised"]["train"]["supervised"]
+    assert report["rows"]["mlp_flow"]["train"]["labels"].endswith("labels/base")
+    assert report["rows"]["no_occlusion"]["train"]["labels"].endswith("labels/no_occlusion")
+    text = (out / "report.md").read_text()
+    methods = text.split("## Methods")[1].split("## Ablations")[0]
+    # header, rule, ours, supervised, the row prior and the two rows not implemented yet
+    assert len([line for line in methods.splitlines() if line.startswith("|")]) == 7
+    assert "| MLP instead of flow |" in text and "0.595" in text  # the paper beside ours
+    assert sorted(p.name for p in out.glob("grid_*.png")) == ["grid_snowy.png", "grid_unpaved.png"]
+
+    models = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("models/*/checkpoint.pt")}
+    (out / "cells" / "supervised.json").unlink()
+    for path in (out / "models" / "supervised").iterdir():
+        path.unlink()
+    again, output = _report(out)
+    assert "computed 2 cells: models/supervised, cells/supervised" in output
+    for name, mtime in models.items():
+        if name != "supervised":  # cached cells are not trained again
+            assert (out / "models" / name / "checkpoint.pt").stat().st_mtime_ns == mtime
+    assert again["rows"]["ours"] == report["rows"]["ours"]
