@@ -62,6 +62,7 @@ model:
   contrastive_hidden: 128  # hidden width of the view MLP
   contrastive_dim: 128  # embedding size of the view head
   contrastive_temperature: 0.1  # NT-Xent temperature (paper)
+  method: ours  # ours: the paper's model; autoencoder: the baseline after Schmid et al. 2022 (the encoder and a decoder reconstruct the image, trained on positive pixels only; the score falls with the reconstruction error), offline only
 augment:
   crop_size: 112  # square random crop (paper: 256)
   flip_p: 0.5  # horizontal flip probability

@@ -164,6 +164,12 @@ class ModelConfig(Section):
     contrastive_hidden: int = Field(128, gt=0, description="hidden width of the view MLP")
     contrastive_dim: int = Field(128, gt=0, description="embedding size of the view head")
     contrastive_temperature: float = Field(0.1, gt=0, description="NT-Xent temperature (paper)")
+    method: Literal["ours", "autoencoder"] = Field(
+        "ours",
+        description="ours: the paper's model; autoencoder: the baseline after Schmid et al."
+        " 2022 (the encoder and a decoder reconstruct the image, trained on positive pixels"
+        " only; the score falls with the reconstruction error), offline only",
+    )
 
 
 class AugmentConfig(Section):

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_online import TINY  # noqa: E402
 
 SETS = [*TINY, "train.epochs=1", "train.batch_size=2", "train.threads=1"]
-ARGS = ["synthetic:unpaved,snowy@14", "--rows", "supervised,no_occlusion,mlp_flow",
+ARGS = ["synthetic:unpaved,snowy@14", "--rows", "supervised,autoencoder,no_occlusion,mlp_flow",
         "--eval-frames", "4", "--eval-stride", "2", *[a for s in SETS for a in ("--set", s)]]
 
 
@@ -28,7 +28,7 @@ def _report(out: Path) -> dict:
 def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     out = tmp_path / "report"
     report, output = _report(out)
-    assert set(report["rows"]) == {"ours", "supervised", "no_occlusion", "mlp_flow"}
+    assert set(report["rows"]) == {"ours", "supervised", "autoencoder", "no_occlusion", "mlp_flow"}
     for row in report["rows"].values():
         assert set(row["conditions"]) == {"all", "unpaved", "snowy"}
         assert 0 <= row["conditions"]["all"]["auroc"] <= 1
@@ -38,7 +38,7 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     assert report["rows"]["no_occlusion"]["train"]["labels"].endswith("labels/no_occlusion")
     text = (out / "report.md").read_text()
     methods = text.split("## Methods")[1].split("## Ablations")[0]
-    # header, rule, ours, supervised, the row prior and the two rows not implemented yet
+    # header, rule, ours, supervised, autoencoder, the row prior, Real-NVP (not yet there)
     assert len([line for line in methods.splitlines() if line.startswith("|")]) == 7
     assert "| MLP instead of flow |" in text and "0.595" in text  # the paper beside ours
     assert sorted(p.name for p in out.glob("grid_*.png")) == ["grid_snowy.png", "grid_unpaved.png"]

@@ -23,6 +23,7 @@ from online_trav.learning.checkpoint import load_model, save_checkpoint
 from online_trav.learning.offline import train_offline
 from online_trav.model import TravModel
 from online_trav.model.preprocess import to_working_size
+from online_trav.session import Session
 
 sys.path.insert(0, str(Path(__file__).parent))
 from toy_world import TINY_MODEL, toy_frame, toy_labelset  # noqa: E402
@@ -147,6 +148,29 @@ def test_supervised_training_needs_ground_truth(labels, tmp_path):
         gt.unlink()
     with pytest.raises(FileNotFoundError, match="no ground truth"):
         train_offline(bare, tiny_config(), tmp_path / "run", supervised=True)
+
+
+def test_autoencoder_baseline_learns_to_reconstruct_the_ground_it_drove_on(labels, tmp_path):
+    config = Config.model_validate(
+        {**TINY, "model": {**TINY["model"], "method": "autoencoder"},
+         "train": {**TINY["train"], "epochs": 1}}
+    )
+    first = train_offline(labels, config, tmp_path / "ae")
+    assert set(first["last_epoch_losses"]) == {"recon"}
+    config.train.epochs = 8
+    again = train_offline(labels, config, tmp_path / "ae", resume=True)
+    assert again["last_epoch_losses"]["recon"] < first["last_epoch_losses"]["recon"]
+    model, made_with = load_model(again["checkpoint"])
+    assert made_with.model.method == "autoencoder" and float(model.error_scale) != 1.0
+    assert not hasattr(model, "flow")  # the baseline has no heads of the paper's model
+    score = model.score(LabelSet(labels).image(0))
+    assert score.shape == (1, 48, 64) and 0 <= float(score.min()) <= float(score.max()) <= 1
+    result = evaluate_model(again["checkpoint"], list(LabelSet(labels).frames()), config)
+    assert 0 <= result["auroc"] <= 1
+    with pytest.raises(ValueError, match="leave model.method at ours"):
+        train_offline(labels, config, tmp_path / "ae-sup", supervised=True)
+    with pytest.raises(ValueError, match="offline baseline"):  # online learning is ours only
+        Session(config, tmp_path / "stream")
 
 
 def test_budget_ends_with_a_checkpoint(labels, tmp_path):

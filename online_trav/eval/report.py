@@ -58,6 +58,8 @@ class Row:
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
     Row("supervised", "Supervised upper bound (gt masks)", "main", supervised=True),
+    Row("autoencoder", "Autoencoder (after Schmid et al.)", "main",
+        model=("model.method=autoencoder",), paper={"auroc": 0.726, "maxf": 0.585, "ap": 0.534}),
     Row("no_occlusion", "without occlusion filtering", "ablation",
         labeling=("labeling.occlusion.enabled=false",), paper={"auroc": 0.927}),
     Row("no_denoise", "without denoising", "ablation",
@@ -78,7 +80,6 @@ ROWS = (
 NOT_YET = (
     ("main", "Real-NVP on a frozen encoder (after Wellhausen et al.)",
      {"auroc": 0.654, "maxf": 0.533, "ap": 0.448}),
-    ("main", "Autoencoder (after Schmid et al.)", {"auroc": 0.726, "maxf": 0.585, "ap": 0.534}),
     ("ablation", "Real-NVP instead of FastFlow", {"auroc": 0.950}),
 )
 """Rows of the paper that this project cannot compute yet: listed with the paper's figures."""

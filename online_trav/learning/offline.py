@@ -28,12 +28,13 @@ from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
-from online_trav.model.loss import supervised_loss
+from online_trav.model.loss import autoencoder_loss, supervised_loss
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOSS_TERMS = ("occ", "ce", "view")
 SUPERVISED_TERMS = ("bce",)
+AUTOENCODER_TERMS = ("recon",)
 
 
 def _as_lists(batch: list) -> tuple[list, list]:
@@ -78,6 +79,9 @@ def train_step(
     m = torch.cat([m1, m2]).to(device)
     if supervised:
         return supervised_loss(model(x)["p"], m)
+    if config.model.method == "autoencoder":
+        scale = (model.module if hasattr(model, "module") else model).error_scale
+        return autoencoder_loss(model(x)["reconstruction"], x, m, scale)
     return total_loss(model(x), m, x, config.model)
 
 
@@ -111,7 +115,11 @@ def train_offline(
     ckpt_path = out_dir / CHECKPOINT_NAME
     torch.manual_seed(tc.seed)  # same initial weights on every rank
     data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
+    if supervised and config.model.method != "ours":
+        raise ValueError("--supervised trains the paper's network; leave model.method at ours")
     terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
+    if config.model.method == "autoencoder":
+        terms = AUTOENCODER_TERMS
     model = TravModel(config.model)
     if weights is not None:
         model.load_state_dict(weights)

@@ -73,6 +73,11 @@ class OnlineTrainer:
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
         state = load_checkpoint(self.checkpoint_path) if resume else {}
+        if config.model.method != "ours":
+            raise ValueError(
+                f"model.method={config.model.method} is an offline baseline: train it with"
+                " online-trav train and stream it frozen with --init CKPT --no-learn"
+            )
         self.device = resolve_device(online.device)
         self.model = TravModel(config.model)
         if init is not None:

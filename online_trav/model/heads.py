@@ -56,3 +56,31 @@ class ReconstructionHead(nn.Module):
 
     def forward(self, features: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         return F.interpolate(self.net(features), size=size, mode="bilinear", align_corners=False)
+
+
+class Decoder(nn.Module):
+    """The autoencoder baseline's decoder: from the feature grid back to the normalised
+    image, doubling the resolution ``stages`` times (upsample, 3x3 conv, BatchNorm, ReLU),
+    halving the width each time, then a 1x1 conv to RGB."""
+
+    def __init__(self, dim: int, stages: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = dim
+        for _ in range(stages):
+            out = max(width // 2, 16)
+            layers += [
+                nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                nn.Conv2d(width, out, 3, padding=1, bias=False),
+                nn.BatchNorm2d(out),
+                nn.ReLU(inplace=True),
+            ]
+            width = out
+        layers.append(nn.Conv2d(width, 3, 1))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, features: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        out = self.net(features)
+        if tuple(out.shape[-2:]) != tuple(size):
+            out = F.interpolate(out, size=size, mode="bilinear", align_corners=False)
+        return out

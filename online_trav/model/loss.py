@@ -120,3 +120,21 @@ def supervised_loss(p: torch.Tensor, masks: torch.Tensor) -> dict[str, torch.Ten
         eps = 1e-6
         bce = F.binary_cross_entropy(p[known].clamp(eps, 1 - eps), labels[known].float())
     return {"total": bce, "bce": bce.detach()}
+
+
+def autoencoder_loss(
+    reconstruction: torch.Tensor, inputs: torch.Tensor, masks: torch.Tensor, scale: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """The autoencoder baseline's objective: mean squared reconstruction error of the
+    positive pixels only (it learns to reconstruct the ground driven on, so the error
+    rises elsewhere). Updates ``scale``, the running mean of that error that the score is
+    measured in."""
+    error = (reconstruction - inputs).pow(2).mean(dim=1)
+    positive = masks == 1
+    if not positive.any():
+        recon = error.sum() * 0.0
+    else:
+        recon = error[positive].mean()
+        with torch.no_grad():
+            scale.lerp_(recon.detach().clamp(min=1e-6), 0.05)
+    return {"total": recon, "recon": recon.detach()}

@@ -10,7 +10,13 @@ from torch import nn
 from online_trav.config import ModelConfig
 from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow, PixelMLP
-from online_trav.model.heads import CentreHead, ContrastiveHead, Prototypes, ReconstructionHead
+from online_trav.model.heads import (
+    CentreHead,
+    ContrastiveHead,
+    Decoder,
+    Prototypes,
+    ReconstructionHead,
+)
 from online_trav.model.preprocess import normalise, to_float_batch, working_size
 from online_trav.model.pspnet import PyramidPooling
 
@@ -35,6 +41,12 @@ class TravModel(nn.Module):
         self.encoder = PyramidPooling(
             self.backbone.out_channels, cfg.pyramid_bins, cfg.pyramid_channels, d
         )
+        if cfg.method == "autoencoder":  # the baseline: the same encoder, a decoder, no heads
+            self.decoder = Decoder(d, int(np.log2(cfg.output_stride)))
+            # reconstruction error of positive pixels (a running mean kept by the loss):
+            # the error that scores exp(-1)
+            self.register_buffer("error_scale", torch.ones(()))
+            return
         if cfg.flow == "fastflow":
             self.flow = FastFlow(
                 d, cfg.flow_blocks, cfg.flow_hidden_ratio, cfg.flow_clamp, cfg.flow_seed
@@ -86,8 +98,11 @@ class TravModel(nn.Module):
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """x: normalised B x 3 x H x W. Returns features f, flow z, logdet and p (B x h x w),
-        prototype similarities (B x K x h x w) and the view head's output."""
+        prototype similarities (B x K x h x w) and the view head's output (the autoencoder:
+        features and the reconstruction)."""
         features = self.encode(x)
+        if self.cfg.method == "autoencoder":
+            return {"features": features, "reconstruction": self.decoder(features, x.shape[-2:])}
         out = self.heads(features)
         if isinstance(self.view_head, ContrastiveHead):
             out["embedding"] = self.view_head(features)
@@ -97,7 +112,7 @@ class TravModel(nn.Module):
 
     def prepare(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
         """Raw RGB images -> normalised batch at the working size."""
-        x = to_float_batch(images).to(self.centre.centre.device)
+        x = to_float_batch(images).to(self.backbone.conv1.weight.device)
         size = working_size(*x.shape[-2:], self.cfg.image_height, self.cfg.output_stride)
         if tuple(x.shape[-2:]) != size:
             x = F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)
@@ -117,8 +132,13 @@ class TravModel(nn.Module):
         was_training = self.training
         self.eval()
         raw = to_float_batch(images)
-        features = self.encode(self.prepare(raw))
-        p = self.centre(self.flow(features)[0])
+        x = self.prepare(raw)
+        features = self.encode(x)
+        if self.cfg.method == "autoencoder":
+            error = (self.decoder(features, x.shape[-2:]) - x).pow(2).mean(dim=1)
+            p = torch.exp(-error / self.error_scale)
+        else:
+            p = self.centre(self.flow(features)[0])
         self.train(was_training)
         p = F.interpolate(p[:, None], size=raw.shape[-2:], mode="bilinear", align_corners=False)
         return p[:, 0].clamp(0.0, 1.0).cpu(), features
