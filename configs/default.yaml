@@ -46,7 +46,7 @@ model:
   feature_dim: 128  # per-pixel feature size d (paper: 128)
   pyramid_bins: [1, 2, 3, 6]  # PSPNet pooling bins (paper)
   pyramid_channels: 128  # channels of each pyramid branch
-  flow: fastflow  # 'mlp' is the paper's ablation 'MLP instead of flow'
+  flow: fastflow  # 'realnvp' (per-pixel couplings) and 'mlp' are the paper's ablations 'Real-NVP instead of FastFlow' and 'MLP instead of flow'
   flow_blocks: 8  # coupling blocks (paper: 8)
   flow_hidden_ratio: 1.0  # subnet width / d (FastFlow: 1.0)
   flow_clamp: 2.0  # soft clamp of log-scales (FastFlow: 2.0)
@@ -62,7 +62,7 @@ model:
   contrastive_hidden: 128  # hidden width of the view MLP
   contrastive_dim: 128  # embedding size of the view head
   contrastive_temperature: 0.1  # NT-Xent temperature (paper)
-  method: ours  # ours: the paper's model; autoencoder: the baseline after Schmid et al. 2022 (the encoder and a decoder reconstruct the image, trained on positive pixels only; the score falls with the reconstruction error), offline only
+  method: ours  # ours: the paper's model. Baselines, offline only: realnvp (after Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an encoder trained by the contrastive loss alone, no labels reach it); autoencoder (after Schmid et al. 2022: the encoder and a decoder reconstruct the image, trained on positive pixels only; the score falls with the reconstruction error)
 augment:
   crop_size: 112  # square random crop (paper: 256)
   flip_p: 0.5  # horizontal flip probability

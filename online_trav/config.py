@@ -138,8 +138,10 @@ class ModelConfig(Section):
     feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")
     pyramid_bins: list[int] = Field([1, 2, 3, 6], description="PSPNet pooling bins (paper)")
     pyramid_channels: int = Field(128, gt=0, description="channels of each pyramid branch")
-    flow: Literal["fastflow", "mlp"] = Field(
-        "fastflow", description="'mlp' is the paper's ablation 'MLP instead of flow'"
+    flow: Literal["fastflow", "realnvp", "mlp"] = Field(
+        "fastflow",
+        description="'realnvp' (per-pixel couplings) and 'mlp' are the paper's ablations"
+        " 'Real-NVP instead of FastFlow' and 'MLP instead of flow'",
     )
     flow_blocks: int = Field(8, gt=0, description="coupling blocks (paper: 8)")
     flow_hidden_ratio: float = Field(1.0, gt=0, description="subnet width / d (FastFlow: 1.0)")
@@ -164,11 +166,13 @@ class ModelConfig(Section):
     contrastive_hidden: int = Field(128, gt=0, description="hidden width of the view MLP")
     contrastive_dim: int = Field(128, gt=0, description="embedding size of the view head")
     contrastive_temperature: float = Field(0.1, gt=0, description="NT-Xent temperature (paper)")
-    method: Literal["ours", "autoencoder"] = Field(
+    method: Literal["ours", "realnvp", "autoencoder"] = Field(
         "ours",
-        description="ours: the paper's model; autoencoder: the baseline after Schmid et al."
-        " 2022 (the encoder and a decoder reconstruct the image, trained on positive pixels"
-        " only; the score falls with the reconstruction error), offline only",
+        description="ours: the paper's model. Baselines, offline only: realnvp (after"
+        " Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an"
+        " encoder trained by the contrastive loss alone, no labels reach it); autoencoder"
+        " (after Schmid et al. 2022: the encoder and a decoder reconstruct the image,"
+        " trained on positive pixels only; the score falls with the reconstruction error)",
     )
 
 

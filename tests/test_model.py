@@ -3,6 +3,7 @@ losses of every ablation, scoring, augmentations."""
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from online_trav.model.augment import augment_views
 from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
 from online_trav.model.inference import fold_batchnorm
-from online_trav.model.loss import cell_labels, nt_xent, sinkhorn
+from online_trav.model.loss import cell_labels, nt_xent, per_dim_nll, realnvp_loss, sinkhorn
 
 sys.path.insert(0, str(Path(__file__).parent))
 from toy_world import TINY_MODEL  # noqa: E402
@@ -233,3 +234,37 @@ def test_folding_batchnorm_keeps_the_scores_and_leaves_no_batchnorm(backbone):
     after, folded_features = folded.score_with_features(images)
     torch.testing.assert_close(after, before, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(folded_features, features, atol=1e-4, rtol=1e-4)
+
+
+def test_realnvp_baseline_density_never_shapes_the_encoder():
+    torch.manual_seed(0)
+    model = TravModel(tiny_config(method="realnvp"))
+    assert all(b.subnet[0].kernel_size == (1, 1) for b in model.flow.blocks)  # per pixel
+    assert not hasattr(model, "centre") and not hasattr(model, "prototypes")
+    x = torch.randn(4, 3, 32, 32)
+    out = model(x)
+    masks = torch.ones(4, 32, 32, dtype=torch.uint8)
+    losses = realnvp_loss(out, masks, model.cfg, model.nll_centre, model.nll_scale)
+    assert set(losses) == {"total", "nll", "view"} and float(model.nll_centre) != 0.0
+    density = per_dim_nll(out["flow"], out["logdet"]).mean()
+    density.backward()
+    encoder = [p for n, p in model.named_parameters() if n.startswith(("backbone", "encoder"))]
+    assert all(p.grad is None for p in encoder)  # the flow sees detached features only
+    assert any(p.grad is not None for p in model.flow.parameters())
+    model.eval()
+    score = model.score(torch.rand(1, 3, 48, 64))
+    assert score.shape == (1, 48, 64) and 0 <= float(score.min()) <= float(score.max()) <= 1
+
+
+def test_per_dim_nll_of_the_identity_flow_is_the_standard_normal():
+    z = torch.randn(2, 6, 3, 4)
+    expected = (0.5 * z.pow(2) + 0.5 * math.log(2 * math.pi)).mean(dim=1)
+    torch.testing.assert_close(per_dim_nll(z, torch.zeros(2, 3, 4)), expected)
+
+
+def test_realnvp_flow_ablation_keeps_the_paper_model_with_per_pixel_couplings():
+    model = TravModel(tiny_config(flow="realnvp"))
+    assert all(b.subnet[0].kernel_size == (1, 1) for b in model.flow.blocks)
+    assert hasattr(model, "centre") and hasattr(model, "prototypes")
+    fastflow = TravModel(tiny_config())
+    assert [b.subnet[0].kernel_size for b in fastflow.flow.blocks][:2] == [(3, 3), (1, 1)]

@@ -15,7 +15,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_online import TINY  # noqa: E402
 
 SETS = [*TINY, "train.epochs=1", "train.batch_size=2", "train.threads=1"]
-ARGS = ["synthetic:unpaved,snowy@14", "--rows", "supervised,autoencoder,no_occlusion,mlp_flow",
+ROWS = "supervised,realnvp,autoencoder,no_occlusion,realnvp_flow"
+ARGS = ["synthetic:unpaved,snowy@14", "--rows", ROWS,
         "--eval-frames", "4", "--eval-stride", "2", *[a for s in SETS for a in ("--set", s)]]
 
 
@@ -28,19 +29,20 @@ def _report(out: Path) -> dict:
 def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     out = tmp_path / "report"
     report, output = _report(out)
-    assert set(report["rows"]) == {"ours", "supervised", "autoencoder", "no_occlusion", "mlp_flow"}
+    rows = {"ours", "supervised", "realnvp", "autoencoder", "no_occlusion", "realnvp_flow"}
+    assert set(report["rows"]) == rows
     for row in report["rows"].values():
         assert set(row["conditions"]) == {"all", "unpaved", "snowy"}
         assert 0 <= row["conditions"]["all"]["auroc"] <= 1
     assert set(report["row_prior"]) == {"all", "unpaved", "snowy"}
     assert report["rows"]["supervised"]["train"]["supervised"]
-    assert report["rows"]["mlp_flow"]["train"]["labels"].endswith("labels/base")
+    assert report["rows"]["realnvp_flow"]["train"]["labels"].endswith("labels/base")
     assert report["rows"]["no_occlusion"]["train"]["labels"].endswith("labels/no_occlusion")
     text = (out / "report.md").read_text()
     methods = text.split("## Methods")[1].split("## Ablations")[0]
-    # header, rule, ours, supervised, autoencoder, the row prior, Real-NVP (not yet there)
+    # header, rule, ours, supervised, Real-NVP, autoencoder and the row prior
     assert len([line for line in methods.splitlines() if line.startswith("|")]) == 7
-    assert "| MLP instead of flow |" in text and "0.595" in text  # the paper beside ours
+    assert "| Real-NVP instead of FastFlow |" in text and "0.950" in text  # the paper's too
     assert sorted(p.name for p in out.glob("grid_*.png")) == ["grid_snowy.png", "grid_unpaved.png"]
 
     models = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("models/*/checkpoint.pt")}

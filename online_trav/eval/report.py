@@ -58,6 +58,9 @@ class Row:
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
     Row("supervised", "Supervised upper bound (gt masks)", "main", supervised=True),
+    Row("realnvp", "Real-NVP on a contrastive encoder, no labels (after Wellhausen et al.)",
+        "main", model=("model.method=realnvp",),
+        paper={"auroc": 0.654, "maxf": 0.533, "ap": 0.448}),
     Row("autoencoder", "Autoencoder (after Schmid et al.)", "main",
         model=("model.method=autoencoder",), paper={"auroc": 0.726, "maxf": 0.585, "ap": 0.534}),
     Row("no_occlusion", "without occlusion filtering", "ablation",
@@ -68,6 +71,8 @@ ROWS = (
         paper={"auroc": 0.950}),
     Row("horizon50", "horizon 50", "ablation", labeling=("labeling.horizon=50",),
         paper={"auroc": 0.963}),
+    Row("realnvp_flow", "Real-NVP instead of FastFlow", "ablation", model=("model.flow=realnvp",),
+        paper={"auroc": 0.950}),
     Row("mlp_flow", "MLP instead of flow", "ablation", model=("model.flow=mlp",),
         paper={"auroc": 0.595}),
     Row("no_unlabeled", "without unlabeled pixels", "ablation",
@@ -77,12 +82,6 @@ ROWS = (
     Row("reconstruction", "reconstruction loss instead", "ablation",
         model=("model.view_loss=reconstruction",), paper={"auroc": 0.935}),
 )
-NOT_YET = (
-    ("main", "Real-NVP on a frozen encoder (after Wellhausen et al.)",
-     {"auroc": 0.654, "maxf": 0.533, "ap": 0.448}),
-    ("ablation", "Real-NVP instead of FastFlow", {"auroc": 0.950}),
-)
-"""Rows of the paper that this project cannot compute yet: listed with the paper's figures."""
 BY_NAME = {r.name: r for r in ROWS}
 
 
@@ -164,7 +163,6 @@ def run_report(plan: ReportPlan) -> dict:
         },
         "row_prior": _by_condition(cells[plan.rows[0].name], prior=True),
         "other_data": other,
-        "not_yet": [{"table": t, "title": title, "paper": paper} for t, title, paper in NOT_YET],
     }
     (plan.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (plan.out / "report.md").write_text(markdown(report))
@@ -229,10 +227,9 @@ def markdown(report: dict) -> str:
         "|---|" + "---|" * (len(conditions) + 8),
     ]
 
-    def main_line(title: str, by: dict | None, paper: dict | None) -> str:
-        per = [" / ".join(_fmt(by[c][k]) if by else "–" for k in SHORT_KEYS)
-               for c in conditions]
-        overall = [_fmt(by[ALL][k]) if by else "–" for k in MAIN_KEYS]
+    def main_line(title: str, by: dict, paper: dict | None) -> str:
+        per = [" / ".join(_fmt(by[c][k]) for k in SHORT_KEYS) for c in conditions]
+        overall = [_fmt(by[ALL][k]) for k in MAIN_KEYS]
         published = " / ".join(_fmt((paper or {}).get(k)) for k in SHORT_KEYS) if paper else "–"
         return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
 
@@ -240,9 +237,6 @@ def markdown(report: dict) -> str:
         if row["table"] == "main":
             lines.append(main_line(row["title"], row["conditions"], row["paper"]))
     lines.append(main_line("Row prior (reference)", report["row_prior"], None))
-    for item in report["not_yet"]:
-        if item["table"] == "main":
-            lines.append(main_line(item["title"] + " (not implemented yet)", None, item["paper"]))
     lines += [
         "",
         "## Ablations (all conditions)",
@@ -256,10 +250,6 @@ def markdown(report: dict) -> str:
             paper = (row["paper"] or {}).get("auroc")
             lines.append(f"| {row['title']} | " + " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
                          + f" | {_fmt(paper)} |")
-    for item in report["not_yet"]:
-        if item["table"] == "ablation":
-            lines.append(f"| {item['title']} (not implemented yet) | – | – | – "
-                         f"| {_fmt(item['paper']['auroc'])} |")
     if report["other_data"]:
         lines += [
             "",

@@ -28,13 +28,13 @@ from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
-from online_trav.model.loss import autoencoder_loss, supervised_loss
+from online_trav.model.loss import autoencoder_loss, realnvp_loss, supervised_loss
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOSS_TERMS = ("occ", "ce", "view")
 SUPERVISED_TERMS = ("bce",)
-AUTOENCODER_TERMS = ("recon",)
+METHOD_TERMS = {"autoencoder": ("recon",), "realnvp": ("nll", "view")}
 
 
 def _as_lists(batch: list) -> tuple[list, list]:
@@ -79,9 +79,11 @@ def train_step(
     m = torch.cat([m1, m2]).to(device)
     if supervised:
         return supervised_loss(model(x)["p"], m)
+    bare = model.module if hasattr(model, "module") else model  # under DDP
     if config.model.method == "autoencoder":
-        scale = (model.module if hasattr(model, "module") else model).error_scale
-        return autoencoder_loss(model(x)["reconstruction"], x, m, scale)
+        return autoencoder_loss(model(x)["reconstruction"], x, m, bare.error_scale)
+    if config.model.method == "realnvp":
+        return realnvp_loss(model(x), m, config.model, bare.nll_centre, bare.nll_scale)
     return total_loss(model(x), m, x, config.model)
 
 
@@ -118,8 +120,7 @@ def train_offline(
     if supervised and config.model.method != "ours":
         raise ValueError("--supervised trains the paper's network; leave model.method at ours")
     terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
-    if config.model.method == "autoencoder":
-        terms = AUTOENCODER_TERMS
+    terms = METHOD_TERMS.get(config.model.method, terms)
     model = TravModel(config.model)
     if weights is not None:
         model.load_state_dict(weights)

@@ -59,13 +59,25 @@ class CouplingBlock(nn.Module):
 
 
 class FastFlow(nn.Module):
-    """A stack of coupling blocks; ``forward`` gives (z, per-pixel log |det J|)."""
+    """A stack of coupling blocks; ``forward`` gives (z, per-pixel log |det J|).
 
-    def __init__(self, channels: int, blocks: int, hidden_ratio: float, clamp: float, seed: int):
+    ``kernels`` cycle over the blocks: (3, 1) is FastFlow; (1,) makes every coupling look at
+    one pixel only, a per-pixel Real-NVP (the paper's ablation and Wellhausen et al.'s
+    density model)."""
+
+    def __init__(
+        self,
+        channels: int,
+        blocks: int,
+        hidden_ratio: float,
+        clamp: float,
+        seed: int,
+        kernels: tuple[int, ...] = (3, 1),
+    ):
         super().__init__()
         hidden = max(1, round(channels * hidden_ratio))
         self.blocks = nn.ModuleList(
-            CouplingBlock(channels, hidden, 3 if i % 2 == 0 else 1, clamp, seed + i)
+            CouplingBlock(channels, hidden, kernels[i % len(kernels)], clamp, seed + i)
             for i in range(blocks)
         )
 

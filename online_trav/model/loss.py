@@ -138,3 +138,36 @@ def autoencoder_loss(
         with torch.no_grad():
             scale.lerp_(recon.detach().clamp(min=1e-6), 0.05)
     return {"total": recon, "recon": recon.detach()}
+
+
+LOG_2PI = float(torch.log(torch.tensor(2 * torch.pi)))
+
+
+def per_dim_nll(z: torch.Tensor, logdet: torch.Tensor) -> torch.Tensor:
+    """Negative log-likelihood per dimension (B x h x w) of features under a flow to a
+    standard normal: 0.5 |z|^2 / d + 0.5 log 2 pi - log|det J| / d."""
+    d = z.shape[1]
+    return 0.5 * z.pow(2).mean(dim=1) + 0.5 * LOG_2PI - logdet / d
+
+
+def realnvp_loss(
+    out: dict[str, torch.Tensor],
+    masks: torch.Tensor,
+    cfg: ModelConfig,
+    centre: torch.Tensor,
+    scale: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """The Real-NVP baseline's objective: the flow's likelihood of positive cells (on
+    detached features) plus the contrastive loss that alone trains the encoder. Updates
+    ``centre`` and ``scale``, running mean and spread of the positives' NLL."""
+    labels = cell_labels(masks, tuple(out["flow"].shape[-2:]))
+    nll = per_dim_nll(out["flow"], out["logdet"])
+    positive = labels == 1
+    density = nll[positive].mean() if positive.any() else nll.sum() * 0.0
+    if positive.sum() > 1:
+        with torch.no_grad():
+            centre.lerp_(nll[positive].mean(), 0.05)
+            scale.lerp_(nll[positive].std().clamp(min=1e-3), 0.05)
+    a, b = out["embedding"].chunk(2, dim=0)
+    view = nt_xent(a, b, cfg.contrastive_temperature)
+    return {"total": density + view, "nll": density.detach(), "view": view.detach()}

@@ -17,6 +17,7 @@ from online_trav.model.heads import (
     Prototypes,
     ReconstructionHead,
 )
+from online_trav.model.loss import per_dim_nll
 from online_trav.model.preprocess import normalise, to_float_batch, working_size
 from online_trav.model.pspnet import PyramidPooling
 
@@ -47,12 +48,20 @@ class TravModel(nn.Module):
             # the error that scores exp(-1)
             self.register_buffer("error_scale", torch.ones(()))
             return
-        if cfg.flow == "fastflow":
-            self.flow = FastFlow(
-                d, cfg.flow_blocks, cfg.flow_hidden_ratio, cfg.flow_clamp, cfg.flow_seed
-            )
-        else:
+        if cfg.flow == "mlp":
             self.flow = PixelMLP(d, cfg.flow_hidden_ratio)
+        else:
+            kernels = (1,) if cfg.flow == "realnvp" or cfg.method == "realnvp" else (3, 1)
+            self.flow = FastFlow(
+                d, cfg.flow_blocks, cfg.flow_hidden_ratio, cfg.flow_clamp, cfg.flow_seed, kernels
+            )
+        if cfg.method == "realnvp":  # the baseline: a density of positives, a contrastive encoder
+            self.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
+            # centre and spread of positive cells' negative log-likelihood per dimension (running
+            # means kept by the loss): the score is a sigmoid of the standardised likelihood
+            self.register_buffer("nll_centre", torch.zeros(()))
+            self.register_buffer("nll_scale", torch.ones(()))
+            return
         self.centre = CentreHead(d)
         self.prototypes = Prototypes(d, cfg.prototypes)
         self.view_head: nn.Module | None = None
@@ -103,6 +112,10 @@ class TravModel(nn.Module):
         features = self.encode(x)
         if self.cfg.method == "autoencoder":
             return {"features": features, "reconstruction": self.decoder(features, x.shape[-2:])}
+        if self.cfg.method == "realnvp":  # the density never shapes the encoder
+            z, logdet = self.flow(features.detach())
+            return {"features": features, "flow": z, "logdet": logdet,
+                    "embedding": self.view_head(features)}
         out = self.heads(features)
         if isinstance(self.view_head, ContrastiveHead):
             out["embedding"] = self.view_head(features)
@@ -137,6 +150,9 @@ class TravModel(nn.Module):
         if self.cfg.method == "autoencoder":
             error = (self.decoder(features, x.shape[-2:]) - x).pow(2).mean(dim=1)
             p = torch.exp(-error / self.error_scale)
+        elif self.cfg.method == "realnvp":
+            nll = per_dim_nll(*self.flow(features))
+            p = torch.sigmoid(-(nll - self.nll_centre) / self.nll_scale)
         else:
             p = self.centre(self.flow(features)[0])
         self.train(was_training)
