@@ -24,6 +24,7 @@ odometry:
   max_range: 100.0
   min_range: 0.0
   max_points_per_voxel: 20
+  convergence_criterion: 0.001  # ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)
   deskew: true  # deskew scans that carry per-point times
   max_speed_mps: 40.0  # a step faster than this is reported as an implausible jump
   max_turn_rate_dps: 180.0  # a turn faster than this (deg/s) is reported as a jump

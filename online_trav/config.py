@@ -73,6 +73,13 @@ class OdometryConfig(Section):
     max_range: float = Field(100.0, gt=0)
     min_range: float = Field(0.0, ge=0)
     max_points_per_voxel: int = Field(20, gt=0)
+    convergence_criterion: float = Field(
+        1e-3,
+        gt=0,
+        description="ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut"
+        " registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from"
+        " 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)",
+    )
     deskew: bool = Field(True, description="deskew scans that carry per-point times")
     max_speed_mps: float = Field(
         40.0, gt=0, description="a step faster than this is reported as an implausible jump"
