@@ -60,7 +60,6 @@ class Odometry:
     def __init__(self, settings: OdometryConfig) -> None:
         self.settings = settings
         self.icp = KissICP(kiss_config(settings))
-        self.poses: dict[int, np.ndarray] = {}
         self.jumps = 0
         self._last_time: float | None = None
 
