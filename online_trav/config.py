@@ -191,7 +191,12 @@ class AugmentConfig(Section):
     which is what rock fields and tall grass look like (synthetic unpaved after 222 steps:
     AUROC 0.851 with SimCLR's colour, 0.897 with these)."""
 
-    crop_size: int = Field(112, gt=0, description="square random crop (paper: 256)")
+    crop_size: int = Field(
+        112,
+        gt=0,
+        description="square random crop (paper: 256); 80 (crops that also move vertically)"
+        " gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route",
+    )
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
     contrast: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
