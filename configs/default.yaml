@@ -45,7 +45,7 @@ model:
   pixel_mean: [0.485, 0.456, 0.406]  # input normalisation (ImageNet)
   pixel_std: [0.229, 0.224, 0.225]  # input normalisation (ImageNet)
   feature_dim: 128  # per-pixel feature size d (paper: 128)
-  pyramid_bins: [1, 2, 3, 6]  # PSPNet pooling bins (paper)
+  pyramid_bins: [1, 2, 3, 6]  # PSPNet pooling bins (paper); [3, 6], without the context every cell shares, scored unpaved seed 1 alike (AUROC 0.873 against 0.879, 30 epochs)
   pyramid_channels: 128  # channels of each pyramid branch
   flow: fastflow  # 'realnvp' (per-pixel couplings) and 'mlp' are the paper's ablations 'Real-NVP instead of FastFlow' and 'MLP instead of flow'
   flow_blocks: 8  # coupling blocks (paper: 8)

@@ -143,7 +143,11 @@ class ModelConfig(Section):
     pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
     pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")
     feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")
-    pyramid_bins: list[int] = Field([1, 2, 3, 6], description="PSPNet pooling bins (paper)")
+    pyramid_bins: list[int] = Field(
+        [1, 2, 3, 6],
+        description="PSPNet pooling bins (paper); [3, 6], without the context every cell"
+        " shares, scored unpaved seed 1 alike (AUROC 0.873 against 0.879, 30 epochs)",
+    )
     pyramid_channels: int = Field(128, gt=0, description="channels of each pyramid branch")
     flow: Literal["fastflow", "realnvp", "mlp"] = Field(
         "fastflow",
