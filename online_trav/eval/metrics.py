@@ -16,7 +16,8 @@ from online_trav.frames import IGNORE
 METRIC_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr", "threshold")
 
 
-def _valid(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def valid_pixels(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(scores, is-positive) of the pixels whose ground truth is not ignore."""
     scores, gt = np.asarray(scores), np.asarray(gt)
     if scores.shape != gt.shape:
         raise ValueError(f"score shape {scores.shape} differs from ground truth {gt.shape}")
@@ -52,18 +53,13 @@ def _from_counts(tp: np.ndarray, fp: np.ndarray, thresholds: np.ndarray) -> dict
 
 def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     """All metrics from every pixel's score (memory grows with the pixel count)."""
-    s, y = _valid(scores, gt)
+    s, y = valid_pixels(scores, gt)
     order = np.argsort(-s, kind="mergesort")
     s, y = s[order], y[order]
     last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
     tp = np.cumsum(y)[last_of_tie].astype(np.float64)
     fp = (last_of_tie + 1) - tp
     return _from_counts(tp, fp, s[last_of_tie])
-
-
-def valid_pixels(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(scores, is-positive) of the pixels whose ground truth is not ignore."""
-    return _valid(scores, gt)
 
 
 def binned_counts(s: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +82,7 @@ class ScoreHistogram:
         self.neg = np.zeros(bins, dtype=np.int64)
 
     def add(self, scores: np.ndarray, gt: np.ndarray) -> None:
-        self.add_counts(*binned_counts(*_valid(scores, gt), self.bins))
+        self.add_counts(*binned_counts(*valid_pixels(scores, gt), self.bins))
 
     def add_counts(self, pos: np.ndarray, neg: np.ndarray) -> None:
         """Add counts that ``binned_counts`` made at this histogram's bins: one binning of a

@@ -101,10 +101,22 @@ class ReportPlan:
     """Further sources with ground truth (real data) every main-table row is scored on."""
 
 
-def eval_spec(spec: str, frames: int, seed: int, config: Config) -> str:
+def eval_spec(presets: list[str], frames: int, seed: int) -> str:
     """The spec's presets on another seed of the world: held-out frames of each."""
-    presets = open_source(spec, config).schedule.presets
     return f"synthetic:{','.join(presets)}@{frames}?seed={seed}"
+
+
+def _score_missing(
+    paths: dict[str, Path], trained: dict, frames, config: Config, computed: list[str]
+) -> dict[str, dict]:
+    """Every row's evaluation: read from its cell, or (for rows whose cell is missing) made
+    in one pass over ``frames()`` and written there."""
+    missing = {n: trained[n]["checkpoint"] for n, path in paths.items() if not path.is_file()}
+    if missing:
+        for name, result in evaluate_models(missing, frames(), config).items():
+            paths[name].write_text(json.dumps(result, indent=2) + "\n")
+            computed.append(f"cells/{paths[name].stem}")
+    return {name: _read(path) for name, path in paths.items()}
 
 
 def _read(path: Path) -> dict | None:
@@ -140,20 +152,20 @@ def run_report(plan: ReportPlan) -> dict:
         trained[row.name] = _train(plan, row, _labels(plan, row, computed), computed)
     cells_dir = plan.out / "cells"
     cells_dir.mkdir(parents=True, exist_ok=True)
-    missing = {r.name: trained[r.name]["checkpoint"] for r in plan.rows
-               if not (cells_dir / f"{r.name}.json").is_file()}
-    spec = eval_spec(plan.spec, plan.eval_frames, plan.eval_seed, plan.config)
-    if missing:  # one pass over the held-out frames for every row still to score
-        frames = open_source(spec, plan.config, stride=plan.eval_stride)
-        for name, result in evaluate_models(missing, frames, plan.config).items():
-            (cells_dir / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
-            computed.append(f"cells/{name}")
-    cells = {r.name: _read(cells_dir / f"{r.name}.json") for r in plan.rows}
+    presets = list(open_source(plan.spec, plan.config).schedule.presets)
+    spec = eval_spec(presets, plan.eval_frames, plan.eval_seed)
+    cells = _score_missing(
+        {r.name: cells_dir / f"{r.name}.json" for r in plan.rows},
+        trained,
+        lambda: open_source(spec, plan.config, stride=plan.eval_stride),
+        plan.config,
+        computed,
+    )
     other = _score_elsewhere(plan, trained, computed)
     report = {
         "spec": plan.spec,
         "eval": {"source": spec, "stride": plan.eval_stride},
-        "conditions": list(open_source(plan.spec, plan.config).schedule.presets),
+        "conditions": presets,
         "budget_minutes": plan.config.train.max_minutes,
         "max_epochs": plan.config.train.epochs,
         "rows": {
@@ -180,15 +192,10 @@ def _score_elsewhere(plan: ReportPlan, trained: dict, computed: list[str]) -> di
     out = {}
     for spec in plan.also:
         paths = {r.name: plan.out / "cells" / f"{r.name}.{_slug(spec)}.json" for r in rows}
-        missing = {
-            r.name: trained[r.name]["checkpoint"] for r in rows if not paths[r.name].is_file()
-        }
-        if missing:
-            source = open_source(spec, plan.config)
-            for name, result in evaluate_models(missing, source, plan.config).items():
-                paths[name].write_text(json.dumps(result, indent=2) + "\n")
-                computed.append(f"cells/{paths[name].stem}")
-        results = {name: _read(path) for name, path in paths.items()}
+        results = _score_missing(
+            paths, trained, lambda spec=spec: open_source(spec, plan.config), plan.config,
+            computed,
+        )
         out[spec] = {name: {k: r[k] for k in SHORT_KEYS} for name, r in results.items()}
         out[spec]["row_prior"] = {k: results[rows[0].name]["reference"][k] for k in SHORT_KEYS}
     return out

@@ -7,6 +7,8 @@ needed.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -140,7 +142,7 @@ def autoencoder_loss(
     return {"total": recon, "recon": recon.detach()}
 
 
-LOG_2PI = float(torch.log(torch.tensor(2 * torch.pi)))
+LOG_2PI = math.log(2 * math.pi)
 
 
 def per_dim_nll(z: torch.Tensor, logdet: torch.Tensor) -> torch.Tensor:
