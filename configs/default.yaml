@@ -25,6 +25,7 @@ odometry:
   min_range: 0.0
   max_points_per_voxel: 20
   convergence_criterion: 0.001  # ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)
+  max_num_threads: 0  # threads of KISS-ICP's registration (0: every core)
   deskew: true  # deskew scans that carry per-point times
   max_speed_mps: 40.0  # a step faster than this is reported as an implausible jump
   max_turn_rate_dps: 180.0  # a turn faster than this (deg/s) is reported as a jump
@@ -66,6 +67,7 @@ model:
   method: ours  # ours: the paper's model. Baselines, offline only: realnvp (after Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an encoder trained by the contrastive loss alone, no labels reach it); autoencoder (after Schmid et al. 2022: the encoder and a decoder reconstruct the image, trained on positive pixels only; the score falls with the reconstruction error)
 augment:
   crop_size: 112  # square random crop (paper: 256); 80 (crops that also move vertically) gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route
+  scale: [1.0, 1.0]  # each image is first resized by a factor drawn from this range, so that crops of an enlarged image also move vertically and objects change size
   flip_p: 0.5  # horizontal flip probability
   brightness: 0.4  # colour jitter strength (SimCLR: 0.8*0.5)
   contrast: 0.4  # colour jitter strength (SimCLR)
@@ -493,8 +495,11 @@ online:
   checkpoint_every_s: 60.0  # write a checkpoint this often
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
+  trainer_nice: 19  # Linux: the trainer thread runs this much nicer than the rest, so it takes the time the predictor and the bookkeeping leave (0: equal shares)
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
+  background_bookkeeping: true  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline)
+  bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics
   eval_window_bins: 1000  # score bins of per-frame histograms

@@ -8,10 +8,25 @@ and a test keeps the two equal.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+)
+
+
+def _ordered_range(value: tuple[float, float]) -> tuple[float, float]:
+    if not 0 < value[0] <= value[1]:
+        raise ValueError(f"needs 0 < low <= high, got {value}")
+    return value
+
+
+PositiveRange = Annotated[tuple[float, float], AfterValidator(_ordered_range)]
 
 
 class Section(BaseModel):
@@ -79,6 +94,9 @@ class OdometryConfig(Section):
         description="ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut"
         " registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from"
         " 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)",
+    )
+    max_num_threads: int = Field(
+        0, ge=0, description="threads of KISS-ICP's registration (0: every core)"
     )
     deskew: bool = Field(True, description="deskew scans that carry per-point times")
     max_speed_mps: float = Field(
@@ -200,6 +218,11 @@ class AugmentConfig(Section):
         gt=0,
         description="square random crop (paper: 256); 80 (crops that also move vertically)"
         " gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route",
+    )
+    scale: PositiveRange = Field(
+        (1.0, 1.0),
+        description="each image is first resized by a factor drawn from this range, so"
+        " that crops of an enlarged image also move vertically and objects change size",
     )
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
@@ -521,18 +544,11 @@ class SynthTrailConfig(Section):
     sample_step_m: float = Field(0.25, gt=0)
     behind_m: float = Field(150.0, ge=0, description="trail drawn behind the start")
     ahead_m: float = Field(200.0, ge=0, description="trail drawn beyond the last frame")
-    stretch_m: tuple[float, float] = Field(
+    stretch_m: PositiveRange = Field(
         (10.0, 22.0), description="length range of one stretch of one trail material"
     )
     rut_darkening: float = Field(0.3, ge=0, le=1, description="albedo loss in the wheel ruts")
     rut_width_m: float = Field(0.35, gt=0)
-
-    @field_validator("stretch_m")
-    @classmethod
-    def _ordered_range(cls, value: tuple[float, float]) -> tuple[float, float]:
-        if not 0 < value[0] <= value[1]:
-            raise ValueError(f"needs 0 < shortest <= longest, got {value}")
-        return value
 
 
 class SynthGroundConfig(Section):
@@ -742,6 +758,13 @@ class OnlineConfig(Section):
         " (two_speed, heads) or whole-network steps (full); fractions accumulate",
     )
     trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
+    trainer_nice: int = Field(
+        19,
+        ge=0,
+        le=19,
+        description="Linux: the trainer thread runs this much nicer than the rest, so it"
+        " takes the time the predictor and the bookkeeping leave (0: equal shares)",
+    )
     device: str = Field(
         "auto",
         pattern=r"^(auto|cpu|cuda(:\d+)?)$",
@@ -749,6 +772,14 @@ class OnlineConfig(Section):
         " cuda[:N] (an error without one, never a silent fall back)",
     )
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
+    background_bookkeeping: bool = Field(
+        True,
+        description="odometry, labeling, replay inserts and the viewer run on a thread of"
+        " their own, off the path from frame to score (lockstep runs keep them inline)",
+    )
+    bookkeeping_queue: int = Field(
+        20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"
+    )
     realtime_stale_s: float = Field(
         0.15, gt=0, description="--realtime: a frame this far behind the clock is not scored"
     )

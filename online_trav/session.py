@@ -32,6 +32,7 @@ from online_trav.model import TravModel
 from online_trav.model.preprocess import to_working_size
 from online_trav.odometry import Odometry
 from online_trav.viz import Viewer, log_ground_truth, log_label, log_prediction, log_scalars
+from online_trav.worker import OrderedWorker
 from replay import ReplayItem, ReplayMemory
 
 REPLAY_NAME = "replay.db"
@@ -114,6 +115,9 @@ class Session:
         self._cache_features = learn and config.online.adapt != "full"
         self._pending: dict[int, Scored] = {}
         self.training_start: int | None = None  # the frame after which the trainer stepped
+        self._bookkeeper: OrderedWorker | None = None
+        if config.online.background_bookkeeping and config.online.lockstep is None:
+            self._bookkeeper = OrderedWorker("bookkeeping", config.online.bookkeeping_queue)
         torch.set_num_threads(config.online.foreground_threads)
         if learn:
             rc = config.replay
@@ -138,7 +142,9 @@ class Session:
     # -- per frame -----------------------------------------------------------------------
     def push(self, frame: Frame, predict: bool = True) -> Prediction:
         """Score the frame, then odometry, labels, replay; ``predict=False`` skips scoring
-        (a stale frame in real-time mode) but still labels it."""
+        (a stale frame in real-time mode) but still labels it. With background
+        bookkeeping the frame is handed on once scored, and the returned prediction has
+        no pose and no label count (they come later, on the bookkeeping thread)."""
         start = mark = time.perf_counter()
         score = version = None
         if self.trainer is not None:
@@ -155,7 +161,24 @@ class Session:
         mark = stats.lap("predict", mark)
         if score is not None and frame.gt_mask is not None:
             self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
-        mark = stats.lap("evaluate", mark)
+        stats.lap("evaluate", mark)
+        info = scored.info if scored is not None else None
+        if self._bookkeeper is not None:
+            self._bookkeeper.submit(self._bookkeep, frame, scored, latency, start)
+            stats.lap("total", start)
+            return Prediction(frame.index, score, version, None, latency, 0, info)
+        pose, labeled = self._bookkeep(frame, scored, latency, start)
+        stats.lap("total", start)
+        return Prediction(frame.index, score, version, pose, latency, labeled, info)
+
+    def _bookkeep(
+        self, frame: Frame, scored: Scored | None, latency: float | None, start: float
+    ) -> tuple[np.ndarray | None, int]:
+        """Odometry, labels, replay inserts, counters and viewer of a scored frame: the
+        work that need not hold up the next score. Returns the pose and the frames
+        labeled."""
+        stats = self.stats
+        mark = began = time.perf_counter()
         pose = self.odometry.update(frame)
         mark = stats.lap("odometry", mark)
         if self.predictor is None:  # without a model the output is the pose
@@ -172,11 +195,11 @@ class Session:
         if self.training_start is None and self.trainer is not None and self.trainer.steps:
             self.training_start = frame.index
         self._count(frame, pose, latency, len(labeled))
-        info = scored.info if scored is not None else None
-        self._show(frame, pose, score, labeled, latency, info)
+        score = scored.score if scored is not None else None
+        self._show(frame, pose, score, labeled, latency, scored.info if scored else None)
         stats.lap("viewer", mark)
-        stats.lap("total", start)
-        return Prediction(frame.index, score, version, pose, latency, len(labeled), info)
+        stats.lap("bookkeeping", began)
+        return pose, len(labeled)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
         """LiDAR labels once the horizon is driven; image-only frames get corridor labels."""
@@ -288,14 +311,18 @@ class Session:
         the replay memory and the viewer; returns the summary (with ``extra`` merged in),
         also written to the run folder's summary.json."""
         try:
-            flushed = self.labeler.flush()
-            self._remember(flushed)
-            self.stats.labeled += len(flushed)
-            if self.viewer is not None and self.viewer.enabled:
-                for item in flushed:  # the last horizon's labels belong in the recording too
-                    log_label(self.viewer, item)
-            if self.trainer is not None:
-                self.trainer.stop()
+            try:
+                if self._bookkeeper is not None:  # the frames it still holds come first
+                    self._bookkeeper.close()
+                flushed = self.labeler.flush()
+                self._remember(flushed)
+                self.stats.labeled += len(flushed)
+                if self.viewer is not None and self.viewer.enabled:
+                    for item in flushed:  # the last horizon's labels belong in the recording
+                        log_label(self.viewer, item)
+            finally:  # the trainer is stopped before the replay memory under it closes
+                if self.trainer is not None:
+                    self.trainer.stop()
         finally:
             if self.replay is not None:
                 self.stats.replay_frames = len(self.replay)

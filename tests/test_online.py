@@ -79,7 +79,7 @@ def test_session_predicts_labels_and_learns_in_lockstep(tmp_path):
     # where the foreground's time goes, stage by stage (tools/bench_online.py reports it)
     stages = summary["foreground_ms"]
     parts = ("predict", "evaluate", "odometry", "labeling", "replay", "lockstep", "viewer")
-    assert set(stages) == {*parts, "total"}
+    assert set(stages) == {*parts, "bookkeeping", "total"}  # lockstep: bookkeeping inline
     assert stages["predict"]["p50"] > 0 and stages["lockstep"]["p95"] > 0
     assert stages["total"]["p50"] >= max(stages[k]["p50"] for k in parts)
 
@@ -141,12 +141,32 @@ def test_predictor_scores_with_the_running_average_of_the_weights(tmp_path):
 def test_background_trainer_runs_beside_the_foreground(tmp_path):
     config = tiny()
     session = Session(config, tmp_path / "run")
+    predictions = []
     for frame in open_source(SOURCE, config, stop=20):
-        session.push(frame)
+        predictions.append(session.push(frame))
         time.sleep(0.05)  # give the trainer thread time, as a sensor rate would
     summary = session.close()
     assert summary["trainer_steps"] > 0 and summary["lockstep"] is None
     assert (tmp_path / "run" / "online_checkpoint.pt").is_file()
+    # odometry, labels and replay ran on the bookkeeping thread, every frame of them
+    assert all(p.pose is None and p.score is not None for p in predictions)
+    assert summary["posed"] == summary["labeled"] == summary["replay_frames"] == 20
+    stages = summary["foreground_ms"]
+    assert stages["bookkeeping"]["p50"] >= stages["odometry"]["p50"] > 0
+
+
+def test_bookkeeping_off_the_score_path_labels_as_inline(tmp_path):
+    """The bookkeeping thread sees the same frames in the same order: same poses, same
+    labels in the replay memory as when it runs inside push."""
+    memories = []
+    for name, background in (("inline", "false"), ("thread", "true")):
+        config = tiny(f"online.background_bookkeeping={background}", "online.min_frames=1000")
+        summary = _stream(config, tmp_path / name, frames=16)[1]
+        assert summary["labeled"] == 16
+        with ReplayMemory(tmp_path / name / "replay.db") as memory:
+            memories.append([memory.get(i).mask for i in memory.ids()])
+        memories[-1].append(np.array(summary["final_position_m"]))
+    assert all(np.array_equal(a, b) for a, b in zip(*memories, strict=True))
 
 
 def test_trainer_exception_stops_the_stream_with_that_error(tmp_path, monkeypatch):
