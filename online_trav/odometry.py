@@ -25,6 +25,7 @@ def kiss_config(settings: OdometryConfig):
     cfg.data.deskew = settings.deskew
     cfg.mapping.max_points_per_voxel = settings.max_points_per_voxel
     cfg.registration.convergence_criterion = settings.convergence_criterion
+    cfg.registration.max_num_threads = settings.max_num_threads
     cfg.mapping.voxel_size = settings.voxel_size or settings.max_range / 100.0
     return cfg
 

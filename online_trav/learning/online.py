@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import sys
 import threading
 import time
 from collections import deque
@@ -328,6 +330,7 @@ class OnlineTrainer:
 
     def _loop(self) -> None:
         torch.set_num_threads(self.config.online.trainer_threads)
+        _lower_priority(self.config.online.trainer_nice)
         try:
             # on a GPU the trainer queues its kernels on a stream of its own, so the
             # predictor's frames never wait behind a training step
@@ -361,3 +364,11 @@ class OnlineTrainer:
             return None
         ordered = sorted(times)
         return 1.0 / ordered[len(ordered) // 2]
+
+
+def _lower_priority(nice: int) -> None:
+    """Make the calling thread ``nice`` steps nicer (Linux schedules threads one by one;
+    elsewhere this would renice the whole process, so it is left alone)."""
+    if nice and sys.platform.startswith("linux"):
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
