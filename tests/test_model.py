@@ -199,6 +199,20 @@ def test_flip_moves_image_and_mask_together():
     assert torch.equal(y[0], mask.flip(-1))
 
 
+def test_scale_jitter_moves_the_mask_with_the_image_and_the_crop_vertically():
+    cfg = _no_photometric(crop_size=16, flip_p=0.0, scale=(1.5, 2.0))
+    rows = torch.linspace(0, 1, 16).view(1, 16, 1).expand(3, 16, 32).contiguous()
+    mask = (rows[0] > 0.5).to(torch.uint8)  # the lower half is positive
+    gen = torch.Generator().manual_seed(0)
+    tops = set()
+    for _ in range(8):
+        x, y = augment_views([rows], [mask], cfg, gen)
+        disagree = (y[0] == 1) != (x[0, 0] > 0.5)
+        assert disagree.sum() <= 16  # at most the one row at the border
+        tops.add(round(float(x[0, 0, 0, 0]), 2))
+    assert len(tops) > 2  # crops of the enlarged image start at different heights
+
+
 def test_geometric_augmentation_keeps_mask_codes():
     cfg = AugmentConfig(crop_size=24, rotation_deg=30.0, perspective_p=1.0)
     gen = torch.Generator().manual_seed(1)

@@ -36,6 +36,24 @@ def random_crop(
     return image[:, rows, cols], mask[rows, cols]
 
 
+def random_scale(
+    image: torch.Tensor, mask: torch.Tensor, scale: tuple[float, float], gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Image (bilinear) and mask (nearest, codes kept) resized by a factor drawn from
+    ``scale``. A fixed range of 1 draws nothing, so the default's random stream is as it
+    was without this step."""
+    if scale[0] == scale[1] == 1.0:
+        return image, mask
+    factor = float(_uniform(1, *scale, gen))
+    _, h, w = image.shape
+    size = (max(1, round(h * factor)), max(1, round(w * factor)))
+    if size == (h, w):
+        return image, mask
+    image = F.interpolate(image[None], size=size, mode="bilinear", align_corners=False)[0]
+    resized = F.interpolate(mask[None, None].float(), size=size, mode="nearest")[0, 0]
+    return image, resized.to(mask.dtype)
+
+
 def _uniform(n: int, low: float, high: float, gen: torch.Generator) -> torch.Tensor:
     return low + (high - low) * torch.rand(n, generator=gen)
 
@@ -153,7 +171,8 @@ def augment_views(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One augmented view of each image (3 x H x W float in [0, 1]) and its mask (H x W
     uint8): returns B x 3 x S x S views and B x S x S masks, S = ``cfg.crop_size``."""
-    crops = [random_crop(im, m, cfg.crop_size, gen) for im, m in zip(images, masks, strict=True)]
+    pairs = [random_scale(im, m, cfg.scale, gen) for im, m in zip(images, masks, strict=True)]
+    crops = [random_crop(im, m, cfg.crop_size, gen) for im, m in pairs]
     x = torch.stack([c[0] for c in crops])
     y = torch.stack([c[1] for c in crops])
     x, y = warp(x, y, random_geometry(x.shape[0], cfg, gen))
