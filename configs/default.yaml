@@ -499,6 +499,7 @@ online:
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
   background_bookkeeping: true  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline)
+  read_ahead: 4  # frames a reader thread decodes ahead of the predictor (0: inline)
   bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics

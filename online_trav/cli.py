@@ -22,6 +22,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from online_trav.config import ConfigError, load_config
 from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
+from online_trav.worker import prefetched
 
 app = typer.Typer(
     add_completion=False,
@@ -222,7 +223,8 @@ def stream(
     stored_up_to = None  # --resume: frames of this source the replay memory already holds
     already_stored = 0
     try:
-        bar = tqdm(src, total=len(src), desc="stream", unit="frame")
+        frames = prefetched(src, cfg.online.read_ahead)
+        bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
         for frame in bar:
             if resume is not None and session.replay is not None:
                 if stored_up_to is None:

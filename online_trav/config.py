@@ -777,6 +777,9 @@ class OnlineConfig(Section):
         description="odometry, labeling, replay inserts and the viewer run on a thread of"
         " their own, off the path from frame to score (lockstep runs keep them inline)",
     )
+    read_ahead: int = Field(
+        4, ge=0, description="frames a reader thread decodes ahead of the predictor (0: inline)"
+    )
     bookkeeping_queue: int = Field(
         20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"
     )

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import pickle
+import subprocess
+import sys
+from typing import BinaryIO
 
 import numpy as np
 from kiss_icp.config import load_config
@@ -49,20 +54,96 @@ def implausible_step(delta: np.ndarray, dt: float, settings: OdometryConfig) -> 
     )
 
 
+def _serve(settings: OdometryConfig, requests: BinaryIO, replies: BinaryIO) -> None:
+    """The child process of ``ChildICP``: registers each (points, times) it is sent and
+    sends back the pose, or the exception, until its input ends or it is sent None."""
+    icp = KissICP(kiss_config(settings))
+    while True:
+        try:
+            request = pickle.load(requests)
+        except EOFError:
+            return
+        if request is None:
+            return
+        try:
+            icp.register_frame(*request)
+            reply = icp.last_pose
+        except Exception as exc:  # noqa: BLE001 - raised in the parent
+            reply = exc
+        pickle.dump(reply, replies, protocol=pickle.HIGHEST_PROTOCOL)
+        replies.flush()
+
+
+class ChildICP:
+    """KISS-ICP in a process of its own, with ``KissICP``'s ``register_frame`` and
+    ``last_pose``. Its registration holds the GIL for the whole scan (a Python thread beside
+    it ran at 16% of its speed), so on a thread it would stall the predictor; a process
+    leaves the interpreter free. A plain ``python -m`` child on pipes of its own, so that
+    nothing of the caller's main module is imported again there (as multiprocessing would)."""
+
+    def __init__(self, settings: OdometryConfig) -> None:
+        to_child, self._requests = _pipe()
+        self._replies, from_child = _pipe()
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "online_trav.odometry", settings.model_dump_json(),
+             str(to_child.fileno()), str(from_child.fileno())],
+            pass_fds=(to_child.fileno(), from_child.fileno()),
+        )
+        to_child.close()
+        from_child.close()
+        self.last_pose = np.eye(4)
+
+    def register_frame(self, xyz: np.ndarray, times: np.ndarray) -> None:
+        try:
+            pickle.dump((xyz, times), self._requests, protocol=pickle.HIGHEST_PROTOCOL)
+            self._requests.flush()
+            reply = pickle.load(self._replies)
+        except (BrokenPipeError, EOFError) as exc:
+            code = self._process.poll()
+            raise RuntimeError(f"the KISS-ICP process ended (exit code {code})") from exc
+        if isinstance(reply, Exception):
+            raise reply
+        self.last_pose = reply
+
+    def close(self) -> None:
+        try:
+            pickle.dump(None, self._requests)
+            self._requests.close()
+        except BrokenPipeError:
+            pass
+        try:
+            self._process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+        self._replies.close()
+
+
+def _pipe() -> tuple[BinaryIO, BinaryIO]:
+    """(read end, write end) of a new pipe, as binary files."""
+    read, write = os.pipe()
+    return os.fdopen(read, "rb"), os.fdopen(write, "wb")
+
+
 class Odometry:
     """Registers each frame's scan; frames without a scan pass through without a pose.
 
     A step faster than the configured speed or turn rate is logged as an implausible jump
     and counted in ``jumps``; the pose is still returned because KISS-ICP has already
     committed it to its map, and the labeler, applying the same ``implausible_step`` test,
-    leaves the frames whose labels would use it unlabeled.
+    leaves the frames whose labels would use it unlabeled. ``child_process`` registers in a
+    ``ChildICP`` (for callers that run odometry on a thread beside other Python work).
     """
 
-    def __init__(self, settings: OdometryConfig) -> None:
+    def __init__(self, settings: OdometryConfig, child_process: bool = False) -> None:
         self.settings = settings
-        self.icp = KissICP(kiss_config(settings))
+        self.icp = ChildICP(settings) if child_process else KissICP(kiss_config(settings))
         self.jumps = 0
         self._last_time: float | None = None
+
+    def close(self) -> None:
+        """End the child process, if any."""
+        if isinstance(self.icp, ChildICP):
+            self.icp.close()
 
     def update(self, frame: Frame) -> np.ndarray | None:
         if not frame.has_scan:
@@ -90,3 +171,11 @@ class Odometry:
                 frame.index,
                 jump,
             )
+
+
+if __name__ == "__main__":  # the ChildICP process: settings JSON, request fd, reply fd
+    _serve(
+        OdometryConfig.model_validate_json(sys.argv[1]),
+        os.fdopen(int(sys.argv[2]), "rb"),
+        os.fdopen(int(sys.argv[3]), "wb"),
+    )

@@ -102,7 +102,9 @@ class Session:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.viewer = viewer
         self.learn = learn
-        self.odometry = Odometry(config.odometry)
+        background = config.online.background_bookkeeping and config.online.lockstep is None
+        # on the bookkeeping thread, KISS-ICP (which keeps the GIL) registers in a process
+        self.odometry = Odometry(config.odometry, child_process=background)
         self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
         self.prequential = Prequential(config)
         self.stats = SessionStats()
@@ -116,7 +118,7 @@ class Session:
         self._pending: dict[int, Scored] = {}
         self.training_start: int | None = None  # the frame after which the trainer stepped
         self._bookkeeper: OrderedWorker | None = None
-        if config.online.background_bookkeeping and config.online.lockstep is None:
+        if background:
             self._bookkeeper = OrderedWorker("bookkeeping", config.online.bookkeeping_queue)
         torch.set_num_threads(config.online.foreground_threads)
         if learn:
@@ -329,6 +331,7 @@ class Session:
                 self.replay.close()
             if self.viewer is not None:
                 self.viewer.close()
+            self.odometry.close()
         summary = {**self.summary(), **(extra or {})}
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,16 @@
-"""One background thread that runs submitted calls in order: the session's bookkeeping
-(odometry, labels, replay inserts, viewer) off the path from frame to score."""
+"""The stream's helper threads, so that its stages overlap on the cores: a reader that
+decodes frames ahead of the predictor, and an ordered worker for the session's bookkeeping
+(odometry, labels, replay inserts, viewer) after the score."""
 
 from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
+
+T = TypeVar("T")
+POLL_S = 0.1  # how often a blocked reader looks whether the consumer has gone
 
 
 class OrderedWorker:
@@ -57,3 +62,50 @@ class OrderedWorker:
                 self._error = exc
             finally:
                 self._queue.task_done()
+
+
+class _Failure:
+    def __init__(self, error: BaseException) -> None:
+        self.error = error
+
+
+_DONE = object()
+
+
+def prefetched(items: Iterable[T], depth: int) -> Iterator[T]:
+    """``items`` in order, read on a thread of their own up to ``depth`` ahead, so that
+    reading and decoding the next frame overlaps the work on this one. An exception of
+    the reader is raised here, where its item would have come; leaving the loop early
+    stops the reader. ``depth`` 0 reads inline."""
+    if depth <= 0:
+        yield from items
+        return
+    ready: queue.Queue = queue.Queue(depth)
+    gone = threading.Event()
+
+    def put(item: object) -> bool:
+        while not gone.is_set():
+            try:
+                ready.put(item, timeout=POLL_S)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def read() -> None:
+        try:
+            for item in items:
+                if not put(item):
+                    return
+            put(_DONE)
+        except BaseException as exc:  # noqa: BLE001 - raised in the consumer
+            put(_Failure(exc))
+
+    threading.Thread(target=read, name="reader", daemon=True).start()
+    try:
+        while (item := ready.get()) is not _DONE:
+            if isinstance(item, _Failure):
+                raise item.error
+            yield item
+    finally:
+        gone.set()

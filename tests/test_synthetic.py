@@ -326,3 +326,19 @@ def test_kitti_layout_round_trip(tmp_path):
     (out / "conditions.txt").write_text("rainy\n")
     with pytest.raises(SourceError, match="1 lines for 3 images"):
         open_source(f"kitti:{out}", small_config())
+
+
+def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures():
+    src = source("synthetic:unpaved@12", "drift")
+    frames = [src.frame(i, camera=False) for i in range(12)]
+    inline = Odometry(Config().odometry)
+    child = Odometry(Config().odometry, child_process=True)
+    try:
+        for f in frames:
+            assert np.allclose(inline.update(f), child.update(f), atol=1e-9)
+        with pytest.raises(RuntimeError):  # KISS-ICP's own error, raised here
+            child.icp.register_frame(np.zeros((5, 2)), np.empty(0))
+        assert np.allclose(child.icp.last_pose, inline.icp.last_pose)  # still usable
+    finally:
+        child.close()
+    assert child.icp._process.returncode == 0

@@ -1,8 +1,10 @@
 """The bookkeeping thread: calls run in order, a failure reaches the caller once."""
 
+import time
+
 import pytest
 
-from online_trav.worker import OrderedWorker
+from online_trav.worker import OrderedWorker, prefetched
 
 
 def test_calls_run_in_order_and_drain_waits_for_them():
@@ -29,3 +31,37 @@ def test_a_failure_is_raised_once_and_the_calls_after_it_are_dropped():
     worker.submit(seen.append, 2)
     worker.close()  # already reported: closes quietly
     assert seen == []
+
+
+def test_prefetched_keeps_order_and_raises_the_readers_error_in_its_place():
+    assert list(prefetched(range(20), depth=3)) == list(range(20))
+    assert list(prefetched(range(5), depth=0)) == list(range(5))
+
+    def broken():
+        yield 1
+        raise ValueError("corrupt PNG")
+
+    got = []
+    with pytest.raises(ValueError, match="corrupt PNG"):
+        for item in prefetched(broken(), depth=2):
+            got.append(item)
+    assert got == [1]
+
+
+def test_leaving_a_prefetched_loop_early_stops_the_reader():
+    read = []
+
+    def endless():
+        i = 0
+        while True:
+            read.append(i)
+            yield i
+            i += 1
+
+    for item in prefetched(endless(), depth=2):
+        if item == 3:
+            break
+    time.sleep(0.5)  # a reader still running would go on appending
+    count = len(read)
+    time.sleep(0.3)
+    assert len(read) == count <= 3 + 2 + 2
