@@ -67,7 +67,7 @@ model:
   method: ours  # ours: the paper's model. Baselines, offline only: realnvp (after Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an encoder trained by the contrastive loss alone, no labels reach it); autoencoder (after Schmid et al. 2022: the encoder and a decoder reconstruct the image, trained on positive pixels only; the score falls with the reconstruction error)
 augment:
   crop_size: 112  # square random crop (paper: 256); 80 (crops that also move vertically) gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route
-  scale: [1.0, 1.0]  # each image is first resized by a factor drawn from this range, so that crops of an enlarged image also move vertically and objects change size
+  scale: [1.0, 1.0]  # each image is first resized by a factor drawn from this range, so that crops of an enlarged image also move vertically and objects change size; [1.0, 1.6] gave unpaved seed-1 AUROC 0.859 / AP 0.665 against 0.879 / 0.719 (30 epochs, two-material route)
   flip_p: 0.5  # horizontal flip probability
   brightness: 0.4  # colour jitter strength (SimCLR: 0.8*0.5)
   contrast: 0.4  # colour jitter strength (SimCLR)

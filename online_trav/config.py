@@ -222,7 +222,9 @@ class AugmentConfig(Section):
     scale: PositiveRange = Field(
         (1.0, 1.0),
         description="each image is first resized by a factor drawn from this range, so"
-        " that crops of an enlarged image also move vertically and objects change size",
+        " that crops of an enlarged image also move vertically and objects change size;"
+        " [1.0, 1.6] gave unpaved seed-1 AUROC 0.859 / AP 0.665 against 0.879 / 0.719"
+        " (30 epochs, two-material route)",
     )
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
