@@ -495,7 +495,7 @@ online:
   checkpoint_every_s: 60.0  # write a checkpoint this often
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
-  trainer_nice: 19  # Linux: the trainer thread runs this much nicer than the rest, so it takes the time the predictor and the bookkeeping leave (0: equal shares)
+  trainer_nice: 0  # Linux: the trainer thread runs this much nicer than the rest, so it takes only the time the predictor and the bookkeeping leave (0: equal shares; 19 starves it in a stream that runs as fast as it can, and in --realtime on 2 cores it did not change the frames scored: 55 of 300 with 19, 52 with 0)
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
   background_bookkeeping: true  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline)

@@ -761,11 +761,13 @@ class OnlineConfig(Section):
     )
     trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
     trainer_nice: int = Field(
-        19,
+        0,
         ge=0,
         le=19,
         description="Linux: the trainer thread runs this much nicer than the rest, so it"
-        " takes the time the predictor and the bookkeeping leave (0: equal shares)",
+        " takes only the time the predictor and the bookkeeping leave (0: equal shares;"
+        " 19 starves it in a stream that runs as fast as it can, and in --realtime on 2"
+        " cores it did not change the frames scored: 55 of 300 with 19, 52 with 0)",
     )
     device: str = Field(
         "auto",
