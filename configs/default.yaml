@@ -498,8 +498,8 @@ online:
   trainer_nice: 0  # Linux: the trainer thread runs this much nicer than the rest, so it takes only the time the predictor and the bookkeeping leave (0: equal shares; 19 starves it in a stream that runs as fast as it can, and in --realtime on 2 cores it did not change the frames scored: 55 of 300 with 19, 52 with 0)
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
-  background_bookkeeping: true  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline)
-  read_ahead: 4  # frames a reader thread decodes ahead of the predictor (0: inline)
+  background_bookkeeping: false  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline): for --realtime and vehicles (on the shared KITTI drive 37 of 78 frames scored in real time, 7 inline). Off, a stream that runs as fast as it can gives the trainer more time per frame: the README's main command took 156 head steps inline, 91 with it
+  read_ahead: 0  # frames a reader thread decodes ahead of the predictor (0: inline); for --realtime, where a KITTI frame takes 40 ms to read. Off by default: rendering the synthetic world ahead took the trainer's time (main command: 85 head steps, tail AUROC 0.812, against 156 and 0.875)
   bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics

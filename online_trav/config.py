@@ -777,12 +777,20 @@ class OnlineConfig(Section):
     )
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
     background_bookkeeping: bool = Field(
-        True,
+        False,
         description="odometry, labeling, replay inserts and the viewer run on a thread of"
-        " their own, off the path from frame to score (lockstep runs keep them inline)",
+        " their own, off the path from frame to score (lockstep runs keep them inline): for"
+        " --realtime and vehicles (on the shared KITTI drive 37 of 78 frames scored in real"
+        " time, 7 inline). Off, a stream that runs as fast as it can gives the trainer more"
+        " time per frame: the README's main command took 156 head steps inline, 91 with it",
     )
     read_ahead: int = Field(
-        4, ge=0, description="frames a reader thread decodes ahead of the predictor (0: inline)"
+        0,
+        ge=0,
+        description="frames a reader thread decodes ahead of the predictor (0: inline); for"
+        " --realtime, where a KITTI frame takes 40 ms to read. Off by default: rendering the"
+        " synthetic world ahead took the trainer's time (main command: 85 head steps, tail"
+        " AUROC 0.812, against 156 and 0.875)",
     )
     bookkeeping_queue: int = Field(
         20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"

@@ -139,7 +139,7 @@ def test_predictor_scores_with_the_running_average_of_the_weights(tmp_path):
 
 
 def test_background_trainer_runs_beside_the_foreground(tmp_path):
-    config = tiny()
+    config = tiny("online.background_bookkeeping=true")
     session = Session(config, tmp_path / "run")
     predictions = []
     for frame in open_source(SOURCE, config, stop=20):
