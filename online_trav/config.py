@@ -11,13 +11,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-)
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 
 def _ordered_range(value: tuple[float, float]) -> tuple[float, float]:
@@ -782,7 +776,8 @@ class OnlineConfig(Section):
         " their own, off the path from frame to score (lockstep runs keep them inline): for"
         " --realtime and vehicles (on the shared KITTI drive 37 of 78 frames scored in real"
         " time, 7 inline). Off, a stream that runs as fast as it can gives the trainer more"
-        " time per frame: the README's main command took 156 head steps inline, 91 with it",
+        " time per frame: the README's main command took 164 head steps inline (tail AUROC"
+        " 0.872), 91 (0.821) with it and read_ahead on",
     )
     read_ahead: int = Field(
         0,
@@ -790,7 +785,7 @@ class OnlineConfig(Section):
         description="frames a reader thread decodes ahead of the predictor (0: inline); for"
         " --realtime, where a KITTI frame takes 40 ms to read. Off by default: rendering the"
         " synthetic world ahead took the trainer's time (main command: 85 head steps, tail"
-        " AUROC 0.812, against 156 and 0.875)",
+        " AUROC 0.812, against 164 and 0.872 inline)",
     )
     bookkeeping_queue: int = Field(
         20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"

@@ -18,7 +18,7 @@ class OrderedWorker:
 
     The queue is bounded, so a caller that outpaces the work is held back instead of
     piling up frames. The first exception stops the work; it is raised once in the
-    caller, at the next ``submit``, ``drain`` or ``close``."""
+    caller, at the next ``submit`` or at ``close``."""
 
     def __init__(self, name: str, max_queued: int) -> None:
         self._queue: queue.Queue = queue.Queue(max_queued)
@@ -30,11 +30,6 @@ class OrderedWorker:
     def submit(self, call: Callable[..., None], *args) -> None:
         self.raise_if_failed()
         self._queue.put((call, args))
-
-    def drain(self) -> None:
-        """Wait until every submitted call has run."""
-        self._queue.join()
-        self.raise_if_failed()
 
     def close(self) -> None:
         """Run what is queued, then stop the thread."""
