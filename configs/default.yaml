@@ -53,6 +53,7 @@ model:
   flow_hidden_ratio: 1.0  # subnet width / d (FastFlow: 1.0)
   flow_clamp: 2.0  # soft clamp of log-scales (FastFlow: 2.0)
   flow_seed: 0  # seed of the fixed channel permutations
+  centres: 1  # traversable centres C_p; p takes the nearest (paper: 1). On a trained unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against 0.879 / 0.719
   prototypes: 256  # K prototypes for unlabeled pixels (paper)
   cluster_on: flow  # features the prototypes cluster: flow z (spreads unlabeled pixels away from C_p) or encoder f
   prototype_temperature: 0.1  # softmax temperature (SwAV)

@@ -170,6 +170,14 @@ class ModelConfig(Section):
     flow_hidden_ratio: float = Field(1.0, gt=0, description="subnet width / d (FastFlow: 1.0)")
     flow_clamp: float = Field(2.0, gt=0, description="soft clamp of log-scales (FastFlow: 2.0)")
     flow_seed: int = Field(0, description="seed of the fixed channel permutations")
+    centres: int = Field(
+        1,
+        ge=1,
+        description="traversable centres C_p; p takes the nearest (paper: 1). On a trained"
+        " unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's"
+        " 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against"
+        " 0.879 / 0.719",
+    )
     prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
     cluster_on: Literal["flow", "encoder"] = Field(
         "flow",

@@ -17,6 +17,7 @@ from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
 from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
+from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
 from online_trav.model.loss import cell_labels, nt_xent, per_dim_nll, realnvp_loss, sinkhorn
 
@@ -155,6 +156,7 @@ def _batch(n: int = 4, size: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
         {"unlabeled_loss": False},
         {"view_loss": "reconstruction"},
         {"view_loss": "none", "output_stride": 8},
+        {"centres": 3},
     ],
 )
 def test_forward_shapes_and_finite_losses(changes):
@@ -173,6 +175,18 @@ def test_forward_shapes_and_finite_losses(changes):
     losses["total"].backward()
     grads = [p.grad for p in model.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
+
+
+def test_several_centres_score_each_pixel_by_the_nearest():
+    head = CentreHead(4, count=2)
+    with torch.no_grad():
+        head.centre.copy_(torch.eye(4)[:2])
+    z = torch.zeros(1, 4, 1, 3)
+    z[0, 0, 0, 0] = 1.0  # on the first centre
+    z[0, 1, 0, 1] = 1.0  # on the second
+    z[0, 2, 0, 2] = 1.0  # orthogonal to both
+    assert torch.allclose(head(z)[0, 0], torch.tensor([1.0, 1.0, 0.5]))
+    assert CentreHead(4).centre.shape == (4,)  # one centre keeps the paper's (and old checkpoints') shape
 
 
 def test_score_is_in_unit_range_at_image_size():

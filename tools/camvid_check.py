@@ -1,5 +1,6 @@
-"""CamVid acceptance check (issue 5): corridor labels of the first frames, offline training,
-evaluation on the remaining frames against the human masks, next to the row prior.
+"""CamVid acceptance check: corridor labels of the first frames, offline training,
+evaluation on the remaining frames against the human masks, next to the row prior and the
+supervised upper bound (the same network trained on the human masks of the same frames).
 
     python tools/camvid_check.py ../shared/data/camvid_0016E5 --out runs/camvid [--set k=v]
 """
@@ -37,11 +38,15 @@ def main() -> None:
             labels, (label_frame(f, config.corridor) for f in train), {"source": spec}
         )
     training = train_offline(labels, config, out / "run", resume=args.resume)
+    bound = train_offline(
+        labels, config, out / "supervised", resume=args.resume, supervised=True
+    )
     test = open_source(spec, config, args.train_frames, None)
-    result = {"train": training, "eval": evaluate_model(training["checkpoint"], test, config)}
+    ev = evaluate_model(training["checkpoint"], test, config, reference=bound["checkpoint"])
+    result = {"train": training, "supervised": bound, "eval": ev}
     (out / "summary.json").write_text(json.dumps(result, indent=2))
-    ev = result["eval"]
-    for name, m in (("model", ev), ("row prior", ev["reference"])):
+    rows = (("model", ev), ("row prior", ev["reference"]), ("supervised", ev["reference_model"]))
+    for name, m in rows:
         print(f"{name:10s} AUROC {m['auroc']:.3f}  MaxF {m['maxf']:.3f}  AP {m['ap']:.3f}")
 
 

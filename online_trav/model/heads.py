@@ -8,15 +8,20 @@ from torch import nn
 
 
 class CentreHead(nn.Module):
-    """Learned centre C_p; traversability p = (1 + cos(z, C_p)) / 2 per pixel."""
+    """Learned centre C_p; traversability p = (1 + cos(z, C_p)) / 2 per pixel. With several
+    centres p takes the nearest, so traversable materials that look unlike each other
+    (a dirt trail, short grass) need not share one direction of z. One centre is stored as
+    the paper's single vector, so checkpoints from before several existed still load."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, count: int = 1):
         super().__init__()
-        self.centre = nn.Parameter(F.normalize(torch.randn(dim), dim=0))
+        shape = (dim,) if count == 1 else (count, dim)
+        self.centre = nn.Parameter(F.normalize(torch.randn(shape), dim=-1))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        cos = F.cosine_similarity(z, self.centre.view(1, -1, 1, 1), dim=1)
-        return (1.0 + cos) / 2.0
+        centres = F.normalize(self.centre.view(-1, z.shape[1]), dim=1)
+        cos = torch.einsum("bchw,kc->bkhw", F.normalize(z, dim=1), centres)
+        return (1.0 + cos.max(dim=1).values) / 2.0
 
 
 class Prototypes(nn.Module):

@@ -62,7 +62,7 @@ class TravModel(nn.Module):
             self.register_buffer("nll_centre", torch.zeros(()))
             self.register_buffer("nll_scale", torch.ones(()))
             return
-        self.centre = CentreHead(d)
+        self.centre = CentreHead(d, cfg.centres)
         self.prototypes = Prototypes(d, cfg.prototypes)
         self.view_head: nn.Module | None = None
         if cfg.view_loss == "contrastive":
