@@ -186,7 +186,8 @@ def test_several_centres_score_each_pixel_by_the_nearest():
     z[0, 1, 0, 1] = 1.0  # on the second
     z[0, 2, 0, 2] = 1.0  # orthogonal to both
     assert torch.allclose(head(z)[0, 0], torch.tensor([1.0, 1.0, 0.5]))
-    assert CentreHead(4).centre.shape == (4,)  # one centre keeps the paper's (and old checkpoints') shape
+    # one centre keeps the paper's shape, which older checkpoints hold
+    assert CentreHead(4).centre.shape == (4,)
 
 
 def test_score_is_in_unit_range_at_image_size():
