@@ -7,6 +7,12 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def cosine_map(z: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
+    """Cosine similarity of each pixel of z (B, C, h, w) to each of K vectors (K, C):
+    (B, K, h, w)."""
+    return torch.einsum("bchw,kc->bkhw", F.normalize(z, dim=1), F.normalize(vectors, dim=1))
+
+
 class CentreHead(nn.Module):
     """Learned centre C_p; traversability p = (1 + cos(z, C_p)) / 2 per pixel. With several
     centres p takes the nearest, so traversable materials that look unlike each other
@@ -19,8 +25,7 @@ class CentreHead(nn.Module):
         self.centre = nn.Parameter(F.normalize(torch.randn(shape), dim=-1))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        centres = F.normalize(self.centre.view(-1, z.shape[1]), dim=1)
-        cos = torch.einsum("bchw,kc->bkhw", F.normalize(z, dim=1), centres)
+        cos = cosine_map(z, self.centre.view(-1, z.shape[1]))
         return (1.0 + cos.max(dim=1).values) / 2.0
 
 
@@ -32,8 +37,7 @@ class Prototypes(nn.Module):
         self.weight = nn.Parameter(F.normalize(torch.randn(count, dim), dim=1))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        protos = F.normalize(self.weight, dim=1)
-        return torch.einsum("bchw,kc->bkhw", F.normalize(z, dim=1), protos)
+        return cosine_map(z, self.weight)
 
 
 class ContrastiveHead(nn.Module):
