@@ -42,6 +42,7 @@ model:
   backbone: resnet18  # ResNet trunk (paper: resnet50; resnet18 is the CPU preset)
   weights: null  # local torchvision ResNet state_dict to start from (never downloaded)
   output_stride: 16  # backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)
+  width: 1.0  # channel multiplier of the trunk's stages (torchvision's files need 1)
   image_height: 112  # images are resized to this height (aspect kept) to learn and score; 112 keeps score() of a 192 x 512 synthetic frame under 100 ms on 2 CPU cores
   pixel_mean: [0.485, 0.456, 0.406]  # input normalisation (ImageNet)
   pixel_std: [0.229, 0.224, 0.225]  # input normalisation (ImageNet)
@@ -496,11 +497,11 @@ online:
   checkpoint_every_s: 60.0  # write a checkpoint this often
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
-  trainer_nice: 0  # Linux: the trainer thread runs this much nicer than the rest, so it takes only the time the predictor and the bookkeeping leave (0: equal shares; 19 starves it in a stream that runs as fast as it can, and in --realtime on 2 cores it did not change the frames scored: 55 of 300 with 19, 52 with 0)
+  trainer_nice: auto  # Linux: the trainer thread runs this much nicer (0 to 19) than the rest, so it takes only the time the predictor and the bookkeeping leave; auto: 19 with --realtime, where a frame must not wait for a step, else 0 (19 starves the trainer in a stream that runs as fast as it can)
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
-  background_bookkeeping: false  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline): for --realtime and vehicles (on the shared KITTI drive 37 of 78 frames scored in real time, 7 inline). Off, a stream that runs as fast as it can gives the trainer more time per frame: the README's main command took 164 head steps inline (tail AUROC 0.872), 91 (0.821) with it and read_ahead on
-  read_ahead: 0  # frames a reader thread decodes ahead of the predictor (0: inline); for --realtime, where a KITTI frame takes 40 ms to read. Off by default: rendering the synthetic world ahead took the trainer's time (main command: 85 head steps, tail AUROC 0.812, against 164 and 0.872 inline)
+  background_bookkeeping: auto  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline); auto: on with --realtime (on the shared KITTI drive 37 of 78 frames scored in real time, 7 inline), off otherwise, since a stream that runs as fast as it can gives the trainer more time inline (the README's main command took 164 head steps inline, tail AUROC 0.872, and 91, 0.821, with it and read_ahead on)
+  read_ahead: auto  # frames a reader thread decodes ahead of the predictor (0: inline); auto: 4 with --realtime, where a KITTI frame takes 40 ms to read, else 0 (rendering the synthetic world ahead took the trainer's time: main command 85 head steps, tail AUROC 0.812, against 164 and 0.872 inline)
   bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics

@@ -216,14 +216,14 @@ def stream(
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     session = Session(
         cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
-        init=init,
+        init=init, realtime=realtime,
     )
     pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
     interrupted = None
     stored_up_to = None  # --resume: frames of this source the replay memory already holds
     already_stored = 0
     try:
-        frames = prefetched(src, cfg.online.read_ahead)
+        frames = prefetched(src, session.config.online.read_ahead)
         bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
         for frame in bar:
             if resume is not None and session.replay is not None:

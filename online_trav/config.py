@@ -146,6 +146,12 @@ class ModelConfig(Section):
     output_stride: Literal[8, 16, 32] = Field(
         16, description="backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)"
     )
+    width: float = Field(
+        1.0,
+        gt=0,
+        le=4,
+        description="channel multiplier of the trunk's stages (torchvision's files need 1)",
+    )
     image_height: int = Field(
         112,
         gt=0,
@@ -762,14 +768,12 @@ class OnlineConfig(Section):
         " (two_speed, heads) or whole-network steps (full); fractions accumulate",
     )
     trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
-    trainer_nice: int = Field(
-        0,
-        ge=0,
-        le=19,
-        description="Linux: the trainer thread runs this much nicer than the rest, so it"
-        " takes only the time the predictor and the bookkeeping leave (0: equal shares;"
-        " 19 starves it in a stream that runs as fast as it can, and in --realtime on 2"
-        " cores it did not change the frames scored: 55 of 300 with 19, 52 with 0)",
+    trainer_nice: Annotated[int, Field(ge=0, le=19)] | Literal["auto"] = Field(
+        "auto",
+        description="Linux: the trainer thread runs this much nicer (0 to 19) than the rest,"
+        " so it takes only the time the predictor and the bookkeeping leave; auto: 19 with"
+        " --realtime, where a frame must not wait for a step, else 0 (19 starves the"
+        " trainer in a stream that runs as fast as it can)",
     )
     device: str = Field(
         "auto",
@@ -778,21 +782,20 @@ class OnlineConfig(Section):
         " cuda[:N] (an error without one, never a silent fall back)",
     )
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
-    background_bookkeeping: bool = Field(
-        False,
+    background_bookkeeping: bool | Literal["auto"] = Field(
+        "auto",
         description="odometry, labeling, replay inserts and the viewer run on a thread of"
-        " their own, off the path from frame to score (lockstep runs keep them inline): for"
-        " --realtime and vehicles (on the shared KITTI drive 37 of 78 frames scored in real"
-        " time, 7 inline). Off, a stream that runs as fast as it can gives the trainer more"
-        " time per frame: the README's main command took 164 head steps inline (tail AUROC"
-        " 0.872), 91 (0.821) with it and read_ahead on",
+        " their own, off the path from frame to score (lockstep runs keep them inline); auto:"
+        " on with --realtime (on the shared KITTI drive 37 of 78 frames scored in real"
+        " time, 7 inline), off otherwise, since a stream that runs as fast as it can gives"
+        " the trainer more time inline (the README's main command took 164 head steps"
+        " inline, tail AUROC 0.872, and 91, 0.821, with it and read_ahead on)",
     )
-    read_ahead: int = Field(
-        0,
-        ge=0,
-        description="frames a reader thread decodes ahead of the predictor (0: inline); for"
-        " --realtime, where a KITTI frame takes 40 ms to read. Off by default: rendering the"
-        " synthetic world ahead took the trainer's time (main command: 85 head steps, tail"
+    read_ahead: Annotated[int, Field(ge=0)] | Literal["auto"] = Field(
+        "auto",
+        description="frames a reader thread decodes ahead of the predictor (0: inline); auto:"
+        " 4 with --realtime, where a KITTI frame takes 40 ms to read, else 0 (rendering the"
+        " synthetic world ahead took the trainer's time: main command 85 head steps, tail"
         " AUROC 0.812, against 164 and 0.872 inline)",
     )
     bookkeeping_queue: int = Field(
@@ -814,6 +817,19 @@ class OnlineConfig(Section):
         " segment's tail level within this margin",
     )
     seed: int = Field(0, description="seed of initialisation and augmentation")
+
+    def paced(self, realtime: bool) -> OnlineConfig:
+        """A copy with every ``auto`` pacing setting decided: paced to the sensor clock
+        (``--realtime``, a vehicle) the foreground must never wait, while a stream that runs
+        as fast as it can is better off giving the trainer the time."""
+        choice = REALTIME_PACING if realtime else AS_FAST_PACING
+        return self.model_copy(
+            update={key: value for key, value in choice.items() if getattr(self, key) == "auto"}
+        )
+
+
+REALTIME_PACING = {"background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19}
+AS_FAST_PACING = {"background_bookkeeping": False, "read_ahead": 0, "trainer_nice": 0}
 
 
 class Config(Section):

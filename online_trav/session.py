@@ -79,7 +79,8 @@ class Session:
 
     ``init`` starts the model from a checkpoint of ``online-trav train`` or of an earlier
     online run (the weights it scored with); with ``learn=False`` that model scores every
-    frame frozen."""
+    frame frozen. ``realtime`` says the frames come on the sensor clock, which decides the
+    ``auto`` pacing settings (``OnlineConfig.paced``)."""
 
     def __init__(
         self,
@@ -89,6 +90,7 @@ class Session:
         learn: bool = True,
         resume: bool = False,
         init: Path | None = None,
+        realtime: bool = False,
     ) -> None:
         if learn and run_dir is None:
             raise ValueError("online learning needs a run folder (--out RUN)")
@@ -97,6 +99,7 @@ class Session:
         weights = None
         if init is not None:
             weights, config = init_weights(config, Path(init))
+        config = config.model_copy(update={"online": config.online.paced(realtime)})
         self.config = config
         self.init = None if init is None else str(init)
         self.run_dir = Path(run_dir) if run_dir is not None else None

@@ -63,6 +63,18 @@ def test_output_stride_by_dilation(stride):
     assert out.shape == (1, 512, 64 // stride, 96 // stride)
 
 
+def test_width_scales_every_stage_and_refuses_torchvision_files(tmp_path):
+    net = ResNet("resnet18", 16, width=0.5).eval()
+    assert net.conv1.out_channels == 32 and net.layer3[0].conv1.out_channels == 128
+    with torch.no_grad():
+        out = net(torch.randn(1, 3, 64, 96))
+    assert out.shape == (1, net.out_channels, 4, 6) and net.out_channels == 256
+    path = tmp_path / "resnet18.pth"
+    torch.save(ResNet("resnet18", 16).state_dict(), path)
+    with pytest.raises(ValueError, match="model.width 1"):
+        load_weights(net, path)
+
+
 def test_torchvision_state_dict_loads_strictly(tmp_path):
     donor = ResNet("resnet18", 32)
     for p in donor.parameters():
@@ -157,6 +169,7 @@ def _batch(n: int = 4, size: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
         {"view_loss": "reconstruction"},
         {"view_loss": "none", "output_stride": 8},
         {"centres": 3},
+        {"width": 0.25},
     ],
 )
 def test_forward_shapes_and_finite_losses(changes):

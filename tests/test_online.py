@@ -155,6 +155,23 @@ def test_background_trainer_runs_beside_the_foreground(tmp_path):
     assert stages["bookkeeping"]["p50"] >= stages["odometry"]["p50"] > 0
 
 
+def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_path):
+    config = tiny("online.read_ahead=2")
+    assert config.online.background_bookkeeping == "auto"
+    live = Session(config, tmp_path / "live", realtime=True)
+    fast = Session(config, tmp_path / "fast")
+    try:
+        assert live._bookkeeper is not None and fast._bookkeeper is None
+        assert live.config.online.trainer_nice == 19 and fast.config.online.trainer_nice == 0
+        # what the user set is kept either way
+        assert live.config.online.read_ahead == fast.config.online.read_ahead == 2
+    finally:
+        live.close()
+        fast.close()
+    with pytest.raises(ValueError, match="online.trainer_nice"):
+        tiny("online.trainer_nice=20")
+
+
 def test_bookkeeping_off_the_score_path_labels_as_inline(tmp_path):
     """The bookkeeping thread sees the same frames in the same order: same poses, same
     labels in the replay memory as when it runs inside push."""

@@ -46,7 +46,7 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
         config = config.model_copy(deep=True)
         config.online.min_frames = 10**9
     with tempfile.TemporaryDirectory(prefix="bench-online-") as run:
-        session = Session(config, Path(run))
+        session = Session(config, Path(run), realtime=True)
         pacer = RealtimePacer(stale_after_s=float("inf"))
         latencies, start = [], None
         src = open_source(source, config, stop=frames)

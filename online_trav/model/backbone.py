@@ -5,6 +5,8 @@ the names (conv1, bn1, layer1.0.conv1, layer1.0.downsample.0, ...) lets ``load_w
 read such a file strictly. The output stride is set by replacing the strides of layer3 and
 layer4 with dilation, as torchvision's ``replace_stride_with_dilation`` does (we allow it
 for BasicBlock too, which torchvision refuses, because ResNet-18 is the CPU backbone).
+``width`` scales every stage's channels, for CPUs that cannot afford the full trunk; only
+width 1 matches torchvision's files.
 """
 
 from __future__ import annotations
@@ -78,28 +80,31 @@ OUTPUT_STRIDES = (8, 16, 32)
 class ResNet(nn.Module):
     """ResNet trunk up to layer4 (``fc`` exists only so torchvision files match by name)."""
 
-    def __init__(self, arch: str, output_stride: int) -> None:
+    def __init__(self, arch: str, output_stride: int, width: float = 1.0) -> None:
         super().__init__()
         if arch not in ARCHS:
             raise ValueError(f"backbone {arch!r} unknown; expected one of {sorted(ARCHS)}")
         if output_stride not in OUTPUT_STRIDES:
             raise ValueError(f"output_stride {output_stride} must be one of {OUTPUT_STRIDES}")
+        if width <= 0:
+            raise ValueError(f"width {width} must be positive")
         block, layers = ARCHS[arch]
-        self.conv1 = nn.Conv2d(3, 64, 7, stride=2, padding=3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
+        channels = [max(8, round(c * width)) for c in STAGE_CHANNELS]
+        self.conv1 = nn.Conv2d(3, channels[0], 7, stride=2, padding=3, bias=False)
+        self.bn1 = nn.BatchNorm2d(channels[0])
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
         # layer3 and layer4 trade stride for dilation until the output stride is reached
         dilate = {8: (False, True, True), 16: (False, False, True), 32: (False, False, False)}
-        self._cin, self._dilation = 64, 1
-        self.layer1 = self._make_layer(block, STAGE_CHANNELS[0], layers[0], 1, False)
+        self._cin, self._dilation = channels[0], 1
+        self.layer1 = self._make_layer(block, channels[0], layers[0], 1, False)
         stages = []
-        plan = zip(STAGE_CHANNELS[1:], layers[1:], dilate[output_stride], strict=True)
+        plan = zip(channels[1:], layers[1:], dilate[output_stride], strict=True)
         for width, n, use_dilation in plan:
             stages.append(self._make_layer(block, width, n, 2, use_dilation))
         self.layer2, self.layer3, self.layer4 = stages
-        self.fc = nn.Linear(STAGE_CHANNELS[-1] * block.expansion, 1000)
-        self.out_channels = STAGE_CHANNELS[-1] * block.expansion
+        self.fc = nn.Linear(channels[-1] * block.expansion, 1000)
+        self.out_channels = channels[-1] * block.expansion
         self.output_stride = output_stride
 
     def _make_layer(
@@ -140,5 +145,12 @@ def load_weights(backbone: ResNet, path: str | Path) -> None:
         raise ValueError(
             f"backbone weights {path} do not fit this ResNet: missing {sorted(missing)[:5]},"
             f" unexpected {sorted(unexpected)[:5]}"
+        )
+    own_shapes = backbone.state_dict()
+    wrong = [k for k in own if state[k].shape != own_shapes[k].shape]
+    if wrong:
+        raise ValueError(
+            f"backbone weights {path} do not fit this ResNet: shapes differ at {wrong[:3]}"
+            " (a torchvision file needs model.width 1 and the same backbone)"
         )
     backbone.load_state_dict(state, strict=False)

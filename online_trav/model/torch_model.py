@@ -35,7 +35,7 @@ class TravModel(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
-        self.backbone = ResNet(cfg.backbone, cfg.output_stride)
+        self.backbone = ResNet(cfg.backbone, cfg.output_stride, cfg.width)
         if cfg.weights:
             load_weights(self.backbone, cfg.weights)
         d = cfg.feature_dim
