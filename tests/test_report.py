@@ -55,3 +55,10 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
         if name != "supervised":  # cached cells are not trained again
             assert (out / "models" / name / "checkpoint.pt").stat().st_mtime_ns == mtime
     assert again["rows"]["ours"] == report["rows"]["ours"]
+
+    # cells are cached by row name: other settings are refused, not mixed into the table
+    result = CliRunner().invoke(
+        app, ["report", *ARGS, "--set", "model.feature_dim=4", "--out", str(out)]
+    )
+    assert result.exit_code != 0
+    assert "model.feature_dim: 8 there, 4 now" in str(result.exception) + result.output

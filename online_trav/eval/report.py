@@ -9,6 +9,8 @@ can be finished over several runs:
                              checkpoint without it resumes)
     DIR/cells/ROW.json       the row's evaluation on the held-out frames, per condition
     DIR/report.md, report.json, grid_CONDITION.png
+    DIR/plan.json            the spec and settings the cells were made with; a run with
+                             other ones is refused rather than mixed in
 
 One model per row is trained on labels from every preset of the spec (as the paper trains
 one model on all its conditions) and evaluated per preset on another seed of the world.
@@ -33,6 +35,9 @@ from online_trav.learning.offline import CHECKPOINT_NAME, train_offline
 from online_trav.sources import open_source
 
 SUMMARY_NAME = "train_summary.json"
+PLAN_NAME = "plan.json"
+SPEED_ONLY = ("train.threads", "train.workers")
+"""Settings that change how fast a cell is made, not what it holds: free to differ."""
 MAIN_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr")
 SHORT_KEYS = ("auroc", "maxf", "ap")
 ALL = "all"
@@ -143,9 +148,51 @@ def _train(plan: ReportPlan, row: Row, labels: Path, log: list[str]) -> dict:
     return done
 
 
+def _flat(tree: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def check_plan(plan: ReportPlan) -> None:
+    """The folder's cells were made with this spec and these settings (or it is new):
+    cached cells are keyed by row name alone, so a changed default, budget or model
+    setting would otherwise be mixed silently into one table."""
+    settings = _flat(plan.config.model_dump(mode="json"))
+    wanted = {
+        "spec": plan.spec, "eval_frames": plan.eval_frames, "eval_stride": plan.eval_stride,
+        "eval_seed": plan.eval_seed,
+        "config": {k: v for k, v in settings.items() if k not in SPEED_ONLY},
+    }
+    path = plan.out / PLAN_NAME
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(wanted, indent=1) + "\n")
+        return
+    held = json.loads(path.read_text())
+    differ = [(k, held.get(k), v) for k, v in wanted.items() if k != "config" and held.get(k) != v]
+    old = held.get("config", {})
+    differ += [
+        (k, old.get(k), wanted["config"].get(k))
+        for k in sorted(set(old) | set(wanted["config"]))
+        if old.get(k) != wanted["config"].get(k)
+    ]
+    if differ:
+        shown = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in differ[:4])
+        raise ValueError(
+            f"report folder {plan.out} holds cells made with other settings ({shown}); give"
+            " the same ones (--config, --set, --minutes) or another --out"
+        )
+
+
 def run_report(plan: ReportPlan) -> dict:
     """Compute what is missing, then write report.md, report.json and the grids; returns
     report.json's content plus ``computed`` (the cells this run made)."""
+    check_plan(plan)
     computed: list[str] = []
     trained = {}
     for row in plan.rows:
