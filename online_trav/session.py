@@ -64,14 +64,21 @@ class SessionStats:
     first_time: float | None = None
     last_time: float | None = None
     latencies_ms: list[float] = field(default_factory=list)
+    settle_ms: list[float] = field(default_factory=list)
+    """Per frame, from push to the end of its bookkeeping (queue wait included)."""
+    first_push: float | None = None
+    last_push: float | None = None
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
     """Foreground time per frame of each of ``STAGES`` (what real time is spent on)."""
 
     def lap(self, stage: str, since: float) -> float:
         """Record the time of ``stage`` that began at ``since``; returns now."""
         now = time.perf_counter()
-        self.stage_ms.setdefault(stage, []).append((now - since) * 1e3)
+        self.record(stage, (now - since) * 1e3)
         return now
+
+    def record(self, stage: str, ms: float) -> None:
+        self.stage_ms.setdefault(stage, []).append(ms)
 
 
 class Session:
@@ -120,8 +127,12 @@ class Session:
         self._cache_features = learn and config.online.adapt != "full"
         self._pending: dict[int, Scored] = {}
         self.training_start: int | None = None  # the frame after which the trainer stepped
+        self._odometer: OrderedWorker | None = None
         self._bookkeeper: OrderedWorker | None = None
         if background:
+            # two stages: KISS-ICP (in its process) registers a scan while the bookkeeping
+            # thread labels and stores the frames before it
+            self._odometer = OrderedWorker("odometry", config.online.bookkeeping_queue)
             self._bookkeeper = OrderedWorker("bookkeeping", config.online.bookkeeping_queue)
         torch.set_num_threads(config.online.foreground_threads)
         if learn:
@@ -151,6 +162,9 @@ class Session:
         bookkeeping the frame is handed on once scored, and the returned prediction has
         no pose and no label count (they come later, on the bookkeeping thread)."""
         start = mark = time.perf_counter()
+        if self.stats.first_push is None:
+            self.stats.first_push = start
+        self.stats.last_push = start
         score = version = None
         if self.trainer is not None:
             self.trainer.raise_if_failed()
@@ -168,8 +182,8 @@ class Session:
             self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
         stats.lap("evaluate", mark)
         info = scored.info if scored is not None else None
-        if self._bookkeeper is not None:
-            self._bookkeeper.submit(self._bookkeep, frame, scored, latency, start)
+        if self._odometer is not None:
+            self._odometer.submit(self._locate, frame, scored, latency, start)
             stats.lap("total", start)
             return Prediction(frame.index, score, version, None, latency, 0, info)
         pose, labeled = self._bookkeep(frame, scored, latency, start)
@@ -179,15 +193,37 @@ class Session:
     def _bookkeep(
         self, frame: Frame, scored: Scored | None, latency: float | None, start: float
     ) -> tuple[np.ndarray | None, int]:
-        """Odometry, labels, replay inserts, counters and viewer of a scored frame: the
-        work that need not hold up the next score. Returns the pose and the frames
+        """Inline: odometry, then the rest of ``_settle``. Returns the pose and the frames
         labeled."""
+        began = time.perf_counter()
+        pose = self.odometry.update(frame)
+        odometry_ms = (self.stats.lap("odometry", began) - began) * 1e3
+        return pose, self._settle(frame, pose, scored, latency, start, odometry_ms)
+
+    def _locate(
+        self, frame: Frame, scored: Scored | None, latency: float | None, start: float
+    ) -> None:
+        """The odometry thread: the frame's pose, then the rest to the bookkeeping thread."""
+        began = time.perf_counter()
+        pose = self.odometry.update(frame)
+        odometry_ms = (self.stats.lap("odometry", began) - began) * 1e3
+        self._bookkeeper.submit(self._settle, frame, pose, scored, latency, start, odometry_ms)
+
+    def _settle(
+        self,
+        frame: Frame,
+        pose: np.ndarray | None,
+        scored: Scored | None,
+        latency: float | None,
+        start: float,
+        odometry_ms: float,
+    ) -> int:
+        """Labels, replay inserts, counters and viewer of a posed frame: the work that need
+        not hold up the next score. Returns the frames labeled."""
         stats = self.stats
         mark = began = time.perf_counter()
-        pose = self.odometry.update(frame)
-        mark = stats.lap("odometry", mark)
         if self.predictor is None:  # without a model the output is the pose
-            latency = (time.perf_counter() - start) * 1e3
+            latency = (mark - start) * 1e3
         if scored is not None and self._cache_features:
             self._pending[frame.index] = scored
         labeled = self._labels(frame, pose)
@@ -202,9 +238,10 @@ class Session:
         self._count(frame, pose, latency, len(labeled))
         score = scored.score if scored is not None else None
         self._show(frame, pose, score, labeled, latency, scored.info if scored else None)
-        stats.lap("viewer", mark)
-        stats.lap("bookkeeping", began)
-        return pose, len(labeled)
+        end = stats.lap("viewer", mark)
+        stats.record("bookkeeping", odometry_ms + (end - began) * 1e3)  # work, not waits
+        stats.settle_ms.append((end - start) * 1e3)
+        return len(labeled)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
         """LiDAR labels once the horizon is driven; image-only frames get corridor labels."""
@@ -317,8 +354,9 @@ class Session:
         also written to the run folder's summary.json."""
         try:
             try:
-                if self._bookkeeper is not None:  # the frames it still holds come first
-                    self._bookkeeper.close()
+                for worker in (self._odometer, self._bookkeeper):  # their frames come first
+                    if worker is not None:
+                        worker.close()
                 flushed = self.labeler.flush()
                 self._remember(flushed)
                 self.stats.labeled += len(flushed)
@@ -345,7 +383,11 @@ class Session:
         stats = self.stats
         wall = time.perf_counter() - self._started
         sensor = (stats.last_time - stats.first_time) if stats.frames > 1 else 0.0
+        # first to last frame taken in: start-up and the end-of-stream flush are not part
+        # of keeping up, and with them no paced stream could reach 1
+        streamed = (stats.last_push - stats.first_push) if stats.frames > 1 else 0.0
         lat = np.array(stats.latencies_ms) if stats.latencies_ms else np.zeros(1)
+        settle = np.array(stats.settle_ms) if stats.settle_ms else np.zeros(1)
         final = self.odometry.icp.last_pose
         out = {
             "frames": stats.frames,
@@ -361,9 +403,15 @@ class Session:
                 "p50": round(float(np.percentile(lat, 50)), 2),
                 "p95": round(float(np.percentile(lat, 95)), 2),
             },
+            "settle_ms": {
+                "p50": round(float(np.percentile(settle, 50)), 2),
+                "p95": round(float(np.percentile(settle, 95)), 2),
+                "max": round(float(settle.max()), 2),
+            },
             "foreground_ms": stage_percentiles(stats.stage_ms),
             "wall_s": round(wall, 3),
-            "realtime_factor": round(sensor / wall, 3) if wall > 0 and sensor > 0 else None,
+            "stream_s": round(streamed, 3),
+            "realtime_factor": round(sensor / streamed, 3) if streamed > 0 and sensor > 0 else None,
         }
         out |= {"init": self.init, "training_start": self.training_start}
         if self.trainer is not None:

@@ -153,6 +153,12 @@ def test_background_trainer_runs_beside_the_foreground(tmp_path):
     assert summary["posed"] == summary["labeled"] == summary["replay_frames"] == 20
     stages = summary["foreground_ms"]
     assert stages["bookkeeping"]["p50"] >= stages["odometry"]["p50"] > 0
+    # a frame settles once its bookkeeping is done, which is after it was scored
+    assert summary["settle_ms"]["p50"] >= stages["bookkeeping"]["p50"]
+    # the real-time factor counts from the first frame to the last, not start-up and flush
+    sensor = 19 / config.synthetic.rate_hz
+    assert 0 < summary["stream_s"] < summary["wall_s"]
+    assert summary["realtime_factor"] == pytest.approx(sensor / summary["stream_s"], abs=1e-3)
 
 
 def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_path):
@@ -161,7 +167,7 @@ def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_
     live = Session(config, tmp_path / "live", realtime=True)
     fast = Session(config, tmp_path / "fast")
     try:
-        assert live._bookkeeper is not None and fast._bookkeeper is None
+        assert live._odometer is not None and fast._odometer is None
         assert live.config.online.trainer_nice == 19 and fast.config.online.trainer_nice == 0
         # what the user set is kept either way
         assert live.config.online.read_ahead == fast.config.online.read_ahead == 2
@@ -170,6 +176,21 @@ def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_
         fast.close()
     with pytest.raises(ValueError, match="online.trainer_nice"):
         tiny("online.trainer_nice=20")
+
+
+def test_a_failure_on_the_bookkeeping_thread_stops_the_stream_with_that_error(tmp_path):
+    config = tiny("online.background_bookkeeping=true", "online.min_frames=1000")
+    session = Session(config, tmp_path / "run")
+
+    def broken(labeled):
+        if labeled:
+            raise OSError("disk on fire")
+
+    session._remember = broken
+    with pytest.raises(RuntimeError, match="odometry failed: background bookkeeping.*disk on fire"):
+        for frame in open_source(SOURCE, config, stop=40):
+            session.push(frame)
+        session.close()
 
 
 def test_bookkeeping_off_the_score_path_labels_as_inline(tmp_path):
