@@ -24,7 +24,7 @@ odometry:
   max_range: 100.0
   min_range: 0.0
   max_points_per_voxel: 20
-  convergence_criterion: 0.001  # ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)
+  convergence_criterion: 0.005  # ICP stops when a step moves less than this (KISS-ICP: 1e-4); 5e-3 against 1e-3, one thread: a KITTI scan 31 against 58 ms (end pose 2 cm apart after 7.6 m), the pre-rendered unpaved drive's end error 0.36 against 0.35 m after 90 m
   max_num_threads: 0  # threads of KISS-ICP's registration (0: every core)
   deskew: true  # deskew scans that carry per-point times
   max_speed_mps: 40.0  # a step faster than this is reported as an implausible jump
@@ -40,10 +40,10 @@ viz:
   score_threshold: 0.5  # score shown as traversable in the thresholded mask
 model:
   backbone: resnet18  # ResNet trunk (paper: resnet50; resnet18 is the CPU preset)
-  weights: null  # local torchvision ResNet state_dict to start from (never downloaded)
+  weights: null  # local torchvision ResNet state_dict to start from (never downloaded; needs width 1, configs/full_width.yaml)
   output_stride: 16  # backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)
-  width: 1.0  # channel multiplier of the trunk's stages (torchvision's files need 1)
-  image_height: 112  # images are resized to this height (aspect kept) to learn and score; 112 keeps score() of a 192 x 512 synthetic frame under 100 ms on 2 CPU cores
+  width: 0.5  # channel multiplier of the trunk's stages (torchvision's files need 1; configs/full_width.yaml). 0.5 scores a 192 x 512 frame in half the time of 1 (72 against 146 ms, one thread) and trains twice as fast; unpaved seed 1 after 30 epochs: AUROC 0.844 and 0.849 (two seeds) against 0.857
+  image_height: 112  # images are resized to this height (aspect kept) to learn and score
   pixel_mean: [0.485, 0.456, 0.406]  # input normalisation (ImageNet)
   pixel_std: [0.229, 0.224, 0.225]  # input normalisation (ImageNet)
   feature_dim: 128  # per-pixel feature size d (paper: 128)

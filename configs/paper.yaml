@@ -4,6 +4,7 @@
 # blocks, K = 256 prototypes, 3 Sinkhorn iterations, NT-Xent temperature 0.1).
 model:
   backbone: resnet50
+  width: 1.0              # the full ResNet-50
   output_stride: 8        # PSPNet's dilated ResNet
   image_height: 384       # not stated in the paper; large enough for 256 crops
 augment:

@@ -83,11 +83,11 @@ class OdometryConfig(Section):
     min_range: float = Field(0.0, ge=0)
     max_points_per_voxel: int = Field(20, gt=0)
     convergence_criterion: float = Field(
-        1e-3,
+        5e-3,
         gt=0,
-        description="ICP stops when a step moves less than this (KISS-ICP: 1e-4); 1e-3 cut"
-        " registration from 51 to 33 ms a synthetic scan (drift 0.73% either way) and from"
-        " 48 to 37 ms a KITTI scan (end pose 8 mm apart after 7.9 m)",
+        description="ICP stops when a step moves less than this (KISS-ICP: 1e-4); 5e-3 against"
+        " 1e-3, one thread: a KITTI scan 31 against 58 ms (end pose 2 cm apart after 7.6 m),"
+        " the pre-rendered unpaved drive's end error 0.36 against 0.35 m after 90 m",
     )
     max_num_threads: int = Field(
         0, ge=0, description="threads of KISS-ICP's registration (0: every core)"
@@ -141,22 +141,26 @@ class ModelConfig(Section):
         "resnet18", description="ResNet trunk (paper: resnet50; resnet18 is the CPU preset)"
     )
     weights: str | None = Field(
-        None, description="local torchvision ResNet state_dict to start from (never downloaded)"
+        None,
+        description="local torchvision ResNet state_dict to start from (never downloaded;"
+        " needs width 1, configs/full_width.yaml)",
     )
     output_stride: Literal[8, 16, 32] = Field(
         16, description="backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)"
     )
     width: float = Field(
-        1.0,
+        0.5,
         gt=0,
         le=4,
-        description="channel multiplier of the trunk's stages (torchvision's files need 1)",
+        description="channel multiplier of the trunk's stages (torchvision's files need 1;"
+        " configs/full_width.yaml). 0.5 scores a 192 x 512 frame in half the time of 1 (72"
+        " against 146 ms, one thread) and trains twice as fast; unpaved seed 1 after 30"
+        " epochs: AUROC 0.844 and 0.849 (two seeds) against 0.857",
     )
     image_height: int = Field(
         112,
         gt=0,
-        description="images are resized to this height (aspect kept) to learn and score;"
-        " 112 keeps score() of a 192 x 512 synthetic frame under 100 ms on 2 CPU cores",
+        description="images are resized to this height (aspect kept) to learn and score",
     )
     pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
     pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")

@@ -101,6 +101,18 @@ def test_checkpoint_round_trips_to_identical_scores(tmp_path):
     assert torch.equal(model.score(image), loaded.score(image))
 
 
+def test_a_checkpoint_from_before_model_width_loads_at_full_width(tmp_path):
+    config = Config.model_validate({**TINY, "model": {**TINY["model"], "width": 1.0}})
+    model = TravModel(config.model).eval()
+    save_checkpoint(tmp_path / "old.pt", model.state_dict(), config)
+    payload = torch.load(tmp_path / "old.pt", weights_only=True)
+    del payload["config"]["model"]["width"]  # as written before the setting existed
+    torch.save(payload, tmp_path / "old.pt")
+    loaded, loaded_config = load_model(tmp_path / "old.pt")
+    assert loaded_config.model.width == 1.0 != Config().model.width
+    assert loaded.backbone.out_channels == model.backbone.out_channels
+
+
 def test_train_resume_and_evaluate(labels, tmp_path):
     first = train_offline(labels, tiny_config(), tmp_path)
     assert first["epochs_done"] == 1 and first["steps"] == 2 and first["stopped_by"] == "epochs"

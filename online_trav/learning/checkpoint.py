@@ -79,9 +79,20 @@ def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
     weights) and the config it was made with: what ``--init`` starts from."""
     payload = load_checkpoint(path)
     average = payload.get("average")
-    return (average["model"] if average else payload["model"]), Config.model_validate(
-        payload["config"]
-    )
+    return (average["model"] if average else payload["model"]), made_with(payload["config"])
+
+
+# settings added after checkpoints were written, with the value the older files were made
+# with where it differs from today's default
+ADDED_SETTINGS = {("model", "width"): 1.0}
+
+
+def made_with(saved: dict) -> Config:
+    """The config a checkpoint was made with; what it predates keeps its old meaning."""
+    saved = {section: dict(values) for section, values in saved.items()}
+    for (section, key), value in ADDED_SETTINGS.items():
+        saved.setdefault(section, {}).setdefault(key, value)
+    return Config.model_validate(saved)
 
 
 # model settings that only weigh or shape the losses: a warm start takes them from the
