@@ -69,7 +69,8 @@ class SessionStats:
     first_push: float | None = None
     last_push: float | None = None
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
-    """Foreground time per frame of each of ``STAGES`` (what real time is spent on)."""
+    """Time per frame of each stage (predict, evaluate, odometry, labeling, replay, viewer,
+    bookkeeping, total): what real time is spent on."""
 
     def lap(self, stage: str, since: float) -> float:
         """Record the time of ``stage`` that began at ``since``; returns now."""
@@ -177,10 +178,7 @@ class Session:
                 self.stats.skipped_predictions += 1
         latency = (time.perf_counter() - start) * 1e3 if score is not None else None
         stats = self.stats
-        mark = stats.lap("predict", mark)
-        if score is not None and frame.gt_mask is not None:
-            self.prequential.add(frame.index, frame.condition, score, frame.gt_mask, version)
-        stats.lap("evaluate", mark)
+        stats.lap("predict", mark)
         info = scored.info if scored is not None else None
         if self._odometer is not None:
             self._odometer.submit(self._locate, frame, scored, latency, start)
@@ -224,6 +222,11 @@ class Session:
         mark = began = time.perf_counter()
         if self.predictor is None:  # without a model the output is the pose
             latency = (mark - start) * 1e3
+        if scored is not None and frame.gt_mask is not None:  # prequential: off the score path
+            self.prequential.add(
+                frame.index, frame.condition, scored.score, frame.gt_mask, scored.info.version
+            )
+        mark = stats.lap("evaluate", mark)
         if scored is not None and self._cache_features:
             self._pending[frame.index] = scored
         labeled = self._labels(frame, pose)
