@@ -11,7 +11,8 @@ from online_trav.frames import IGNORE, Frame, LabeledFrame
 from online_trav.labelset import write_labelset
 
 # a model small enough for tests on two cores (stride 8 keeps a few cells per crop)
-TINY_MODEL = dict(
+TINY_MODEL = dict(  # every size pinned, so that the tests' models do not follow the CPU preset
+    width=1.0,
     image_height=32,
     output_stride=8,
     feature_dim=8,
