@@ -9,7 +9,8 @@ time per frame split into prediction, prequential evaluation, odometry, labeling
 insert and viewer (p50/p95, ``foreground_ms``), with and without the trainer beside it. It
 runs on ``online.device`` (the GPU when torch sees one).
 
-Frames are pushed at the sensor rate (as on a vehicle), so the trainer has the time between
+Frames are pushed at the sensor rate (as on a vehicle, with the session's real-time pacing
+settings: bookkeeping threads, a nice trainer), so the trainer has the time between
 frames; latency percentiles and rates are medians over runs. For each kind of step (head
 steps on cached features, encoder steps on images) it prints the rate of one step
 (``*_step_rate``, from the median step time), the steps the trainer took per second of wall
