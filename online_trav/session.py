@@ -114,7 +114,7 @@ class Session:
         self.viewer = viewer
         self.learn = learn
         background = config.online.background_bookkeeping and config.online.lockstep is None
-        # on the bookkeeping thread, KISS-ICP (which keeps the GIL) registers in a process
+        # on the odometry thread, KISS-ICP (which keeps the GIL) registers in a process
         self.odometry = Odometry(config.odometry, child_process=background)
         self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
         self.prequential = Prequential(config)
@@ -193,19 +193,21 @@ class Session:
     ) -> tuple[np.ndarray | None, int]:
         """Inline: odometry, then the rest of ``_settle``. Returns the pose and the frames
         labeled."""
-        began = time.perf_counter()
-        pose = self.odometry.update(frame)
-        odometry_ms = (self.stats.lap("odometry", began) - began) * 1e3
+        pose, odometry_ms = self._pose(frame)
         return pose, self._settle(frame, pose, scored, latency, start, odometry_ms)
 
     def _locate(
         self, frame: Frame, scored: Scored | None, latency: float | None, start: float
     ) -> None:
         """The odometry thread: the frame's pose, then the rest to the bookkeeping thread."""
+        pose, odometry_ms = self._pose(frame)
+        self._bookkeeper.submit(self._settle, frame, pose, scored, latency, start, odometry_ms)
+
+    def _pose(self, frame: Frame) -> tuple[np.ndarray | None, float]:
+        """The frame's pose and the milliseconds odometry took."""
         began = time.perf_counter()
         pose = self.odometry.update(frame)
-        odometry_ms = (self.stats.lap("odometry", began) - began) * 1e3
-        self._bookkeeper.submit(self._settle, frame, pose, scored, latency, start, odometry_ms)
+        return pose, (self.stats.lap("odometry", began) - began) * 1e3
 
     def _settle(
         self,
@@ -402,15 +404,8 @@ class Session:
             "final_heading_deg": round(float(np.degrees(np.arctan2(final[1, 0], final[0, 0]))), 3),
             "odometry_jumps": self.odometry.jumps,
             "unlabeled_around_jumps": self.labeler.unlabeled_around_jumps,
-            "latency_ms": {
-                "p50": round(float(np.percentile(lat, 50)), 2),
-                "p95": round(float(np.percentile(lat, 95)), 2),
-            },
-            "settle_ms": {
-                "p50": round(float(np.percentile(settle, 50)), 2),
-                "p95": round(float(np.percentile(settle, 95)), 2),
-                "max": round(float(settle.max()), 2),
-            },
+            "latency_ms": percentiles(lat),
+            "settle_ms": {**percentiles(settle), "max": round(float(settle.max()), 2)},
             "foreground_ms": stage_percentiles(stats.stage_ms),
             "wall_s": round(wall, 3),
             "stream_s": round(streamed, 3),
@@ -449,14 +444,12 @@ class Session:
 
 def stage_percentiles(stage_ms: dict[str, list[float]], first: int = 0) -> dict[str, dict]:
     """p50 and p95 (ms) of each foreground stage over the frames from ``first`` on."""
-    return {
-        stage: {
-            "p50": round(float(np.percentile(ms[first:], 50)), 2),
-            "p95": round(float(np.percentile(ms[first:], 95)), 2),
-        }
-        for stage, ms in stage_ms.items()
-        if len(ms) > first
-    }
+    return {stage: percentiles(ms[first:]) for stage, ms in stage_ms.items() if len(ms) > first}
+
+
+def percentiles(ms) -> dict[str, float]:
+    """p50 and p95 of a series of times (ms), rounded for the summary."""
+    return {f"p{q}": round(float(np.percentile(ms, q)), 2) for q in (50, 95)}
 
 
 def _frozen_board(config: Config, weights: dict) -> SnapshotBoard:

@@ -24,7 +24,6 @@ class OrderedWorker:
         self._queue: queue.Queue = queue.Queue(max_queued)
         self._error: BaseException | None = None
         self._reported = False
-        self.name = name
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -43,7 +42,8 @@ class OrderedWorker:
         """Raise the first failure once; the calls after it are dropped."""
         if self._error is not None and not self._reported:
             self._reported = True
-            raise RuntimeError(f"background {self.name} failed: {self._error}") from self._error
+            message = f"background {self._thread.name} failed: {self._error}"
+            raise RuntimeError(message) from self._error
 
     def _run(self) -> None:
         while True:

@@ -166,7 +166,7 @@ def check_plan(plan: ReportPlan) -> None:
     wanted = {
         "spec": plan.spec, "eval_frames": plan.eval_frames, "eval_stride": plan.eval_stride,
         "eval_seed": plan.eval_seed,
-        "config": {k: v for k, v in settings.items() if k not in SPEED_ONLY},
+        **{k: v for k, v in settings.items() if k not in SPEED_ONLY},
     }
     path = plan.out / PLAN_NAME
     if not path.is_file():
@@ -174,12 +174,10 @@ def check_plan(plan: ReportPlan) -> None:
         path.write_text(json.dumps(wanted, indent=1) + "\n")
         return
     held = json.loads(path.read_text())
-    differ = [(k, held.get(k), v) for k, v in wanted.items() if k != "config" and held.get(k) != v]
-    old = held.get("config", {})
-    differ += [
-        (k, old.get(k), wanted["config"].get(k))
-        for k in sorted(set(old) | set(wanted["config"]))
-        if old.get(k) != wanted["config"].get(k)
+    differ = [
+        (k, held.get(k), wanted.get(k))
+        for k in sorted(held | wanted)
+        if held.get(k) != wanted.get(k)
     ]
     if differ:
         shown = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in differ[:4])

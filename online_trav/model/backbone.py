@@ -139,15 +139,15 @@ def load_weights(backbone: ResNet, path: str | Path) -> None:
     if not isinstance(state, dict):
         raise ValueError(f"backbone weights {path}: expected a state_dict, got {type(state)}")
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
-    own = {k for k in backbone.state_dict() if not k.startswith("fc.")}
+    own_shapes = {k: v.shape for k, v in backbone.state_dict().items() if not k.startswith("fc.")}
+    own = set(own_shapes)
     missing, unexpected = own - set(state), set(state) - own
     if missing or unexpected:
         raise ValueError(
             f"backbone weights {path} do not fit this ResNet: missing {sorted(missing)[:5]},"
             f" unexpected {sorted(unexpected)[:5]}"
         )
-    own_shapes = backbone.state_dict()
-    wrong = [k for k in own if state[k].shape != own_shapes[k].shape]
+    wrong = [k for k, shape in own_shapes.items() if state[k].shape != shape]
     if wrong:
         raise ValueError(
             f"backbone weights {path} do not fit this ResNet: shapes differ at {wrong[:3]}"
