@@ -56,6 +56,9 @@ model:
   flow_seed: 0  # seed of the fixed channel permutations
   centres: 1  # traversable centres C_p; p takes the nearest (paper: 1). On a trained unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against 0.879 / 0.719
   prototypes: 256  # K prototypes for unlabeled pixels (paper)
+  readout: positives  # how a cell's flow vector z becomes its score: 'centre' (the paper: p, the cosine to C_p), 'positives' (mean cosine to its bank_k most similar remembered positive cells: offline the label set's, online those of recent head steps), 'contrast' (that minus the same to unlabeled cells); held-out AUROC on four trained models 0.017 to 0.051 above the centre (docs/design.md). Training is the same
+  bank_size: 4096  # cells each readout bank remembers (first in, first out)
+  bank_k: 5  # nearest remembered cells a bank readout averages
   cluster_on: flow  # features the prototypes cluster: flow z (spreads unlabeled pixels away from C_p) or encoder f
   prototype_temperature: 0.1  # softmax temperature (SwAV)
   sinkhorn_iterations: 3  # Sinkhorn-Knopp iterations (paper)

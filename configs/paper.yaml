@@ -7,6 +7,7 @@ model:
   width: 1.0              # the full ResNet-50
   output_stride: 8        # PSPNet's dilated ResNet
   image_height: 384       # not stated in the paper; large enough for 256 crops
+  readout: centre         # the paper scores with its centre C_p (the default reads out a bank)
 augment:
   crop_size: 256
 train:

@@ -189,6 +189,18 @@ class ModelConfig(Section):
         " 0.879 / 0.719",
     )
     prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
+    readout: Literal["centre", "positives", "contrast"] = Field(
+        "positives",
+        description="how a cell's flow vector z becomes its score: 'centre' (the paper: p,"
+        " the cosine to C_p), 'positives' (mean cosine to its bank_k most similar remembered"
+        " positive cells: offline the label set's, online those of recent head steps),"
+        " 'contrast' (that minus the same to unlabeled cells); held-out AUROC on four trained"
+        " models 0.017 to 0.051 above the centre (docs/design.md). Training is the same",
+    )
+    bank_size: int = Field(
+        4096, gt=0, description="cells each readout bank remembers (first in, first out)"
+    )
+    bank_k: int = Field(5, gt=0, description="nearest remembered cells a bank readout averages")
     cluster_on: Literal["flow", "encoder"] = Field(
         "flow",
         description="features the prototypes cluster: flow z (spreads unlabeled pixels"

@@ -20,6 +20,7 @@ from online_trav.model.fastflow import FastFlow
 from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
 from online_trav.model.loss import cell_labels, nt_xent, per_dim_nll, realnvp_loss, sinkhorn
+from online_trav.model.readout import BankReadout, CellBank
 
 sys.path.insert(0, str(Path(__file__).parent))
 from toy_world import TINY_MODEL  # noqa: E402
@@ -201,6 +202,53 @@ def test_several_centres_score_each_pixel_by_the_nearest():
     assert torch.allclose(head(z)[0, 0], torch.tensor([1.0, 1.0, 0.5]))
     # one centre keeps the paper's shape, which older checkpoints hold
     assert CentreHead(4).centre.shape == (4,)
+
+
+def test_cell_bank_keeps_the_newest_cells_first_in_first_out():
+    bank = CellBank(2, size=3)
+    assert bank.filled == 0
+    bank.push(torch.tensor([[1.0, 0.0], [0.0, 2.0]]))  # stored normalised
+    bank.push(torch.tensor([[3.0, 0.0], [0.0, -1.0], [-1.0, 0.0]]))
+    assert bank.filled == 3 and int(bank.pushed) == 5
+    # the oldest two ((1, 0) and (0, 1)) were overwritten
+    stored = {tuple(v.tolist()) for v in bank.vectors}
+    assert stored == {(1.0, 0.0), (0.0, -1.0), (-1.0, 0.0)}
+
+
+def _cells(*vectors) -> torch.Tensor:
+    """Vectors as the cells of a 1 x d x 1 x n grid."""
+    return torch.tensor(vectors, dtype=torch.float32).t()[None, :, None, :]
+
+
+def test_bank_readout_scores_by_the_nearest_remembered_positives():
+    readout = BankReadout(3, size=8, k=1, contrast=False)
+    assert not readout.ready
+    z = _cells([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+    readout.remember(z, torch.tensor([[[1, 255, 0]]]))  # only the first is a positive
+    assert readout.ready and readout.positives.filled == 1
+    probe = _cells([2.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0])
+    assert torch.allclose(readout(probe)[0, 0], torch.tensor([1.0, 0.5, 0.0]))
+
+    contrast = BankReadout(3, size=8, k=1, contrast=True)
+    contrast.remember(z, torch.tensor([[[1, 255, 0]]]))
+    # as near the positive as the unlabeled cell scores 0.5; nearer the unlabeled one, less
+    scores = contrast(_cells([1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]))[0, 0]
+    assert torch.allclose(scores, torch.tensor([0.5, 0.0, 1.0]))
+
+
+def test_the_model_reads_out_with_the_centre_until_its_bank_holds_cells():
+    torch.manual_seed(0)
+    model = TravModel(tiny_config()).eval()
+    centre = TravModel(tiny_config(readout="centre")).eval()
+    centre.load_state_dict(model.state_dict(), strict=False)
+    assert centre.bank is None and model.bank is not None
+    image = torch.randint(0, 256, (32, 48, 3), dtype=torch.uint8).numpy()
+    assert torch.equal(model.score(image), centre.score(image))  # empty bank: the centre
+    _, features = model.score_with_features(image)
+    z = model.flow(features)[0]
+    model.bank.remember(z, torch.ones(z.shape[0], *z.shape[-2:], dtype=torch.long))
+    assert not torch.equal(model.score(image), centre.score(image))
+    assert 0 <= model.score(image).min() and model.score(image).max() <= 1
 
 
 def test_score_is_in_unit_range_at_image_size():

@@ -62,3 +62,15 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     )
     assert result.exit_code != 0
     assert "model.feature_dim: 8 there, 4 now" in str(result.exception) + result.output
+
+    # a folder made before a setting existed holds what older code did: model.readout centre
+    plan = json.loads((out / "plan.json").read_text())
+    del plan["model.readout"]
+    (out / "plan.json").write_text(json.dumps(plan))
+    result = CliRunner().invoke(app, ["report", *ARGS, "--out", str(out)])
+    assert result.exit_code != 0
+    assert "model.readout: 'centre' there, 'positives' now" in str(result.exception) + result.output
+    result = CliRunner().invoke(
+        app, ["report", *ARGS, "--set", "model.readout=centre", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output

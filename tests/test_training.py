@@ -113,6 +113,29 @@ def test_a_checkpoint_from_before_model_width_loads_at_full_width(tmp_path):
     assert loaded.backbone.out_channels == model.backbone.out_channels
 
 
+def test_a_checkpoint_from_before_the_bank_readout_reads_out_with_the_centre(tmp_path):
+    config = Config.model_validate({**TINY, "model": {**TINY["model"], "readout": "centre"}})
+    model = TravModel(config.model).eval()
+    save_checkpoint(tmp_path / "old.pt", model.state_dict(), config)
+    payload = torch.load(tmp_path / "old.pt", weights_only=True)
+    del payload["config"]["model"]["readout"]  # as written before the setting existed
+    torch.save(payload, tmp_path / "old.pt")
+    loaded, loaded_config = load_model(tmp_path / "old.pt")
+    assert loaded_config.model.readout == "centre" != Config().model.readout
+    assert loaded.bank is None
+
+
+def test_offline_training_ends_with_the_label_sets_positives_in_the_bank(labels, tmp_path):
+    result = train_offline(labels, tiny_config(), tmp_path / "ours")
+    model, _ = load_model(result["checkpoint"])
+    positives = sum(int((m == 1).sum()) for _, m in LabelSetDataset(labels, model.cfg))
+    assert positives > 0 and 0 < model.bank.positives.filled
+    assert int(model.bank.positives.pushed) <= positives  # cells of frames, not of views
+    supervised = train_offline(labels, tiny_config(), tmp_path / "sup", supervised=True)
+    model, _ = load_model(supervised["checkpoint"])
+    assert model.bank.positives.filled == 0  # its trained p is its score
+
+
 def test_train_resume_and_evaluate(labels, tmp_path):
     first = train_offline(labels, tiny_config(), tmp_path)
     assert first["epochs_done"] == 1 and first["steps"] == 2 and first["stopped_by"] == "epochs"

@@ -68,6 +68,21 @@ def test_heads_mode_leaves_the_encoder_bit_identical(tmp_path, offline_checkpoin
     assert changed and all(before.is_head(n) for n in changed)  # only the heads learned
 
 
+def test_head_steps_fill_the_readout_bank_that_the_predictor_scores_with(tmp_path):
+    # the tiny frames' cells are all unlabeled (labels cover no cell's majority), so the
+    # contrast readout's unlabeled bank is the one that fills here
+    session, _ = _drive(tiny("online.lockstep=1", "model.readout=contrast"), tmp_path / "run")
+    trainer = session.trainer
+    assert trainer.head_steps > 0
+    filled = trainer.model.bank.unlabeled
+    assert filled.filled > 0
+    averaged = trainer.scoring_model.bank.unlabeled
+    assert torch.equal(averaged.vectors, filled.vectors)
+    session.close()
+    saved, _ = load_model(tmp_path / "run" / CHECKPOINT_NAME)
+    assert saved.bank.unlabeled.filled == averaged.filled
+
+
 def test_full_mode_takes_only_whole_network_steps(tmp_path):
     session, _ = _drive(tiny("online.lockstep=1", "online.adapt=full"), tmp_path / "run")
     summary = session.close()

@@ -30,7 +30,7 @@ from online_trav.config import Config
 from online_trav.eval.evaluate import evaluate_models
 from online_trav.labeling.run import label_source
 from online_trav.labelset import LabelSet
-from online_trav.learning.checkpoint import load_model
+from online_trav.learning.checkpoint import ADDED_SETTINGS, load_model
 from online_trav.learning.offline import CHECKPOINT_NAME, train_offline
 from online_trav.sources import open_source
 
@@ -62,7 +62,10 @@ class Row:
 
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
-    Row("supervised", "Supervised upper bound (gt masks)", "main", supervised=True),
+    # its p is trained by cross-entropy to be the score; a bank of gt cells would be another
+    # method
+    Row("supervised", "Supervised upper bound (gt masks)", "main",
+        model=("model.readout=centre",), supervised=True),
     Row("realnvp", "Real-NVP on a contrastive encoder, no labels (after Wellhausen et al.)",
         "main", model=("model.method=realnvp",),
         paper={"auroc": 0.654, "maxf": 0.533, "ap": 0.448}),
@@ -173,7 +176,9 @@ def check_plan(plan: ReportPlan) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(wanted, indent=1) + "\n")
         return
-    held = json.loads(path.read_text())
+    # a setting added after the folder was made held the value older code had
+    added = {f"{section}.{key}": value for (section, key), value in ADDED_SETTINGS.items()}
+    held = {**added, **json.loads(path.read_text())}
     differ = [
         (k, held.get(k), wanted.get(k))
         for k in sorted(held | wanted)

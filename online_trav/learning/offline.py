@@ -28,7 +28,12 @@ from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
 from online_trav.model.augment import augment_views
-from online_trav.model.loss import autoencoder_loss, realnvp_loss, supervised_loss
+from online_trav.model.loss import (
+    autoencoder_loss,
+    cell_labels,
+    realnvp_loss,
+    supervised_loss,
+)
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -85,6 +90,26 @@ def train_step(
     if config.model.method == "realnvp":
         return realnvp_loss(model(x), m, config.model, bare.nll_centre, bare.nll_scale)
     return total_loss(model(x), m, x, config.model)
+
+
+@torch.no_grad()
+def remember_label_set(
+    model: TravModel, data: LabelSetDataset, seed: int, device: torch.device
+) -> None:
+    """Fill the readout bank from the label set's frames as they are, in a shuffled order
+    (first in, first out: the bank keeps a random share of the set, not its last frames).
+    Augmented training views would fill it worse: on the 5-preset report model a bank of
+    them read out at AUROC 0.777 against 0.887 from these frames (``runs/exp/bank_fifo.py``).
+    One frame at a time, since a label set's frames need not share a size."""
+    was_training = model.training
+    model.eval()
+    order = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed)).tolist()
+    for i in tqdm(order, desc="readout bank", unit="frame"):
+        image, mask = data[i]
+        x = normalise(image[None].to(device), model.cfg.pixel_mean, model.cfg.pixel_std)
+        z = model.flow(model.encode(x))[0]
+        model.bank.remember(z, cell_labels(mask[None].to(device), tuple(z.shape[-2:])))
+    model.train(was_training)
 
 
 def train_offline(
@@ -192,6 +217,9 @@ def train_offline(
             epoch += 1
         checkpoint()
     bar.close()
+    if rank == 0 and model.bank is not None and not supervised:
+        remember_label_set(model, data, tc.seed, device)
+        checkpoint()
     if dist.is_initialized():
         dist.barrier()
     return {

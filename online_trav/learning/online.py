@@ -190,6 +190,8 @@ class OnlineTrainer:
         features, cells = (t.to(self.device) for t in feature_batch(records))
         out = self.model.heads(features, cluster_into_flow=self.cluster_into_flow)
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
+        if self.model.bank is not None:  # cached features are of frames as they are
+            self.model.bank.remember(out["flow"], cells)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         self.head_optimizer.step()

@@ -20,8 +20,9 @@ from online_trav.model.heads import (
 from online_trav.model.loss import per_dim_nll
 from online_trav.model.preprocess import normalise, to_float_batch, working_size
 from online_trav.model.pspnet import PyramidPooling
+from online_trav.model.readout import BankReadout
 
-HEAD_MODULES = ("flow", "centre", "prototypes")
+HEAD_MODULES = ("flow", "centre", "prototypes", "bank")
 
 
 class TravModel(nn.Module):
@@ -35,6 +36,7 @@ class TravModel(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
+        self.bank: BankReadout | None = None
         self.backbone = ResNet(cfg.backbone, cfg.output_stride, cfg.width)
         if cfg.weights:
             load_weights(self.backbone, cfg.weights)
@@ -63,6 +65,8 @@ class TravModel(nn.Module):
             self.register_buffer("nll_scale", torch.ones(()))
             return
         self.centre = CentreHead(d, cfg.centres)
+        if cfg.readout != "centre":
+            self.bank = BankReadout(d, cfg.bank_size, cfg.bank_k, cfg.readout == "contrast")
         self.prototypes = Prototypes(d, cfg.prototypes)
         self.view_head: nn.Module | None = None
         if cfg.view_loss == "contrastive":
@@ -123,6 +127,13 @@ class TravModel(nn.Module):
             out["reconstruction"] = self.view_head(features, x.shape[-2:])
         return out
 
+    def readout(self, z: torch.Tensor) -> torch.Tensor:
+        """Scores p (B x h x w) of flow vectors: the bank's once it holds enough cells, else
+        the centre's (which training always shapes, and the losses always use)."""
+        if self.bank is not None and self.bank.ready:
+            return self.bank(z)
+        return self.centre(z)
+
     def prepare(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
         """Raw RGB images -> normalised batch at the working size."""
         x = to_float_batch(images).to(self.backbone.conv1.weight.device)
@@ -154,7 +165,7 @@ class TravModel(nn.Module):
             nll = per_dim_nll(*self.flow(features))
             p = torch.sigmoid(-(nll - self.nll_centre) / self.nll_scale)
         else:
-            p = self.centre(self.flow(features)[0])
+            p = self.readout(self.flow(features)[0])
         self.train(was_training)
         p = F.interpolate(p[:, None], size=raw.shape[-2:], mode="bilinear", align_corners=False)
         return p[:, 0].clamp(0.0, 1.0).cpu(), features
