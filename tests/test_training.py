@@ -19,7 +19,7 @@ from online_trav.eval.evaluate import evaluate_model
 from online_trav.frames import IGNORE, Calibration, Frame
 from online_trav.labeling.corridor import assumed_intrinsics, corridor_mask, label_frame
 from online_trav.labelset import LabelSet, LabelSetDataset
-from online_trav.learning.checkpoint import load_model, save_checkpoint
+from online_trav.learning.checkpoint import ADDED_SETTINGS, load_model, save_checkpoint
 from online_trav.learning.offline import train_offline
 from online_trav.model import TravModel
 from online_trav.model.preprocess import to_working_size
@@ -101,28 +101,26 @@ def test_checkpoint_round_trips_to_identical_scores(tmp_path):
     assert torch.equal(model.score(image), loaded.score(image))
 
 
-def test_a_checkpoint_from_before_model_width_loads_at_full_width(tmp_path):
-    config = Config.model_validate({**TINY, "model": {**TINY["model"], "width": 1.0}})
+@pytest.mark.parametrize(
+    "key, old, check",
+    [
+        ("width", 1.0, lambda old, new: old.backbone.out_channels == new.backbone.out_channels),
+        ("readout", "centre", lambda old, new: new.bank is None),
+    ],
+)
+def test_a_checkpoint_from_before_a_setting_keeps_the_value_it_was_made_with(
+    tmp_path, key, old, check
+):
+    assert ADDED_SETTINGS[("model", key)] == old != getattr(Config().model, key)
+    config = Config.model_validate({**TINY, "model": {**TINY["model"], key: old}})
     model = TravModel(config.model).eval()
     save_checkpoint(tmp_path / "old.pt", model.state_dict(), config)
     payload = torch.load(tmp_path / "old.pt", weights_only=True)
-    del payload["config"]["model"]["width"]  # as written before the setting existed
+    del payload["config"]["model"][key]  # as written before the setting existed
     torch.save(payload, tmp_path / "old.pt")
     loaded, loaded_config = load_model(tmp_path / "old.pt")
-    assert loaded_config.model.width == 1.0 != Config().model.width
-    assert loaded.backbone.out_channels == model.backbone.out_channels
-
-
-def test_a_checkpoint_from_before_the_bank_readout_reads_out_with_the_centre(tmp_path):
-    config = Config.model_validate({**TINY, "model": {**TINY["model"], "readout": "centre"}})
-    model = TravModel(config.model).eval()
-    save_checkpoint(tmp_path / "old.pt", model.state_dict(), config)
-    payload = torch.load(tmp_path / "old.pt", weights_only=True)
-    del payload["config"]["model"]["readout"]  # as written before the setting existed
-    torch.save(payload, tmp_path / "old.pt")
-    loaded, loaded_config = load_model(tmp_path / "old.pt")
-    assert loaded_config.model.readout == "centre" != Config().model.readout
-    assert loaded.bank is None
+    assert getattr(loaded_config.model, key) == old
+    assert check(model, loaded)
 
 
 def test_offline_training_ends_with_the_label_sets_positives_in_the_bank(labels, tmp_path):
