@@ -223,7 +223,8 @@ def stream(
     stored_up_to = None  # --resume: frames of this source the replay memory already holds
     already_stored = 0
     try:
-        frames = prefetched(src, session.config.online.read_ahead)
+        online = session.config.online
+        frames = prefetched(src, online.read_ahead, online.background_nice)
         bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
         for frame in bar:
             if resume is not None and session.replay is not None:
@@ -236,6 +237,8 @@ def stream(
                 if frame.index <= stored_up_to:
                     already_stored += 1
                     continue
+            if session.stats.first_push is None:  # before the clock starts: the trace
+                session.warm_up(frame)
             prediction = session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
             bar.set_postfix(session.progress(prediction), refresh=False)
     except KeyboardInterrupt as exc:

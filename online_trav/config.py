@@ -791,6 +791,13 @@ class OnlineConfig(Section):
         " --realtime, where a frame must not wait for a step, else 0 (19 starves the"
         " trainer in a stream that runs as fast as it can)",
     )
+    background_nice: Annotated[int, Field(ge=0, le=19)] | Literal["auto"] = Field(
+        "auto",
+        description="Linux: the odometry process and the bookkeeping and reader threads run"
+        " this much nicer than the predictor; they can fall behind by a few frames, a score"
+        " cannot. auto: 5 with --realtime (shared KITTI drive, foreground p95 over 3 runs:"
+        " 84, 84, 89 ms against 87, 94, 100 at 0), else 0",
+    )
     device: str = Field(
         "auto",
         pattern=r"^(auto|cpu|cuda(:\d+)?)$",
@@ -798,6 +805,14 @@ class OnlineConfig(Section):
         " cuda[:N] (an error without one, never a silent fall back)",
     )
     foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
+    traced_predictor: bool = Field(
+        True,
+        description="the predictor runs the encoder and flow as one TorchScript graph, traced"
+        " once on the first frame (about 1 s) and reloaded at each snapshot: an eager score"
+        " takes the GIL back after each operator, and beside the threads of the trainer,"
+        " the bookkeeping and the reader it waited for it (one score beside a thread running"
+        " plain Python: 1476 ms eager, 68 ms traced; 61 and 45 alone)",
+    )
     background_bookkeeping: bool | Literal["auto"] = Field(
         "auto",
         description="odometry, labeling, replay inserts and the viewer run on a thread of"
@@ -844,8 +859,12 @@ class OnlineConfig(Section):
         )
 
 
-REALTIME_PACING = {"background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19}
-AS_FAST_PACING = {"background_bookkeeping": False, "read_ahead": 0, "trainer_nice": 0}
+REALTIME_PACING = {
+    "background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19, "background_nice": 5
+}
+AS_FAST_PACING = {
+    "background_bookkeeping": False, "read_ahead": 0, "trainer_nice": 0, "background_nice": 0
+}
 
 
 class Config(Section):

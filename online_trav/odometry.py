@@ -16,6 +16,7 @@ from kiss_icp.kiss_icp import KissICP
 
 from online_trav.config import OdometryConfig
 from online_trav.frames import Frame
+from online_trav.priority import lower_thread_priority
 
 log = logging.getLogger(__name__)
 
@@ -54,9 +55,13 @@ def implausible_step(delta: np.ndarray, dt: float, settings: OdometryConfig) -> 
     )
 
 
-def _serve(settings: OdometryConfig, requests: BinaryIO, replies: BinaryIO) -> None:
+def _serve(
+    settings: OdometryConfig, requests: BinaryIO, replies: BinaryIO, nice: int = 0
+) -> None:
     """The child process of ``ChildICP``: registers each (points, times) it is sent and
-    sends back the pose, or the exception, until its input ends or it is sent None."""
+    sends back the pose, or the exception, until its input ends or it is sent None. It runs
+    ``nice`` steps nicer, and so do the registration threads it starts."""
+    lower_thread_priority(nice)
     icp = KissICP(kiss_config(settings))
     while True:
         try:
@@ -79,14 +84,15 @@ class ChildICP:
     ``last_pose``. Its registration holds the GIL for the whole scan (a Python thread beside
     it ran at 16% of its speed), so on a thread it would stall the predictor; a process
     leaves the interpreter free. A plain ``python -m`` child on pipes of its own, so that
-    nothing of the caller's main module is imported again there (as multiprocessing would)."""
+    nothing of the caller's main module is imported again there (as multiprocessing would).
+    ``nice``: how much nicer than the caller it runs."""
 
-    def __init__(self, settings: OdometryConfig) -> None:
+    def __init__(self, settings: OdometryConfig, nice: int = 0) -> None:
         to_child, self._requests = _pipe()
         self._replies, from_child = _pipe()
         self._process = subprocess.Popen(
             [sys.executable, "-m", "online_trav.odometry", settings.model_dump_json(),
-             str(to_child.fileno()), str(from_child.fileno())],
+             str(to_child.fileno()), str(from_child.fileno()), str(nice)],
             pass_fds=(to_child.fileno(), from_child.fileno()),
         )
         to_child.close()
@@ -131,12 +137,15 @@ class Odometry:
     and counted in ``jumps``; the pose is still returned because KISS-ICP has already
     committed it to its map, and the labeler, applying the same ``implausible_step`` test,
     leaves the frames whose labels would use it unlabeled. ``child_process`` registers in a
-    ``ChildICP`` (for callers that run odometry on a thread beside other Python work).
+    ``ChildICP`` (for callers that run odometry on a thread beside other Python work),
+    ``nice`` steps nicer than the caller.
     """
 
-    def __init__(self, settings: OdometryConfig, child_process: bool = False) -> None:
+    def __init__(
+        self, settings: OdometryConfig, child_process: bool = False, nice: int = 0
+    ) -> None:
         self.settings = settings
-        self.icp = ChildICP(settings) if child_process else KissICP(kiss_config(settings))
+        self.icp = ChildICP(settings, nice) if child_process else KissICP(kiss_config(settings))
         self.jumps = 0
         self._last_time: float | None = None
 
@@ -173,9 +182,10 @@ class Odometry:
             )
 
 
-if __name__ == "__main__":  # the ChildICP process: settings JSON, request fd, reply fd
+if __name__ == "__main__":  # the ChildICP process: settings JSON, request fd, reply fd, nice
     _serve(
         OdometryConfig.model_validate_json(sys.argv[1]),
         os.fdopen(int(sys.argv[2]), "rb"),
         os.fdopen(int(sys.argv[3]), "wb"),
+        int(sys.argv[4]),
     )

@@ -115,7 +115,8 @@ class Session:
         self.learn = learn
         background = config.online.background_bookkeeping and config.online.lockstep is None
         # on the odometry thread, KISS-ICP (which keeps the GIL) registers in a process
-        self.odometry = Odometry(config.odometry, child_process=background)
+        nice = config.online.background_nice
+        self.odometry = Odometry(config.odometry, child_process=background, nice=nice)
         self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
         self.prequential = Prequential(config)
         self.stats = SessionStats()
@@ -133,8 +134,9 @@ class Session:
         if background:
             # two stages: KISS-ICP (in its process) registers a scan while the bookkeeping
             # thread labels and stores the frames before it
-            self._odometer = OrderedWorker("odometry", config.online.bookkeeping_queue)
-            self._bookkeeper = OrderedWorker("bookkeeping", config.online.bookkeeping_queue)
+            queued = config.online.bookkeeping_queue
+            self._odometer = OrderedWorker("odometry", queued, nice)
+            self._bookkeeper = OrderedWorker("bookkeeping", queued, nice)
         torch.set_num_threads(config.online.foreground_threads)
         if learn:
             rc = config.replay
@@ -150,13 +152,22 @@ class Session:
             self.trainer = OnlineTrainer(
                 config, self.replay, self.run_dir, resume=resume, init=weights
             )
-            self.predictor = Predictor(self.trainer.board)
+            self.predictor = Predictor(self.trainer.board, config.online.traced_predictor)
             if config.online.lockstep is None:
                 self.trainer.start()
         elif weights is not None:
-            self.predictor = Predictor(_frozen_board(config, weights))
+            self.predictor = Predictor(
+                _frozen_board(config, weights), config.online.traced_predictor
+            )
 
     # -- per frame -----------------------------------------------------------------------
+    def warm_up(self, frame: Frame) -> None:
+        """Ready the predictor for frames like this one (its traced graph: about 1 s for the
+        default model) before the sensor clock runs; a vehicle calls it with its first
+        frame and then pushes that frame. Without it the first push pays for it."""
+        if self.predictor is not None and frame.image is not None:
+            self.predictor.warm_up(frame.image)
+
     def push(self, frame: Frame, predict: bool = True) -> Prediction:
         """Score the frame, then odometry, labels, replay; ``predict=False`` skips scoring
         (a stale frame in real-time mode) but still labels it. With background

@@ -9,21 +9,25 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
+from online_trav.priority import lower_thread_priority
+
 T = TypeVar("T")
 POLL_S = 0.1  # how often a blocked reader looks whether the consumer has gone
 
 
 class OrderedWorker:
-    """Runs ``submit``-ted calls one after another on a daemon thread.
+    """Runs ``submit``-ted calls one after another on a daemon thread (``nice`` steps
+    nicer than its caller).
 
     The queue is bounded, so a caller that outpaces the work is held back instead of
     piling up frames. The first exception stops the work; it is raised once in the
     caller, at the next ``submit`` or at ``close``."""
 
-    def __init__(self, name: str, max_queued: int) -> None:
+    def __init__(self, name: str, max_queued: int, nice: int = 0) -> None:
         self._queue: queue.Queue = queue.Queue(max_queued)
         self._error: BaseException | None = None
         self._reported = False
+        self._nice = nice
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -46,6 +50,7 @@ class OrderedWorker:
             raise RuntimeError(message) from self._error
 
     def _run(self) -> None:
+        lower_thread_priority(self._nice)
         while True:
             item = self._queue.get()
             try:
@@ -68,11 +73,11 @@ class _Failure:
 _DONE = object()
 
 
-def prefetched(items: Iterable[T], depth: int) -> Iterator[T]:
-    """``items`` in order, read on a thread of their own up to ``depth`` ahead, so that
-    reading and decoding the next frame overlaps the work on this one. An exception of
-    the reader is raised here, where its item would have come; leaving the loop early
-    stops the reader. ``depth`` 0 reads inline."""
+def prefetched(items: Iterable[T], depth: int, nice: int = 0) -> Iterator[T]:
+    """``items`` in order, read on a thread of their own (``nice`` steps nicer) up to
+    ``depth`` ahead, so that reading and decoding the next frame overlaps the work on this
+    one. An exception of the reader is raised here, where its item would have come; leaving
+    the loop early stops the reader. ``depth`` 0 reads inline."""
     if depth <= 0:
         yield from items
         return
@@ -89,6 +94,7 @@ def prefetched(items: Iterable[T], depth: int) -> Iterator[T]:
         return False
 
     def read() -> None:
+        lower_thread_priority(nice)
         try:
             for item in items:
                 if not put(item):

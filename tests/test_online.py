@@ -18,6 +18,7 @@ import torch
 from online_trav.config import load_config
 from online_trav.learning.checkpoint import load_model
 from online_trav.learning.online import CHECKPOINT_NAME, TrainerError
+from online_trav.learning.predictor import Predictor
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
 from online_trav.session import Session
@@ -110,6 +111,40 @@ def test_published_snapshot_is_a_frozen_copy_ready_to_score():
         assert snapshot.score(image).shape == (1, 48, 128)
 
 
+def test_the_traced_predictor_scores_as_the_model_and_takes_each_new_snapshot():
+    config = tiny()
+    model = TravModel(config.model)
+    board = SnapshotBoard()
+    board.publish(model, SnapshotInfo(version=1))
+    traced, eager = Predictor(board), Predictor(board, traced=False)
+    image = np.random.default_rng(0).integers(0, 255, (48, 128, 3), dtype=np.uint8)
+    first = traced.predict(image)
+    assert traced.cells is not None and eager.predict(image).info.version == 1
+    np.testing.assert_allclose(first.score, eager.predict(image).score, atol=1e-5)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(1.5)  # other weights
+    board.publish(model, SnapshotInfo(version=2))
+    second = traced.predict(image)
+    assert second.info.version == 2 and not np.allclose(second.score, first.score)
+    np.testing.assert_allclose(second.score, eager.predict(image).score, atol=1e-5)
+    np.testing.assert_allclose(second.features, eager.predict(image).features, atol=1e-2)
+    # the graph in use is never reloaded: a publish loads the other one
+    with board.lease() as leased:
+        board.publish(model, SnapshotInfo(version=3))
+        with board.lease() as newer:
+            assert newer.cells is not leased.cells and newer.info.version == 3
+
+
+def test_the_baselines_score_eagerly():
+    config = tiny("model.method=autoencoder")
+    board = SnapshotBoard()
+    board.publish(TravModel(config.model), SnapshotInfo(version=1))
+    predictor = Predictor(board)
+    scored = predictor.predict(np.zeros((48, 128, 3), np.uint8))
+    assert predictor.cells is None and scored.score.shape == (48, 128)
+
+
 def _first_weight(model: torch.nn.Module) -> torch.Tensor:
     """The prototypes: both kinds of step move them."""
     return model.prototypes.weight.detach().clone()
@@ -169,6 +204,13 @@ def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_
     try:
         assert live._odometer is not None and fast._odometer is None
         assert live.config.online.trainer_nice == 19 and fast.config.online.trainer_nice == 0
+        assert live.config.online.background_nice == 5 and fast.config.online.background_nice == 0
+        if sys.platform.startswith("linux"):  # the helpers really run nicer
+            base = os.getpriority(os.PRIO_PROCESS, 0)
+            for worker in (live._odometer, live._bookkeeper):
+                worker.submit(lambda: None)  # the thread has started and reniced itself
+                worker._queue.join()
+                assert os.getpriority(os.PRIO_PROCESS, worker._thread.native_id) == base + 5
         # what the user set is kept either way
         assert live.config.online.read_ahead == fast.config.online.read_ahead == 2
     finally:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -332,10 +333,13 @@ def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures
     src = source("synthetic:unpaved@12", "drift")
     frames = [src.frame(i, camera=False) for i in range(12)]
     inline = Odometry(Config().odometry)
-    child = Odometry(Config().odometry, child_process=True)
+    child = Odometry(Config().odometry, child_process=True, nice=3)
     try:
         for f in frames:
             assert np.allclose(inline.update(f), child.update(f), atol=1e-9)
+        if sys.platform.startswith("linux"):  # it runs nicer than its parent
+            niceness = os.getpriority(os.PRIO_PROCESS, child.icp._process.pid)
+            assert niceness == os.getpriority(os.PRIO_PROCESS, 0) + 3
         with pytest.raises(RuntimeError):  # KISS-ICP's own error, raised here
             child.icp.register_frame(np.zeros((5, 2)), np.empty(0))
         assert np.allclose(child.icp.last_pose, inline.icp.last_pose)  # still usable

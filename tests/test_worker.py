@@ -1,5 +1,8 @@
 """The bookkeeping thread: calls run in order, a failure reaches the caller once."""
 
+import os
+import sys
+import threading
 import time
 
 import pytest
@@ -63,3 +66,21 @@ def test_leaving_a_prefetched_loop_early_stops_the_reader():
     count = len(read)
     time.sleep(0.3)
     assert len(read) == count <= 3 + 2 + 2
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="threads are reniced on Linux")
+def test_the_helper_threads_run_as_much_nicer_as_asked():
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+
+    def niceness() -> int:
+        return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+    def read():
+        yield niceness()
+
+    assert list(prefetched(read(), depth=2, nice=4)) == [base + 4]
+    seen: list[int] = []
+    worker = OrderedWorker("test", max_queued=2, nice=2)
+    worker.submit(lambda: seen.append(niceness()))
+    worker.close()
+    assert seen == [base + 2]

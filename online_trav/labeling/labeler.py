@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from online_trav._open3d import import_open3d
 from online_trav.config import Config, LabelingConfig
 from online_trav.frames import IGNORE, Frame, LabeledFrame
 from online_trav.labeling.buffer import Ready, TrajectoryBuffer
@@ -172,6 +173,10 @@ class Labeler:
         self.buffer = TrajectoryBuffer(config.labeling)
         self.unlabeled_around_jumps = 0
         self._last_posed: tuple[float, np.ndarray] | None = None
+        if config.labeling.denoise.enabled:
+            # now, not at the first label: the import takes 1.4 s and holds the GIL, which
+            # stalled a live predictor for 766 ms and left 7 frames stale
+            import_open3d()
 
     def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
         broken = self._jump(frame, T_world_lidar)

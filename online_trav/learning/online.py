@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
-import sys
 import threading
 import time
 from collections import deque
@@ -43,6 +41,7 @@ from online_trav.learning.features import feature_batch, feature_record
 from online_trav.learning.offline import LOSS_TERMS, train_step
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel, total_loss
+from online_trav.priority import lower_thread_priority
 from replay import ReplayMemory
 
 log = logging.getLogger(__name__)
@@ -332,7 +331,7 @@ class OnlineTrainer:
 
     def _loop(self) -> None:
         torch.set_num_threads(self.config.online.trainer_threads)
-        _lower_priority(self.config.online.trainer_nice)
+        lower_thread_priority(self.config.online.trainer_nice)
         try:
             # on a GPU the trainer queues its kernels on a stream of its own, so the
             # predictor's frames never wait behind a training step
@@ -367,10 +366,3 @@ class OnlineTrainer:
         ordered = sorted(times)
         return 1.0 / ordered[len(ordered) // 2]
 
-
-def _lower_priority(nice: int) -> None:
-    """Make the calling thread ``nice`` steps nicer (Linux schedules threads one by one;
-    elsewhere this would renice the whole process, so it is left alone)."""
-    if nice and sys.platform.startswith("linux"):
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))

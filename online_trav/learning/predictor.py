@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.model.inference import TracedCells
 
 
 @dataclass
@@ -22,27 +23,36 @@ class Scored:
 
 
 class Predictor:
-    def __init__(self, board: SnapshotBoard) -> None:
-        self.board = board
-        self.info = SnapshotInfo(version=-1)
-        self.model: torch.nn.Module | None = None
-        if self.refresh() < 0:
+    """``traced``: score with the board's traced graphs (traced on the first frame, or
+    ahead of it by ``warm_up``) rather than the eager model."""
+
+    def __init__(self, board: SnapshotBoard, traced: bool = True) -> None:
+        info, model = board.newest(than=-1)
+        if model is None:
             raise ValueError("the snapshot board has no model yet; publish one first")
+        self.board = board
+        self.info: SnapshotInfo = info
+        self.model: torch.nn.Module = model  # the snapshot that scored last
+        self.cells: TracedCells | None = None  # and its traced graph
+        self._untraced = traced  # still to trace (on the first frame)
 
     @property
     def version(self) -> int:
         return self.info.version
 
-    def refresh(self) -> int:
-        """Switch to the newest snapshot when there is one; returns the version in use."""
-        info, model = self.board.newest(than=self.info.version)
-        if model is not None:
-            self.model, self.info = model, info
-        return self.info.version
+    def warm_up(self, image: np.ndarray) -> None:
+        """Trace the board's graphs for frames like ``image`` now (about 1 s for the default
+        model), so that the first frame scored does not pay for it."""
+        if self._untraced:
+            with torch.no_grad():
+                sample = self.model.prepare(image)
+            self.board.trace(sample)
+            self._untraced = False
 
     def predict(self, image: np.ndarray) -> Scored:
         """H x W traversability in [0, 1], with the snapshot and the features behind it."""
-        self.refresh()
-        with torch.inference_mode():
-            score, features = self.model.score_with_features(image)
+        self.warm_up(image)
+        with self.board.lease() as snapshot, torch.inference_mode():
+            self.model, self.info, self.cells = snapshot.model, snapshot.info, snapshot.cells
+            score, features = snapshot.model.score_with_features(image, cells=snapshot.cells)
         return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).cpu().numpy())

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import copy
 import threading
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 
 import torch
 
 from online_trav.learning.device import synchronize
-from online_trav.model.inference import fold_batchnorm
+from online_trav.model.inference import TracedCells, fold_batchnorm
 
 
 @dataclass(frozen=True)
@@ -23,22 +25,36 @@ class SnapshotInfo:
     encoder_steps: int = 0
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """A published model ready to score, and the traced graph holding its encoder and flow
+    weights (None before the board is traced, and for the baselines)."""
+
+    info: SnapshotInfo
+    model: torch.nn.Module
+    cells: TracedCells | None = None
+
+
 class SnapshotBoard:
     """Holds the newest published model, ready to score.
 
-    The publisher builds the inference copy (eval mode, no gradients, channels-last), so the
-    predictor only swaps a reference: loading a state dict in the foreground cost up to 27 ms
-    on the frames where a new version arrived, and put it in the latency's 95th percentile.
+    The publisher builds the inference copy (eval mode, no gradients, BatchNorms folded,
+    channels-last), so the predictor only swaps a reference: loading a state dict in the
+    foreground cost up to 27 ms on the frames where a new version arrived, and put it in the
+    latency's 95th percentile. Once ``trace`` has been called, the board also keeps two
+    traced graphs of the encoder and flow: each publish copies its weights into the one the
+    predictor is not scoring with, then posts it. There is one publisher at a time.
     """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._info = SnapshotInfo()
-        self._model: torch.nn.Module | None = None
+        self._posted: Snapshot | None = None
+        self._graphs: tuple[TracedCells, ...] = ()
 
     def publish(self, model: torch.nn.Module, info: SnapshotInfo) -> None:
         """Post a copy of the model (so later steps do not change it), BatchNorms folded into
-        their convolutions; about 70 ms of the publisher's time for the default model."""
+        their convolutions; about 70 ms of the publisher's time for the default model, and
+        10 ms more to load a traced graph."""
         snapshot = copy.deepcopy(model)
         for p in snapshot.parameters():
             p.grad = None
@@ -46,18 +62,65 @@ class SnapshotBoard:
         # frame: 147 -> 127 ms)
         snapshot = fold_batchnorm(snapshot.eval()).requires_grad_(False)
         snapshot = snapshot.to(memory_format=torch.channels_last)
+        cells = self._idle_graph()
+        if cells is not None:
+            with cells.lock:  # waits only while the predictor finishes a score on it
+                cells.load(snapshot)
         # copied on the publisher's device (and stream): complete before anyone scores
         synchronize(next(snapshot.parameters()).device)
         with self._lock:
-            self._model, self._info = snapshot, info
+            self._posted = Snapshot(info, snapshot, cells)
+
+    def trace(self, sample: torch.Tensor) -> bool:
+        """Trace the posted model's encoder and flow on a normalised input like ``sample``
+        (about 1 s, once per stream; the predictor calls it before its first score).
+        Returns whether the board now scores with traced graphs: the paper's method does;
+        the baselines, whose scores need more than the flow, stay eager."""
+        with self._lock:
+            posted = self._posted
+        if posted is None:
+            raise ValueError("the snapshot board has no model yet; publish one first")
+        if self._graphs:
+            return True
+        if posted.model.cfg.method != "ours":
+            return False
+        first = TracedCells(posted.model, sample)
+        graphs = (first, first.copy())
+        with self._lock:  # a snapshot posted while tracing is the one the first graph takes
+            first.load(self._posted.model)
+            self._graphs = graphs
+            self._posted = replace(self._posted, cells=first)
+        return True
+
+    @contextmanager
+    def lease(self) -> Iterator[Snapshot]:
+        """The newest snapshot to score with; its graph is not reloaded until the caller is
+        done (the publisher loads the other one meanwhile)."""
+        with self._lock:
+            snapshot = self._posted
+            if snapshot is None:
+                raise ValueError("the snapshot board has no model yet; publish one first")
+            if snapshot.cells is not None:  # never held by the publisher: it is posted
+                snapshot.cells.lock.acquire()
+        try:
+            yield snapshot
+        finally:
+            if snapshot.cells is not None:
+                snapshot.cells.lock.release()
 
     def newest(self, than: int) -> tuple[SnapshotInfo | None, torch.nn.Module | None]:
         """(info, model) when a snapshot newer than version ``than`` exists, else
         (None, None). The model is shared: score with it, never train or modify it."""
         with self._lock:
-            if self._model is None or self._info.version <= than:
+            if self._posted is None or self._posted.info.version <= than:
                 return None, None
-            return self._info, self._model
+            return self._posted.info, self._posted.model
+
+    def _idle_graph(self) -> TracedCells | None:
+        """The traced graph the posted snapshot does not use (None before tracing)."""
+        with self._lock:
+            posted = self._posted.cells if self._posted is not None else None
+            return next((g for g in self._graphs if g is not posted), None)
 
     @property
     def version(self) -> int:
@@ -66,4 +129,4 @@ class SnapshotBoard:
     @property
     def info(self) -> SnapshotInfo:
         with self._lock:
-            return self._info
+            return self._posted.info if self._posted is not None else SnapshotInfo()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -18,7 +20,13 @@ from online_trav.model.heads import (
     ReconstructionHead,
 )
 from online_trav.model.loss import per_dim_nll
-from online_trav.model.preprocess import normalise, to_float_batch, working_size
+from online_trav.model.preprocess import (
+    image_size,
+    normalise,
+    resize_images,
+    to_float_batch,
+    working_size,
+)
 from online_trav.model.pspnet import PyramidPooling
 from online_trav.model.readout import BankReadout
 
@@ -135,7 +143,11 @@ class TravModel(nn.Module):
         return self.centre(z)
 
     def prepare(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
-        """Raw RGB images -> normalised batch at the working size."""
+        """Raw RGB images -> normalised batch at the working size. Arrays (the sensor's
+        form) are area-averaged as the replay memory and the label sets store frames;
+        tensors are resized by torch."""
+        if not isinstance(images, torch.Tensor):
+            images = resize_images(images, self.cfg.image_height, self.cfg.output_stride)
         x = to_float_batch(images).to(self.backbone.conv1.weight.device)
         size = working_size(*x.shape[-2:], self.cfg.image_height, self.cfg.output_stride)
         if tuple(x.shape[-2:]) != size:
@@ -149,14 +161,29 @@ class TravModel(nn.Module):
 
     @torch.no_grad()
     def score_with_features(
-        self, images: np.ndarray | torch.Tensor | list
+        self,
+        images: np.ndarray | torch.Tensor | list,
+        cells: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(scores as ``score`` gives them, encoder features B x d x h x w at the working
-        size): the predictor keeps the features for the fast path of online learning."""
+        size): the predictor keeps the features for the fast path of online learning.
+        ``cells``, a traced copy of this model's encoder and flow (``TracedCells``, the
+        paper's method only), runs them in its place."""
         was_training = self.training
         self.eval()
-        raw = to_float_batch(images)
-        x = self.prepare(raw)
+        x = self.prepare(images)
+        if cells is not None:
+            z, features = cells(x)
+            p = self.readout(z)
+        else:
+            p, features = self._cell_scores(x)
+        self.train(was_training)
+        size = image_size(images)
+        p = F.interpolate(p[:, None], size=size, mode="bilinear", align_corners=False)
+        return p[:, 0].clamp(0.0, 1.0).cpu(), features
+
+    def _cell_scores(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(p per cell, encoder features) of normalised images, by the method's rule."""
         features = self.encode(x)
         if self.cfg.method == "autoencoder":
             error = (self.decoder(features, x.shape[-2:]) - x).pow(2).mean(dim=1)
@@ -166,6 +193,4 @@ class TravModel(nn.Module):
             p = torch.sigmoid(-(nll - self.nll_centre) / self.nll_scale)
         else:
             p = self.readout(self.flow(features)[0])
-        self.train(was_training)
-        p = F.interpolate(p[:, None], size=raw.shape[-2:], mode="bilinear", align_corners=False)
-        return p[:, 0].clamp(0.0, 1.0).cpu(), features
+        return p, features
