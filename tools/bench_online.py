@@ -52,6 +52,8 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
         latencies, start = [], None
         src = open_source(source, config, stop=frames)
         for frame in tqdm(src, total=len(src), desc="bench", unit="frame", leave=False):
+            if session.stats.first_push is None:  # the predictor's trace, as stream does it
+                session.warm_up(frame)
             pacer.wait(frame.time)
             prediction = session.push(frame)
             trainer = session.trainer
