@@ -64,6 +64,7 @@ def test_every_part_of_the_live_system_lands_on_the_resolved_device(tmp_path):
     assert trainer.device == torch.device("cpu") and trainer.encoder_steps > 0
     assert _devices(trainer.model) == _devices(trainer.average.model) == {trainer.device}
     assert _devices(session.predictor.model) == {trainer.device}
+    assert _devices(session.predictor.cells.graph) == {trainer.device}  # its traced graph
     assert isinstance(prediction.score, np.ndarray)  # handed back on the host
     session.close()
 
@@ -75,5 +76,6 @@ def test_stream_on_the_gpu(tmp_path):
     for frame in open_source(SOURCE, config, stop=14):
         prediction = session.push(frame)
     assert _devices(session.predictor.model) == {torch.device("cuda", 0)}
+    assert _devices(session.predictor.cells.graph) == {torch.device("cuda", 0)}
     assert session.trainer.encoder_steps > 0 and np.isfinite(prediction.score).all()
     session.close()
