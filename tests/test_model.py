@@ -20,6 +20,7 @@ from online_trav.model.fastflow import FastFlow
 from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
 from online_trav.model.loss import cell_labels, nt_xent, per_dim_nll, realnvp_loss, sinkhorn
+from online_trav.model.preprocess import to_working_size
 from online_trav.model.readout import BankReadout, CellBank
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -258,6 +259,22 @@ def test_score_is_in_unit_range_at_image_size():
     assert scores.shape == (1, 45, 70)
     assert scores.min() >= 0 and scores.max() <= 1
     assert model.training  # score leaves the mode as it found it
+
+
+def test_frames_are_prepared_as_the_replay_memory_stores_them():
+    cfg = tiny_config()
+    model = TravModel(cfg)
+    image = torch.randint(0, 256, (90, 140, 3), dtype=torch.uint8).numpy()
+    stored, _ = to_working_size(image, image[..., 0], cfg.image_height, cfg.output_stride)
+    assert stored.shape[:2] != image.shape[:2]
+    assert torch.equal(model.prepare(image), model.prepare(stored))  # one resize, the same
+    assert torch.equal(model.prepare([image, image])[1], model.prepare(stored)[0])
+    floats = image.astype("float32") / 255  # float arrays: torch resizes them
+    assert model.prepare(floats).shape == model.prepare(image).shape
+    with pytest.raises(ValueError):  # one batch, one size
+        model.prepare([image, image[:80]])
+    with pytest.raises(ValueError, match="traced graph"):  # the baselines stay eager
+        TravModel(tiny_config(method="autoencoder")).score_with_features(image, cells=print)
 
 
 def _no_photometric(**geometry) -> AugmentConfig:

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -118,22 +119,38 @@ def test_the_traced_predictor_scores_as_the_model_and_takes_each_new_snapshot():
     board.publish(model, SnapshotInfo(version=1))
     traced, eager = Predictor(board), Predictor(board, traced=False)
     image = np.random.default_rng(0).integers(0, 255, (48, 128, 3), dtype=np.uint8)
+
+    def eager_scores() -> tuple[np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            score, features = board.newest(than=-1)[1].score_with_features(image)
+        return score[0].numpy(), features[0].numpy()
+
     first = traced.predict(image)
     assert traced.cells is not None and eager.predict(image).info.version == 1
-    np.testing.assert_allclose(first.score, eager.predict(image).score, atol=1e-5)
+    assert eager.cells is None  # it scores eagerly though the board is traced
+    np.testing.assert_allclose(first.score, eager_scores()[0], atol=1e-5)
     with torch.no_grad():
         for p in model.parameters():
             p.mul_(1.5)  # other weights
     board.publish(model, SnapshotInfo(version=2))
     second = traced.predict(image)
     assert second.info.version == 2 and not np.allclose(second.score, first.score)
-    np.testing.assert_allclose(second.score, eager.predict(image).score, atol=1e-5)
-    np.testing.assert_allclose(second.features, eager.predict(image).features, atol=1e-2)
-    # the graph in use is never reloaded: a publish loads the other one
+    score, features = eager_scores()
+    np.testing.assert_allclose(second.score, score, atol=1e-5)
+    np.testing.assert_allclose(second.features, features, atol=1e-2)  # float16 there
+    # the graph being scored with is never reloaded: a publish loads the other one
+    newer = []
+
+    def lease_newest() -> None:
+        with board.lease() as snapshot:
+            newer.append(snapshot)
+
     with board.lease() as leased:
         board.publish(model, SnapshotInfo(version=3))
-        with board.lease() as newer:
-            assert newer.cells is not leased.cells and newer.info.version == 3
+        reader = threading.Thread(target=lease_newest)
+        reader.start()
+        reader.join(timeout=10)  # would wait for ever on the leased graph
+        assert newer and newer[0].cells is not leased.cells and newer[0].info.version == 3
 
 
 def test_the_baselines_score_eagerly():
@@ -210,7 +227,8 @@ def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_
             for worker in (live._odometer, live._bookkeeper):
                 worker.submit(lambda: None)  # the thread has started and reniced itself
                 worker._queue.join()
-                assert os.getpriority(os.PRIO_PROCESS, worker._thread.native_id) == base + 5
+                niceness = os.getpriority(os.PRIO_PROCESS, worker._thread.native_id)
+                assert niceness == min(19, base + 5)
         # what the user set is kept either way
         assert live.config.online.read_ahead == fast.config.online.read_ahead == 2
     finally:

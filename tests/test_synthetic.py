@@ -339,7 +339,7 @@ def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures
             assert np.allclose(inline.update(f), child.update(f), atol=1e-9)
         if sys.platform.startswith("linux"):  # it runs nicer than its parent
             niceness = os.getpriority(os.PRIO_PROCESS, child.icp._process.pid)
-            assert niceness == os.getpriority(os.PRIO_PROCESS, 0) + 3
+            assert niceness == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)
         with pytest.raises(RuntimeError):  # KISS-ICP's own error, raised here
             child.icp.register_frame(np.zeros((5, 2)), np.empty(0))
         assert np.allclose(child.icp.last_pose, inline.icp.last_pose)  # still usable

@@ -78,9 +78,9 @@ def test_the_helper_threads_run_as_much_nicer_as_asked():
     def read():
         yield niceness()
 
-    assert list(prefetched(read(), depth=2, nice=4)) == [base + 4]
+    assert list(prefetched(read(), depth=2, nice=4)) == [min(19, base + 4)]
     seen: list[int] = []
     worker = OrderedWorker("test", max_queued=2, nice=2)
     worker.submit(lambda: seen.append(niceness()))
     worker.close()
-    assert seen == [base + 2]
+    assert seen == [min(19, base + 2)]

@@ -24,7 +24,7 @@ class Scored:
 
 class Predictor:
     """``traced``: score with the board's traced graphs (traced on the first frame, or
-    ahead of it by ``warm_up``) rather than the eager model."""
+    ahead of it by ``warm_up``); else with the eager model, whatever the board holds."""
 
     def __init__(self, board: SnapshotBoard, traced: bool = True) -> None:
         info, model = board.newest(than=-1)
@@ -34,6 +34,7 @@ class Predictor:
         self.info: SnapshotInfo = info
         self.model: torch.nn.Module = model  # the snapshot that scored last
         self.cells: TracedCells | None = None  # and its traced graph
+        self.traced = traced
         self._untraced = traced  # still to trace (on the first frame)
 
     @property
@@ -53,6 +54,7 @@ class Predictor:
         """H x W traversability in [0, 1], with the snapshot and the features behind it."""
         self.warm_up(image)
         with self.board.lease() as snapshot, torch.inference_mode():
-            self.model, self.info, self.cells = snapshot.model, snapshot.info, snapshot.cells
-            score, features = snapshot.model.score_with_features(image, cells=snapshot.cells)
+            cells = snapshot.cells if self.traced else None
+            self.model, self.info, self.cells = snapshot.model, snapshot.info, cells
+            score, features = snapshot.model.score_with_features(image, cells=cells)
         return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).cpu().numpy())

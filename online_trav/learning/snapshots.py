@@ -42,12 +42,13 @@ class SnapshotBoard:
     channels-last), so the predictor only swaps a reference: loading a state dict in the
     foreground cost up to 27 ms on the frames where a new version arrived, and put it in the
     latency's 95th percentile. Once ``trace`` has been called, the board also keeps two
-    traced graphs of the encoder and flow: each publish copies its weights into the one the
-    predictor is not scoring with, then posts it. There is one publisher at a time.
+    traced graphs of the encoder and flow: each publish copies its weights into the one that
+    is not posted (waiting, at most, for a score still running on it), then posts it.
     """
 
     def __init__(self) -> None:
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # held only to swap or read the posted snapshot
+        self._publishing = threading.Lock()  # one publish at a time, never beside a trace's end
         self._posted: Snapshot | None = None
         self._graphs: tuple[TracedCells, ...] = ()
 
@@ -55,13 +56,22 @@ class SnapshotBoard:
         """Post a copy of the model (so later steps do not change it), BatchNorms folded into
         their convolutions; about 70 ms of the publisher's time for the default model, and
         10 ms more to load a traced graph."""
+        snapshot = self._inference_copy(model)
+        with self._publishing:
+            self._post(snapshot, info)
+
+    @staticmethod
+    def _inference_copy(model: torch.nn.Module) -> torch.nn.Module:
+        """A copy of the model to score with: eval mode, no gradients, BatchNorms folded."""
         snapshot = copy.deepcopy(model)
         for p in snapshot.parameters():
             p.grad = None
         # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
         # frame: 147 -> 127 ms)
         snapshot = fold_batchnorm(snapshot.eval()).requires_grad_(False)
-        snapshot = snapshot.to(memory_format=torch.channels_last)
+        return snapshot.to(memory_format=torch.channels_last)
+
+    def _post(self, snapshot: torch.nn.Module, info: SnapshotInfo) -> None:
         cells = self._idle_graph()
         if cells is not None:
             with cells.lock:  # waits only while the predictor finishes a score on it
@@ -86,10 +96,12 @@ class SnapshotBoard:
             return False
         first = TracedCells(posted.model, sample)
         graphs = (first, first.copy())
-        with self._lock:  # a snapshot posted while tracing is the one the first graph takes
+        with self._publishing:  # a snapshot posted while tracing is the one the graph takes
             first.load(self._posted.model)
-            self._graphs = graphs
-            self._posted = replace(self._posted, cells=first)
+            synchronize(sample.device)  # warm-up, copy and load done before either is used
+            with self._lock:
+                self._graphs = graphs
+                self._posted = replace(self._posted, cells=first)
         return True
 
     @contextmanager

@@ -31,30 +31,32 @@ def to_working_size(
 
 def resize_images(
     images: np.ndarray | list, target_height: int, multiple: int
-) -> np.ndarray | list:
-    """H x W x 3 images (one, a batch or a list) area-averaged to the working size, as
-    ``to_working_size`` stores labeled frames; other shapes are left for ``to_float_batch``
-    to reject. Resizing the uint8 image first, not its float copy, is most of why a KITTI
-    frame (375 x 1242) is prepared in about 2 ms instead of 19."""
-    if isinstance(images, list):
-        return [resize_images(np.asarray(image), target_height, multiple) for image in images]
-    if images.ndim == 4:
-        return np.stack([resize_images(image, target_height, multiple) for image in images])
-    if images.ndim != 3 or images.shape[-1] != 3:
+) -> np.ndarray:
+    """uint8 H x W x 3 images (one, a batch or a list of one size) area-averaged to the
+    working size, as ``to_working_size`` stores labeled frames; other arrays come back as
+    they are, for ``to_float_batch`` to take (and torch to resize) or reject. Resizing the
+    uint8 image first, not its float copy, is most of why a KITTI frame (375 x 1242) is
+    prepared in about 2 ms instead of 19."""
+    if isinstance(images, list):  # np.stack refuses frames of different sizes
+        images = np.stack([np.asarray(image) for image in images])
+    if images.dtype != np.uint8 or images.ndim not in (3, 4) or images.shape[-1] != 3:
         return images
-    h, w = working_size(*images.shape[:2], target_height, multiple)
-    if images.shape[:2] == (h, w):
+    h, w = working_size(*images.shape[-3:-1], target_height, multiple)
+    if images.shape[-3:-1] == (h, w):
         return images
-    return cv2.resize(images, (w, h), interpolation=cv2.INTER_AREA)
+    if images.ndim == 3:
+        return cv2.resize(images, (w, h), interpolation=cv2.INTER_AREA)
+    return np.stack([cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA) for im in images])
 
 
 def image_size(images: np.ndarray | torch.Tensor | list) -> tuple[int, int]:
-    """(H, W) of the images as ``to_float_batch`` takes them."""
-    first = images[0] if isinstance(images, list) else images
-    if isinstance(first, torch.Tensor):
-        return tuple(first.shape[-2:])
-    first = np.asarray(first)
-    return tuple(first.shape[-3:-1])
+    """(H, W) of images as ``to_float_batch`` takes them: H x W x 3 arrays (one, a batch or
+    a list) or B x 3 x H x W tensors."""
+    if isinstance(images, list):
+        return tuple(np.asarray(images[0]).shape[:2])
+    if isinstance(images, torch.Tensor):
+        return tuple(images.shape[-2:])
+    return tuple(images.shape[-3:-1])
 
 
 def to_float_batch(images: np.ndarray | torch.Tensor | list) -> torch.Tensor:

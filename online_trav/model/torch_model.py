@@ -143,9 +143,9 @@ class TravModel(nn.Module):
         return self.centre(z)
 
     def prepare(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
-        """Raw RGB images -> normalised batch at the working size. Arrays (the sensor's
-        form) are area-averaged as the replay memory and the label sets store frames;
-        tensors are resized by torch."""
+        """Raw RGB images -> normalised batch at the working size. uint8 arrays (the
+        sensor's form) are area-averaged as the replay memory and the label sets store
+        frames; tensors and float arrays are resized by torch."""
         if not isinstance(images, torch.Tensor):
             images = resize_images(images, self.cfg.image_height, self.cfg.output_stride)
         x = to_float_batch(images).to(self.backbone.conv1.weight.device)
@@ -173,6 +173,8 @@ class TravModel(nn.Module):
         self.eval()
         x = self.prepare(images)
         if cells is not None:
+            if self.cfg.method != "ours":
+                raise ValueError(f"a traced graph scores the paper's method, not {self.cfg.method}")
             z, features = cells(x)
             p = self.readout(z)
         else:
