@@ -795,8 +795,10 @@ class OnlineConfig(Section):
         "auto",
         description="Linux: the odometry process and the bookkeeping and reader threads run"
         " this much nicer than the predictor; they can fall behind by a few frames, a score"
-        " cannot. auto: 5 with --realtime (shared KITTI drive, foreground p95 over 3 runs:"
-        " 84, 84, 89 ms against 87, 94, 100 at 0), else 0",
+        " cannot. auto: 10 with --realtime, else 0. Foreground p95 in real time: the shared"
+        " KITTI drive, learning from scratch, 84, 84, 89 ms at 5 against 87, 94, 100 at 0;"
+        " with a trained model (full bank) frozen, 99, 87, 89 at 10 against 146, 94, 93 at 5;"
+        " the pre-rendered unpaved drive, learning, 73, 78 at 10 against 87, 96 at 5",
     )
     device: str = Field(
         "auto",
@@ -860,7 +862,7 @@ class OnlineConfig(Section):
 
 
 REALTIME_PACING = {
-    "background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19, "background_nice": 5
+    "background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19, "background_nice": 10
 }
 AS_FAST_PACING = {
     "background_bookkeeping": False, "read_ahead": 0, "trainer_nice": 0, "background_nice": 0

@@ -221,14 +221,14 @@ def test_auto_pacing_takes_the_foreground_off_the_trainer_only_in_real_time(tmp_
     try:
         assert live._odometer is not None and fast._odometer is None
         assert live.config.online.trainer_nice == 19 and fast.config.online.trainer_nice == 0
-        assert live.config.online.background_nice == 5 and fast.config.online.background_nice == 0
+        assert live.config.online.background_nice == 10 and fast.config.online.background_nice == 0
         if sys.platform.startswith("linux"):  # the helpers really run nicer
             base = os.getpriority(os.PRIO_PROCESS, 0)
             for worker in (live._odometer, live._bookkeeper):
                 worker.submit(lambda: None)  # the thread has started and reniced itself
                 worker._queue.join()
                 niceness = os.getpriority(os.PRIO_PROCESS, worker._thread.native_id)
-                assert niceness == min(19, base + 5)
+                assert niceness == min(19, base + 10)
         # what the user set is kept either way
         assert live.config.online.read_ahead == fast.config.online.read_ahead == 2
     finally:

@@ -51,7 +51,7 @@ class CellBank(nn.Module):
         bank = self.vectors[: self.filled]
         k = min(k, len(bank))
         out = [
-            (chunk @ bank.t()).topk(k, dim=1).values.mean(dim=1)
+            (chunk @ bank.t()).topk(k, dim=1, sorted=False).values.mean(dim=1)
             for chunk in cells.split(CHUNK_CELLS)
         ]
         return torch.cat(out).reshape(b, h, w)
