@@ -153,6 +153,19 @@ def test_the_traced_predictor_scores_as_the_model_and_takes_each_new_snapshot():
         assert newer and newer[0].cells is not leased.cells and newer[0].info.version == 3
 
 
+def test_warm_up_traces_before_the_first_frame_and_the_setting_turns_it_off(tmp_path):
+    frame = next(iter(open_source(SOURCE, tiny(), stop=1)))
+    for traced in (True, False):
+        session = Session(tiny(f"online.traced_predictor={traced}"), tmp_path / str(traced))
+        try:
+            session.warm_up(frame)  # what stream does before the sensor clock starts
+            assert bool(session.predictor.board._graphs) == traced  # before any push
+            session.push(frame)
+            assert (session.predictor.cells is not None) == traced
+        finally:
+            session.close()
+
+
 def test_the_baselines_score_eagerly():
     config = tiny("model.method=autoencoder")
     board = SnapshotBoard()
