@@ -8,7 +8,14 @@ import pytest
 from sklearn.metrics import average_precision_score, precision_recall_curve, roc_auc_score
 
 from online_trav.config import load_config
-from online_trav.eval.metrics import ScoreHistogram, exact_metrics, row_prior
+from online_trav.eval.metrics import (
+    ScoreHistogram,
+    binned_counts,
+    exact_metrics,
+    row_prior,
+    row_prior_counts,
+    valid_pixels,
+)
 from online_trav.eval.prequential import Prequential
 from online_trav.frames import IGNORE
 
@@ -88,6 +95,18 @@ def test_row_prior_reference_on_camvid(camvid_dir):
     assert (round(m["auroc"], 3), round(m["maxf"], 3), round(m["ap"], 3)) == (0.976, 0.876, 0.951)
     prior = row_prior(4, 3)
     assert prior[-1, 0] == 1 and prior[0, 0] == 0 and prior.shape == (4, 3)
+
+
+@pytest.mark.parametrize("height", [1, 7, 192])
+def test_the_row_prior_binned_by_rows_counts_as_binned_by_pixels(height):
+    rng = np.random.default_rng(height)
+    gt = rng.choice(np.array([0, 1, 2, IGNORE], np.uint8), size=(height, 33))
+    for bins in (10, 1000, 100_000):
+        by_pixels = binned_counts(*valid_pixels(row_prior(*gt.shape), gt), bins)
+        by_rows = row_prior_counts(gt, bins)
+        for a, b in zip(by_rows, by_pixels, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert by_rows[0].sum() == (gt == 1).sum() and by_rows[1].sum() == np.isin(gt, (0, 2)).sum()
 
 
 def test_recovery_needs_a_full_window_of_the_new_condition():

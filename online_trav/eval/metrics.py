@@ -113,3 +113,18 @@ def row_prior(height: int, width: int) -> np.ndarray:
     ground the vehicle can drive on, which is all a camera-only prior knows."""
     rows = np.linspace(0.0, 1.0, height) if height > 1 else np.ones(1)
     return np.repeat(rows[:, None], width, axis=1)
+
+
+def row_prior_counts(gt: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """``binned_counts`` of the row prior's scores on ``gt``, from counts per row: every
+    pixel of a row has the row's score, so one bincount over the rows replaces one over the
+    pixels (the prequential figures bin the prior of every frame streamed)."""
+    gt = np.asarray(gt)
+    rows = row_prior(gt.shape[0], 1)[:, 0]
+    idx = np.clip((rows * bins).astype(np.int64), 0, bins - 1)
+    positive = gt == 1
+    negative = (gt != IGNORE) & ~positive
+    pos, neg = np.zeros(bins, np.int64), np.zeros(bins, np.int64)
+    np.add.at(pos, idx, positive.sum(axis=1))
+    np.add.at(neg, idx, negative.sum(axis=1))
+    return pos, neg

@@ -16,7 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
-from online_trav.eval.metrics import ScoreHistogram, binned_counts, row_prior, valid_pixels
+from online_trav.eval.metrics import (
+    ScoreHistogram,
+    binned_counts,
+    row_prior_counts,
+    valid_pixels,
+)
 
 SUMMARY_KEYS = ("auroc", "maxf", "ap")
 
@@ -80,20 +85,21 @@ class Prequential:
         seg = self.segments[-1]
         small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
         # each score map is binned once per histogram size, not once per histogram: six
-        # masked passes over a 512 x 192 frame took 50 to 100 ms of the foreground
-        for values, fine, window in (
-            (score, (seg.model, self.overall[0]), small[0]),
-            (row_prior(*gt.shape), (seg.prior, self.overall[1]), small[1]),
+        # masked passes over a 512 x 192 frame took 50 to 100 ms of the foreground; the row
+        # prior is binned by rows (15 against 9 ms a frame for the whole of add)
+        pixels = valid_pixels(score, gt)
+        for count, fine, window in (
+            (lambda bins: binned_counts(*pixels, bins), (seg.model, self.overall[0]), small[0]),
+            (lambda bins: row_prior_counts(gt, bins), (seg.prior, self.overall[1]), small[1]),
         ):
-            s, y = valid_pixels(values, gt)
-            counts = binned_counts(s, y, self.bins)
+            counts = count(self.bins)
             for hist in fine:
                 hist.add_counts(*counts)
             if self.bins % self.window_bins == 0:  # coarse bins are sums of fine ones
                 ratio = self.bins // self.window_bins
                 window.add_counts(*(c.reshape(-1, ratio).sum(axis=1) for c in counts))
             else:
-                window.add_counts(*binned_counts(s, y, self.window_bins))
+                window.add_counts(*count(self.window_bins))
         seg.recent.append(small)
         seg.frames += 1
         seg.end = index
