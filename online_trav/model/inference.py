@@ -63,9 +63,9 @@ class TracedCells:
     reader, and an eager forward takes the GIL back after each of its ~150 operators. Beside
     a thread running plain Python, one eager score of the default model took 1476 ms against
     61 ms alone; the trace, which holds the GIL once per call, took 68 against 45 (one
-    thread). Tracing costs about 0.7 s and the profiling executor's
-    first two runs 0.4 s more, so a graph is traced once per stream and later snapshots
-    only copy their weights into it (about 10 ms). ``lock`` is held while it scores or loads.
+    thread). Tracing costs about 0.7 s and the profiling executor's first two runs 0.4 s
+    more, so a graph is traced once per stream and later snapshots only copy their weights
+    into it (about 10 ms). ``lock`` is held while it scores or loads.
     """
 
     def __init__(self, model: nn.Module, sample: torch.Tensor) -> None:
