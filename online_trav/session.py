@@ -59,6 +59,7 @@ class SessionStats:
     posed: int = 0
     labeled: int = 0
     skipped_predictions: int = 0
+    skipped_frames: list[int] = field(default_factory=list)  # their indices, for diagnosis
     replay_frames: int = 0
     distance_m: float = 0.0
     first_time: float | None = None
@@ -187,6 +188,7 @@ class Session:
                 score, version = scored.score, scored.info.version
             else:
                 self.stats.skipped_predictions += 1
+                self.stats.skipped_frames.append(frame.index)
         latency = (time.perf_counter() - start) * 1e3 if score is not None else None
         stats = self.stats
         stats.lap("predict", mark)
@@ -410,6 +412,7 @@ class Session:
             "posed": stats.posed,
             "labeled": stats.labeled,
             "skipped_predictions": stats.skipped_predictions,
+            "skipped_prediction_frames": index_runs(stats.skipped_frames),
             "distance_m": round(stats.distance_m, 3),
             "final_position_m": final[:3, 3].round(3).tolist(),
             "final_heading_deg": round(float(np.degrees(np.arctan2(final[1, 0], final[0, 0]))), 3),
@@ -456,6 +459,18 @@ class Session:
 def stage_percentiles(stage_ms: dict[str, list[float]], first: int = 0) -> dict[str, dict]:
     """p50 and p95 (ms) of each foreground stage over the frames from ``first`` on."""
     return {stage: percentiles(ms[first:]) for stage, ms in stage_ms.items() if len(ms) > first}
+
+
+def index_runs(indices: list[int]) -> list[list[int]]:
+    """Frame indices as [first, last] runs of consecutive ones: which frames went unscored,
+    short enough for the summary of a long drive."""
+    runs: list[list[int]] = []
+    for index in indices:
+        if runs and index == runs[-1][1] + 1:
+            runs[-1][1] = index
+        else:
+            runs.append([index, index])
+    return runs
 
 
 def percentiles(ms) -> dict[str, float]:

@@ -22,7 +22,7 @@ from online_trav.learning.online import CHECKPOINT_NAME, TrainerError
 from online_trav.learning.predictor import Predictor
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
-from online_trav.session import Session
+from online_trav.session import Session, index_runs
 from online_trav.sources import open_source
 from replay import ReplayMemory
 
@@ -439,6 +439,8 @@ def test_stale_frames_are_labeled_but_not_scored(tmp_path):
     assert len(session.stats.latencies_ms) == 2  # skipped frames have no latency
     summary = session.close()
     assert summary["skipped_predictions"] == 2 and summary["latency_ms"]["p50"] > 0
+    assert summary["skipped_prediction_frames"] == [[1, 1], [3, 3]]  # which, as runs
+    assert index_runs([4, 5, 6, 9, 11, 12]) == [[4, 6], [9, 9], [11, 12]]
     assert summary["labeled"] == 4
 
 
