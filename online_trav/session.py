@@ -58,8 +58,8 @@ class SessionStats:
     frames: int = 0
     posed: int = 0
     labeled: int = 0
-    skipped_predictions: int = 0
-    skipped_frames: list[int] = field(default_factory=list)  # their indices, for diagnosis
+    unscored: list[int] = field(default_factory=list)
+    """Indices of the frames not scored (stale in real time), for diagnosis."""
     replay_frames: int = 0
     distance_m: float = 0.0
     first_time: float | None = None
@@ -72,6 +72,10 @@ class SessionStats:
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
     """Time per frame of each stage (predict, evaluate, odometry, labeling, replay, viewer,
     bookkeeping, total): what real time is spent on."""
+
+    @property
+    def skipped_predictions(self) -> int:
+        return len(self.unscored)
 
     def lap(self, stage: str, since: float) -> float:
         """Record the time of ``stage`` that began at ``since``; returns now."""
@@ -187,8 +191,7 @@ class Session:
                 scored = self.predictor.predict(frame.image)
                 score, version = scored.score, scored.info.version
             else:
-                self.stats.skipped_predictions += 1
-                self.stats.skipped_frames.append(frame.index)
+                self.stats.unscored.append(frame.index)
         latency = (time.perf_counter() - start) * 1e3 if score is not None else None
         stats = self.stats
         stats.lap("predict", mark)
@@ -412,7 +415,7 @@ class Session:
             "posed": stats.posed,
             "labeled": stats.labeled,
             "skipped_predictions": stats.skipped_predictions,
-            "skipped_prediction_frames": index_runs(stats.skipped_frames),
+            "skipped_prediction_frames": index_runs(stats.unscored),
             "distance_m": round(stats.distance_m, 3),
             "final_position_m": final[:3, 3].round(3).tolist(),
             "final_heading_deg": round(float(np.degrees(np.arctan2(final[1, 0], final[0, 0]))), 3),

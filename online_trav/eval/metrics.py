@@ -62,11 +62,15 @@ def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     return _from_counts(tp, fp, s[last_of_tie])
 
 
+def score_bins(s: np.ndarray, bins: int) -> np.ndarray:
+    """The bin of each score in [0, 1] among ``bins`` equal bins (1 falls in the last)."""
+    return np.clip((s * bins).astype(np.int64), 0, bins - 1)
+
+
 def binned_counts(s: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Positives and negatives per score bin of valid pixels, in one pass (a single
     bincount over bin + bins * class)."""
-    idx = np.clip((s * bins).astype(np.int64), 0, bins - 1)
-    counts = np.bincount(idx + bins * y, minlength=2 * bins)
+    counts = np.bincount(score_bins(s, bins) + bins * y, minlength=2 * bins)
     return counts[bins:], counts[:bins]
 
 
@@ -120,8 +124,7 @@ def row_prior_counts(gt: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]
     pixel of a row has the row's score, so one bincount over the rows replaces one over the
     pixels (the prequential figures bin the prior of every frame streamed)."""
     gt = np.asarray(gt)
-    rows = row_prior(gt.shape[0], 1)[:, 0]
-    idx = np.clip((rows * bins).astype(np.int64), 0, bins - 1)
+    idx = score_bins(row_prior(gt.shape[0], 1)[:, 0], bins)
     positive = gt == 1
     negative = (gt != IGNORE) & ~positive
     pos, neg = np.zeros(bins, np.int64), np.zeros(bins, np.int64)
