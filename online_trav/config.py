@@ -308,6 +308,12 @@ class CorridorConfig(Section):
 
 class EvalConfig(Section):
     bins: int = Field(100000, gt=1, description="score histogram bins of the streaming metrics")
+    row_bins: int = Field(
+        1000,
+        gt=1,
+        description="score bins per image row of the within-row AUROC's histograms (memory:"
+        " rows x row_bins x 2 counts)",
+    )
 
 
 class DenoiseConfig(Section):

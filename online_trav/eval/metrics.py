@@ -131,3 +131,65 @@ def row_prior_counts(gt: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]
     np.add.at(pos, idx, positive.sum(axis=1))
     np.add.at(neg, idx, negative.sum(axis=1))
     return pos, neg
+
+
+class RowHistogram:
+    """Streaming within-row AUROC: positives and negatives counted per image row in
+    ``bins`` equal score bins. It is the AUROC over (traversable, not traversable) pixel
+    pairs that lie in the same row, pooled over frames and weighted by each row's pair
+    count, so any score that depends on the row alone gets exactly 0.5: what a model knows
+    of terrain beyond where drivable ground usually lies in the picture. Frames of another
+    height are mapped onto the first frame's rows by their relative height."""
+
+    def __init__(self, bins: int):
+        if bins < 2:
+            raise ValueError(f"a row histogram needs >= 2 bins, got {bins}")
+        self.bins = bins
+        self.rows = 0
+        self.pos = np.zeros((0, bins), dtype=np.int64)
+        self.neg = np.zeros((0, bins), dtype=np.int64)
+
+    def add(self, scores: np.ndarray, gt: np.ndarray) -> None:
+        scores, gt = np.asarray(scores), np.asarray(gt)
+        if scores.shape != gt.shape or scores.ndim != 2:
+            raise ValueError(f"score shape {scores.shape} and ground truth {gt.shape} differ")
+        h = gt.shape[0]
+        if not self.rows:
+            self.rows = h
+            self.pos = np.zeros((h, self.bins), dtype=np.int64)
+            self.neg = np.zeros((h, self.bins), dtype=np.int64)
+        row = (np.arange(h) * self.rows) // h
+        keep = gt != IGNORE
+        cell = (row[:, None] * self.bins + score_bins(scores, self.bins))[keep]
+        is_pos = (gt[keep] == 1).astype(np.int64)
+        size = self.rows * self.bins
+        counts = np.bincount(cell + size * is_pos, minlength=2 * size)
+        self.neg += counts[:size].reshape(self.rows, self.bins)
+        self.pos += counts[size:].reshape(self.rows, self.bins)
+
+    def merge(self, other: RowHistogram) -> None:
+        if other.bins != self.bins:
+            raise ValueError(f"cannot merge row histograms of {other.bins} and {self.bins} bins")
+        if not other.rows:
+            return
+        if not self.rows:
+            self.rows, self.pos, self.neg = other.rows, other.pos.copy(), other.neg.copy()
+            return
+        if other.rows != self.rows:
+            raise ValueError(f"cannot merge row histograms of {other.rows} and {self.rows} rows")
+        self.pos += other.pos
+        self.neg += other.neg
+
+    @property
+    def pairs(self) -> int:
+        """(traversable, not traversable) pixel pairs that share a row."""
+        return int((self.pos.sum(axis=1) * self.neg.sum(axis=1)).sum())
+
+    def auroc(self) -> float | None:
+        """The within-row AUROC (ties count half), or None while no row holds both classes."""
+        pairs = self.pairs
+        if pairs == 0:
+            return None
+        below = np.cumsum(self.neg, axis=1) - self.neg  # negatives in lower bins, per row
+        concordant = (self.pos * (below + 0.5 * self.neg)).sum()
+        return float(concordant / pairs)
