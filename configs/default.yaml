@@ -105,6 +105,7 @@ corridor:
   horizon_fraction: 0.5  # assumed principal-point row / height, without calibration
 evaluation:
   bins: 100000  # score histogram bins of the streaming metrics
+  row_bins: 1000  # score bins per image row of the within-row AUROC's histograms (memory: rows x row_bins x 2 counts)
 labeling:
   horizon: 100  # future frames per label (paper's alpha)
   max_seconds: null  # also stop the future after this
