@@ -5,7 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from online_trav.frames import Calibration, Frame
 from online_trav.sources.base import FrameError
+from online_trav.sources.io import valid_points, valid_rows
 from online_trav.sources.rellis import quaternion_pose
 
 # sensor_msgs/PointField datatypes
@@ -126,3 +128,42 @@ def transform_between(
     if common is None:
         raise KeyError(f"no /tf_static chain links {source!r} to {target!r}")
     return np.linalg.inv(up_target[common]) @ up_source[common]
+
+
+def frame_from_messages(
+    index: int,
+    time: float,
+    image_msg,
+    image_type: str,
+    cloud_msg,
+    calibration: Calibration,
+    sequence: str,
+    where: str,
+) -> Frame | FrameError:
+    """One frame from an image message and its paired cloud (or None), as the ``rosbag:``
+    source and the ROS 2 node build it; a message that cannot be decoded is a FrameError
+    naming ``where``."""
+    try:
+        image = decode_image(image_msg, image_type)
+        if image.shape[:2] != calibration.image_size:
+            raise FrameError(
+                f"image is {image.shape[1]}x{image.shape[0]}, camera info says"
+                f" {calibration.width}x{calibration.height}"
+            )
+        scan = times = None
+        if cloud_msg is not None:
+            scan, times = decode_cloud(cloud_msg)
+            if times is not None:
+                times = times[valid_rows(scan)]
+            scan = valid_points(scan, where)
+    except FrameError as exc:
+        return FrameError(f"{where}: {exc}")
+    return Frame(
+        index=index,
+        time=time,
+        image=image,
+        scan=scan,
+        point_times=times,
+        calibration=calibration,
+        sequence=sequence,
+    )

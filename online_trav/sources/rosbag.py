@@ -20,11 +20,10 @@ from rosbags.highlevel import AnyReader
 from online_trav.config import Config, RosbagConfig
 from online_trav.frames import Calibration, Frame
 from online_trav.sources.base import FrameError, Selection, Source, SourceError
-from online_trav.sources.io import valid_points, valid_rows
 from online_trav.sources.ros_messages import (
     camera_matrix,
-    decode_cloud,
     decode_image,
+    frame_from_messages,
     stamp_seconds,
     static_transforms,
     transform_between,
@@ -171,31 +170,16 @@ class RosbagSource(Source):
                             del scans[k]
 
     def _frame(self, index: int, image_msg: tuple, scan_msg: tuple | None) -> Frame | FrameError:
-        where = f"rosbag:{self.bag} {self.topics['image']} message {index}"
-        try:
-            msgtype, msg = image_msg
-            image = decode_image(msg, msgtype)
-            if image.shape[:2] != self._calibration.image_size:
-                raise FrameError(
-                    f"image is {image.shape[1]}x{image.shape[0]}, camera info says"
-                    f" {self._calibration.width}x{self._calibration.height}"
-                )
-            scan = times = None
-            if scan_msg is not None:
-                scan, times = decode_cloud(scan_msg[1])
-                if times is not None:
-                    times = times[valid_rows(scan)]
-                scan = valid_points(scan, where)
-        except FrameError as exc:
-            return FrameError(f"{where}: {exc}")
-        return Frame(
-            index=index,
-            time=stamp_seconds(msg.header) - self.t0,
-            image=image,
-            scan=scan,
-            point_times=times,
-            calibration=self._calibration,
-            sequence=str(self.bag),
+        msgtype, msg = image_msg
+        return frame_from_messages(
+            index,
+            stamp_seconds(msg.header) - self.t0,
+            msg,
+            msgtype,
+            None if scan_msg is None else scan_msg[1],
+            self._calibration,
+            str(self.bag),
+            f"rosbag:{self.bag} {self.topics['image']} message {index}",
         )
 
 
