@@ -7,12 +7,13 @@ source take ``--start/--stop/--stride``; commands that produce figures print the
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -21,6 +22,7 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from online_trav.config import ConfigError, load_config
+from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
 from online_trav.worker import prefetched
 
@@ -49,7 +51,8 @@ VizOpt = Annotated[str, typer.Option(help="save:PATH.rrd | serve[:PORT] | serve:
 
 log = logging.getLogger("online_trav")
 
-USER_ERRORS = (ConfigError, SourceError, FrameError, ValueError, FileNotFoundError)
+# OSError: a run folder on a read-only or full disk, or under a file
+USER_ERRORS = (ConfigError, SourceError, FrameError, ValueError, OSError)
 
 
 def user_errors(command: Callable) -> Callable:
@@ -63,10 +66,17 @@ def user_errors(command: Callable) -> Callable:
                 return command(*args, **kwargs)
         except USER_ERRORS as exc:
             _finish_progress_bars()
-            typer.echo(f"error: {exc}", err=True)
+            typer.echo(f"error: {error_line(exc)}", err=True)
             raise typer.Exit(2) from None
 
     return wrapper
+
+
+def error_line(exc: Exception) -> str:
+    """The error's message; an OSError's as ``PATH: what`` rather than ``[Errno N] ...``."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
 
 
 def _finish_progress_bars() -> None:
@@ -123,10 +133,6 @@ def info(
                 " ".join(f"{v:9.5f}" for v in row) for row in calib["T_cam_lidar"]
             )
         )
-
-
-def _terminate_as_interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 @app.command()
@@ -188,17 +194,12 @@ def stream(
     ] = None,
 ) -> None:
     """Stream a source (default: the synthetic world), predicting and learning as it drives."""
-    from online_trav.pacing import RealtimePacer
-    from online_trav.session import REPLAY_NAME, Session
-    from online_trav.viz import open_viewer
+    from online_trav.session import REPLAY_NAME
 
     if resume is not None and out is not None and resume != out:
         raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
-    if resume is None and out is not None and (out / REPLAY_NAME).exists():
-        raise ValueError(
-            f"--out {out} already holds a run ({REPLAY_NAME}): continue it with --resume {out},"
-            " or give a new folder"
-        )
+    if resume is not None and not resume.is_dir():
+        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
     overrides = list(set_ or [])
     for key, value in (
         ("lockstep", lockstep), ("lockstep_encoder", encoder_steps), ("adapt", adapt)
@@ -209,53 +210,114 @@ def stream(
     run_dir = resume or out
     if run_dir is None and learn:
         run_dir = Path("runs") / time.strftime("stream-%Y%m%d-%H%M%S")
-    if resume is not None and not resume.is_dir():
-        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
-    src = open_source(source, cfg, start, stop, stride)
-    # before the viewer starts: a SIGTERM during start-up must still close its server
-    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
-    session = Session(
-        cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
-        init=init, realtime=realtime,
-    )
-    pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
-    interrupted = None
-    stored_up_to = None  # --resume: frames of this source the replay memory already holds
-    already_stored = 0
-    try:
-        online = session.config.online
-        frames = prefetched(src, online.read_ahead, online.background_nice)
-        bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
-        for frame in bar:
-            if resume is not None and session.replay is not None:
-                if stored_up_to is None:
-                    stored_up_to = session.replay.last_frame_index(frame.sequence)
-                    stored_up_to = -1 if stored_up_to is None else stored_up_to
-                    if stored_up_to >= 0:
-                        log.warning("--resume: frames up to %d are stored; going on after it",
-                                    stored_up_to)
-                if frame.index <= stored_up_to:
-                    already_stored += 1
-                    continue
-            if session.stats.first_push is None:  # before the clock starts: the trace
-                session.warm_up(frame)
-            prediction = session.push(frame, predict=pacer.wait(frame.time) if pacer else True)
-            bar.set_postfix(session.progress(prediction), refresh=False)
-    except KeyboardInterrupt as exc:
-        interrupted = str(exc) or "SIGINT"
-    finally:
-        summary = session.close(
-            extra={
-                "source": src.spec,
-                "labeler": src.labeler,
-                "skipped": src.skipped.count + session.stats.skipped_predictions,
-                "skipped_bad_frames": src.skipped.count,
-                "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
-                "interrupted": interrupted,
-                "already_stored": already_stored,
-            }
+    with run_lock(run_dir):  # before looking inside: a second stream must not get this far
+        if resume is None and run_dir is not None and (run_dir / REPLAY_NAME).exists():
+            raise ValueError(
+                f"--out {run_dir} already holds a run ({REPLAY_NAME}): continue it with"
+                f" --resume {run_dir}, or give a new folder"
+            )
+        src = open_source(source, cfg, start, stop, stride)
+        summary = _stream_source(
+            src, cfg, run_dir, viz, learn=learn, resume=resume is not None, init=init,
+            realtime=realtime,
         )
     write_summary(summary, None)  # the session wrote it to the run folder
+
+
+class FrameInterrupts:
+    """SIGINT and SIGTERM end a stream between two frames: a signal that arrives while a
+    frame is pushed waits for the push to finish (a second one does not wait). Raised
+    inside a push, it left one SIGINT'd run with 103 frames counted and 104 scored."""
+
+    def __init__(self) -> None:
+        self.pushing = False
+        self.pending: str | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if self.pushing and self.pending is None:
+            self.pending = name
+            return
+        raise KeyboardInterrupt(name)
+
+    @contextlib.contextmanager
+    def push(self) -> Iterator[None]:
+        self.pushing = True
+        try:
+            yield
+        finally:
+            self.pushing = False
+        if self.pending is not None:
+            raise KeyboardInterrupt(self.pending)
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[FrameInterrupts]:
+        """Handle both signals in this block; the earlier handlers come back after it."""
+        earlier = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for signum, handler in earlier.items():
+                signal.signal(signum, handler)
+
+
+def _stream_source(
+    src, cfg, run_dir: Path | None, viz: str, learn: bool, resume: bool, init: Path | None,
+    realtime: bool,
+) -> dict:
+    """The stream loop over an open source; returns the session's summary."""
+    from online_trav.pacing import RealtimePacer
+    from online_trav.session import Session
+    from online_trav.viz import open_viewer
+
+    # before the viewer starts: a SIGTERM during start-up must still close its server
+    with FrameInterrupts().installed() as interrupts:
+        session = Session(
+            cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume, init=init,
+            realtime=realtime,
+        )
+        pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
+        interrupted = None
+        stored_up_to = None  # --resume: frames of this source the replay memory already holds
+        already_stored = 0
+        try:
+            online = session.config.online
+            frames = prefetched(src, online.read_ahead, online.background_nice)
+            bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
+            for frame in bar:
+                if resume and session.replay is not None:
+                    if stored_up_to is None:
+                        stored_up_to = session.replay.last_frame_index(frame.sequence)
+                        stored_up_to = -1 if stored_up_to is None else stored_up_to
+                        if stored_up_to >= 0:
+                            log.warning(
+                                "--resume: frames up to %d are stored; going on after it",
+                                stored_up_to,
+                            )
+                    if frame.index <= stored_up_to:
+                        already_stored += 1
+                        continue
+                with interrupts.push():
+                    if session.stats.first_push is None:  # before the clock starts: the trace
+                        session.warm_up(frame)
+                    predict = pacer.wait(frame.time) if pacer else True
+                    prediction = session.push(frame, predict=predict)
+                bar.set_postfix(session.progress(prediction), refresh=False)
+        except KeyboardInterrupt as exc:
+            interrupted = str(exc) or "SIGINT"
+        finally:
+            summary = session.close(
+                extra={
+                    "source": src.spec,
+                    "labeler": src.labeler,
+                    "skipped": src.skipped.count + session.stats.skipped_predictions,
+                    "skipped_bad_frames": src.skipped.count,
+                    "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
+                    "interrupted": interrupted,
+                    "already_stored": already_stored,
+                }
+            )
+    return summary
 
 
 @app.command()
@@ -423,6 +485,53 @@ def report(
     typer.echo((out / "report.md").read_text())
     typer.echo(f"computed {len(result['computed'])} cells: {', '.join(result['computed']) or '-'}")
     typer.echo(f"wrote {out / 'report.md'}, {out / 'report.json'}, {len(result['grids'])} grids")
+
+
+@app.command()
+@user_errors
+def ros2(
+    image: Annotated[
+        str, typer.Option(help="camera topic: sensor_msgs/Image or CompressedImage")
+    ],
+    points: Annotated[str, typer.Option(help="LiDAR topic: sensor_msgs/PointCloud2")],
+    camera_info: Annotated[
+        str | None,
+        typer.Option(help="sensor_msgs/CameraInfo topic (else sources.rosbag.K)"),
+    ] = None,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    init: Annotated[
+        Path | None, typer.Option(help="start from this checkpoint (of `train` or a stream)")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="run folder (default runs/ros2-DATE-TIME)"),
+    ] = None,
+    resume: Annotated[
+        Path | None,
+        typer.Option(help="continue a run: reopen its replay memory and newest checkpoint"),
+    ] = None,
+    domain_id: Annotated[
+        int | None, typer.Option(help="ROS domain id (default ros2.domain_id, $ROS_DOMAIN_ID, 0)")
+    ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(help="Zenoh endpoint of the rmw_zenoh router (repeatable; ros2.connect)"),
+    ] = None,
+    viz: VizOpt = "none",
+    learn: Annotated[
+        bool, typer.Option("--learn/--no-learn", help="online learning (off: --init scores)")
+    ] = True,
+) -> None:
+    """A live ROS 2 node over rmw_zenoh (pip install -e '.\\[ros2]'): camera and LiDAR in, the
+    traversability score, its mask and a status out, learning as the vehicle drives."""
+    from online_trav.ros2.command import run_node
+
+    summary = run_node(
+        image, points, camera_info, config, list(set_ or []), init, out, resume, domain_id,
+        connect, viz, learn,
+    )
+    write_summary(summary, None)  # the session wrote it to the run folder
 
 
 def main() -> None:

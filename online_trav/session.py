@@ -9,7 +9,6 @@ reach the replay memory.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,12 +19,13 @@ import torch
 from online_trav.config import Config
 from online_trav.eval.prequential import Prequential
 from online_trav.frames import Frame, LabeledFrame
+from online_trav.jsonfile import read_json, write_json
 from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
-from online_trav.learning.checkpoint import init_weights
+from online_trav.learning.checkpoint import init_weights, resume_config
 from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_record
-from online_trav.learning.online import OnlineTrainer
+from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
@@ -107,11 +107,19 @@ class Session:
     ) -> None:
         if learn and run_dir is None:
             raise ValueError("online learning needs a run folder (--out RUN)")
-        if resume and init is not None:
+        checkpoint = Path(run_dir) / CHECKPOINT_NAME if run_dir is not None else None
+        resumed = resume and checkpoint.is_file()
+        if resumed and init is not None:
             raise ValueError("--resume continues a run's own weights; leave out --init")
         weights = None
         if init is not None:
             weights, config = init_weights(config, Path(init))
+        if resumed:
+            config = resume_config(config, checkpoint)
+        # every session's summary stays in the run's summary.json (``sessions``)
+        self._earlier: dict | None = None
+        if resume and (Path(run_dir) / SUMMARY_NAME).is_file():
+            self._earlier = read_json(Path(run_dir) / SUMMARY_NAME)
         config = config.model_copy(update={"online": config.online.paced(realtime)})
         self.config = config
         self.init = None if init is None else str(init)
@@ -394,10 +402,10 @@ class Session:
             if self.viewer is not None:
                 self.viewer.close()
             self.odometry.close()
-        summary = {**self.summary(), **(extra or {})}
+        summary = with_sessions({**self.summary(), **(extra or {})}, self._earlier)
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            (self.run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+            write_json(self.run_dir / SUMMARY_NAME, summary)
         return summary
 
     def summary(self) -> dict:
@@ -457,6 +465,17 @@ class Session:
                 self.prequential.plot(self.run_dir / PLOT_NAME, training_start=self.training_start)
                 out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
         return out
+
+
+def with_sessions(session: dict, earlier: dict | None) -> dict:
+    """The run's summary after a session: at the top level the newest session that took in
+    frames (a resume with nothing left to add does not hide the figures before it), under
+    ``sessions`` every session's own summary, oldest first."""
+    if earlier is None:
+        return session
+    before = earlier.get("sessions") or [earlier]
+    top = session if session["frames"] or not earlier.get("frames") else earlier
+    return {**{k: v for k, v in top.items() if k != "sessions"}, "sessions": [*before, session]}
 
 
 def stage_percentiles(stage_ms: dict[str, list[float]], first: int = 0) -> dict[str, dict]:

@@ -207,6 +207,14 @@ class ReplayMemory:
             self._put_derived(frame_id, derived)
             return True
 
+    def drop_derived(self, newer_than: int) -> int:
+        """Forget derived arrays of a version above ``newer_than`` (made by a model that a
+        resumed run no longer has); returns how many."""
+        with self._lock:
+            return self._db.execute(
+                "DELETE FROM derived WHERE version > ?", (newer_than,)
+            ).rowcount
+
     def derived_count(self, min_version: int) -> int:
         with self._lock:
             return self._db.execute(

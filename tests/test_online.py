@@ -467,3 +467,13 @@ def test_resume_goes_on_after_the_frames_already_stored(tmp_path):
     with ReplayMemory(run / "replay.db") as memory:
         keys = [(item.sequence, item.frame_index) for item in map(memory.get, memory.ids())]
     assert len(keys) == len(set(keys)) and len(keys) > before  # nothing stored twice
+    # nothing left to add, and without the model sizes of --set: the checkpoint's
+    # architecture is taken (it was a size-mismatch traceback) and no summary is lost
+    unsized = [a for s in TINY if not s.startswith("model.f") for a in ("--set", s)]
+    last = CliRunner().invoke(
+        app, ["stream", SOURCE, "--stop", "20", "--resume", str(run), "--lockstep", "1", *unsized]
+    )
+    assert last.exit_code == 0, last.output
+    kept = json.loads((run / "summary.json").read_text())
+    assert [s["frames"] for s in kept["sessions"]] == [14, 19 - stored, 0]
+    assert kept["frames"] == 19 - stored and kept["prequential"] == summary["prequential"]

@@ -108,15 +108,28 @@ LOSS_SETTINGS = (
 )
 
 
-def init_weights(config: Config, path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
-    """A warm start: the checkpoint's scoring weights, and ``config`` with the checkpoint's
-    architecture (its model section but for the loss settings, which stay ``config``'s)."""
-    weights, made_with = scoring_weights(path)
+def with_architecture(config: Config, trained: Config, what: str) -> Config:
+    """``config`` with the architecture of the config a checkpoint was made with (its
+    model section but for the loss settings, which stay ``config``'s); ``what`` names the
+    checkpoint in the warning when they differ."""
     losses = {k: getattr(config.model, k) for k in LOSS_SETTINGS}
-    wanted = made_with.model.model_copy(update={"weights": None, **losses})
+    wanted = trained.model.model_copy(update={"weights": None, **losses})
     if wanted != config.model.model_copy(update={"weights": None}):
-        log.warning("--init %s: using the model architecture it was trained with", path)
-    return weights, config.model_copy(update={"model": wanted})
+        log.warning("%s: using the model architecture it was trained with", what)
+    return config.model_copy(update={"model": wanted})
+
+
+def init_weights(config: Config, path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
+    """A warm start: the checkpoint's scoring weights, and ``config`` with its
+    architecture."""
+    weights, trained = scoring_weights(path)
+    return weights, with_architecture(config, trained, f"--init {path}")
+
+
+def resume_config(config: Config, path: str | Path) -> Config:
+    """``config`` with the architecture of a run's own checkpoint: a resumed run without
+    the original ``--set`` model sizes ended in a ``size mismatch`` traceback."""
+    return with_architecture(config, made_with(load_checkpoint(path)["config"]), f"--resume {path}")
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[TravModel, Config]:

@@ -66,14 +66,25 @@ class OnlineTrainer:
         init: dict[str, torch.Tensor] | None = None,
     ) -> None:
         """``init``: a state dict to start from (a warm start); ``resume`` instead reloads
-        the run folder's own checkpoint with its optimisers and counters."""
+        the run folder's own checkpoint with its optimisers and counters. A run killed
+        before its first checkpoint resumes from ``init`` (or from scratch) and keeps its
+        replay memory."""
         self.config = config
         online = config.online
         self.adapt = online.adapt
         self.replay = replay
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
-        state = load_checkpoint(self.checkpoint_path) if resume else {}
+        resumed = resume and self.checkpoint_path.is_file()
+        if resume and not resumed:
+            log.warning(
+                "--resume: %s does not exist (the run stopped before its first checkpoint):"
+                " the trainer starts from %s and keeps the %d frames of the replay memory",
+                self.checkpoint_path,
+                "the --init weights" if init is not None else "scratch",
+                len(replay),
+            )
+        state = load_checkpoint(self.checkpoint_path) if resumed else {}
         if config.model.method != "ours":
             raise ValueError(
                 f"model.method={config.model.method} is an offline baseline: train it with"
@@ -88,7 +99,7 @@ class OnlineTrainer:
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
         # a resumed run keeps its own warm start (and learning rates), from its checkpoint
-        self.warm_start = bool(state.get("warm_start", False)) if resume else init is not None
+        self.warm_start = bool(state.get("warm_start", False)) if resumed else init is not None
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
         head_lr = online.lr if self.adapt == "full" else online.head_lr
         self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr * scale)
@@ -104,8 +115,12 @@ class OnlineTrainer:
         self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
-        if resume:
+        if resumed:
             self._resume(state)
+        if resume:  # features cached by encoders newer than the weights resumed are lost
+            dropped = replay.drop_derived(newer_than=self.encoder_steps)
+            if dropped:
+                log.warning("--resume: %d cached features of lost weights are recomputed", dropped)
         into = online.head_cluster_into_flow
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         decay = online.average_decay

@@ -1,0 +1,45 @@
+"""JSON files of run folders, label sets and reports: read with errors that name the file,
+written atomically.
+
+A truncated ``plan.json`` or ``summary.json`` used to end in ``Unterminated string`` with
+no file named, and a process killed while writing one left exactly such a file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+
+def read_json(path: Path, kind: type = dict) -> Any:
+    """The JSON value in ``path``, which must be a ``kind``; ValueError naming the file
+    when it is not readable text, not JSON or of another kind."""
+    try:
+        value = json.loads(Path(path).read_text())
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc}); remove or restore it") from None
+    if not isinstance(value, kind):
+        raise ValueError(
+            f"{path}: expected a JSON {_JSON_NAMES.get(kind, kind.__name__)}, found"
+            f" {_JSON_NAMES.get(type(value), type(value).__name__)}"
+        )
+    return value
+
+
+_JSON_NAMES = {dict: "object", list: "list", str: "string", int: "number", float: "number"}
+
+
+def write_json(path: Path, value: Any, indent: int | None = 2, **dump: Any) -> None:
+    """Write through a temporary file and a rename: a kill at any moment leaves the old
+    file or the new one, never a part; a failed write removes the temporary file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(value, indent=indent, **dump) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,134 @@
+"""Run folders that never lose or mix data (issue 26): one owner at a time, a run killed
+before its first checkpoint resumes with its frames, every session's summary is kept,
+label sets are never mixed, and a signal ends a stream between two frames."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from online_trav.cli import app
+from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
+from online_trav.runlock import LOCK_NAME, run_lock
+from replay import ReplayMemory
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_online import SOURCE, TINY, _stream, tiny  # noqa: E402
+
+runner = CliRunner()
+SETS = [a for s in TINY for a in ("--set", s)]
+
+
+# --- a run folder has one owner (row 5) -------------------------------------------------
+
+
+HOLD = "import sys, time; from online_trav.runlock import run_lock\n" \
+    "with run_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)"
+
+
+def test_a_second_process_cannot_take_a_held_run_folder(drive, tmp_path):
+    run = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(run)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--out", str(run)])
+        assert result.exit_code == 2 and "Traceback" not in result.output
+        assert f"error: {run} is in use by process {holder.pid}" in result.output
+        assert not (run / "summary.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel dropped the killed holder's lock: its PID in the file is a stale lock
+    assert (run / LOCK_NAME).read_text().strip() == str(holder.pid)
+    result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    assert (run / "summary.json").is_file() and (run / LOCK_NAME).read_text() == ""
+
+
+def test_the_lock_names_its_owner_warns_on_a_stale_one_and_leaves_no_empty_folder(
+    tmp_path, caplog
+):
+    run = tmp_path / "run"
+    with run_lock(run):
+        assert (run / LOCK_NAME).read_text() == f"{os.getpid()}\n"
+        with pytest.raises(ValueError, match=f"in use by process {os.getpid()}"), run_lock(run):
+            pass
+    assert not run.exists()  # made for the lock alone, and nothing else came
+    run.mkdir()
+    (run / LOCK_NAME).write_text("999999\n")
+    with caplog.at_level(logging.WARNING), run_lock(run):
+        pass
+    assert any("process 999999 ended" in r.message for r in caplog.records)
+    assert run.is_dir() and (run / LOCK_NAME).read_text() == ""
+
+
+# --- a run killed before its first checkpoint resumes with its frames (row 2) -----------
+
+
+def test_resume_without_a_checkpoint_keeps_the_stored_frames_and_says_so(tmp_path, caplog):
+    run = tmp_path / "run"
+    _stream(tiny("online.lockstep=1"), run, frames=12)
+    # what a SIGKILL inside the first online.checkpoint_every_s leaves: the replay memory
+    (run / CHECKPOINT_NAME).unlink()
+    (run / "summary.json").unlink()
+    with ReplayMemory(run / "replay.db") as memory:
+        stored = {(memory.get(i).sequence, memory.get(i).frame_index) for i in memory.ids()}
+    with caplog.at_level(logging.WARNING):
+        result = runner.invoke(
+            app, ["stream", SOURCE, "--stop", "16", "--resume", str(run), "--lockstep", "1", *SETS]
+        )
+    assert result.exit_code == 0, result.output
+    said = [r.message for r in caplog.records if f"{run / CHECKPOINT_NAME} does not" in r.message]
+    assert said and "keeps the 12 frames" in said[0]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["already_stored"] == 12 and summary["frames"] == 4
+    assert summary["trainer_steps"] > 0 and (run / CHECKPOINT_NAME).is_file()
+    with ReplayMemory(run / "replay.db") as memory:
+        now = [(memory.get(i).sequence, memory.get(i).frame_index) for i in memory.ids()]
+    assert stored < set(now) and len(now) == len(set(now))
+
+
+def test_resume_drops_cached_features_newer_than_the_weights_it_resumes(tmp_path):
+    run = tmp_path / "run"
+    _stream(tiny("online.lockstep=1", "online.lockstep_encoder=0.5"), run, frames=12)
+    (run / CHECKPOINT_NAME).unlink()
+    with ReplayMemory(run / "replay.db") as memory:
+        assert memory.derived_count(1) > 0
+        kept = memory.derived_count(0) - memory.derived_count(1)
+        trainer = OnlineTrainer(tiny(), memory, run, resume=True)
+        assert trainer.encoder_steps == 0 and memory.derived_count(1) == 0
+        assert memory.derived_count(0) == kept  # the init encoder's features stay valid
+
+
+# --- a signal ends a stream between two frames (smaller point) --------------------------
+
+
+def test_a_signal_inside_a_push_ends_the_stream_after_that_frame(tmp_path, monkeypatch):
+    calls = []
+
+    def interrupted_step(self) -> None:
+        calls.append(1)
+        if len(calls) == 10:  # inside the push of a frame, after its score was counted
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(OnlineTrainer, "lockstep_frame", interrupted_step)
+    before = signal.getsignal(signal.SIGINT)
+    run = tmp_path / "run"
+    result = runner.invoke(
+        app, ["stream", SOURCE, "--stop", "20", "--out", str(run), "--lockstep", "1", *SETS]
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["interrupted"] == "SIGINT" and summary["frames"] == 10
+    assert sum(s["frames"] for s in summary["prequential"]["segments"]) == 10
+    assert signal.getsignal(signal.SIGINT) is before  # handed back
