@@ -213,6 +213,15 @@ class ModelConfig(Section):
         0.01, ge=0, description="weight of the per-dimension log|det J| term in L_OCC"
     )
     unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
+    row_rank_weight: float = Field(
+        0.0,
+        ge=0.0,
+        description="weight of the within-row PU ranking loss: each positive cell's p ranked"
+        " above the unlabeled cells of the same row (0: the paper's objective)",
+    )
+    row_rank_temperature: float = Field(
+        0.1, gt=0.0, description="scale of the score differences in the ranking loss"
+    )
     view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
         "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"
     )

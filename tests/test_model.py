@@ -19,7 +19,14 @@ from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
 from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
-from online_trav.model.loss import cell_labels, nt_xent, per_dim_nll, realnvp_loss, sinkhorn
+from online_trav.model.loss import (
+    cell_labels,
+    nt_xent,
+    per_dim_nll,
+    realnvp_loss,
+    row_rank_loss,
+    sinkhorn,
+)
 from online_trav.model.preprocess import to_working_size
 from online_trav.model.readout import BankReadout, CellBank
 
@@ -145,6 +152,24 @@ def test_cell_labels_take_the_majority():
     mask[0, 0, 0] = 0
     mask[0, 2:, 2:] = IGNORE
     assert cell_labels(mask, (2, 2)).tolist() == [[[1, 0], [0, IGNORE]]]
+
+
+def test_row_rank_loss_gains_nothing_from_position_and_rewards_terrain():
+    """A score that depends on the row alone sits at log 2 whatever the labels; ranking the
+    labeled cells of a row above its unlabeled ones lowers the loss; pairs never cross
+    rows, and ignored cells take no part."""
+    gen = torch.Generator().manual_seed(0)
+    labels = torch.randint(0, 2, (3, 4, 6), generator=gen)
+    labels[0, 0, :2] = IGNORE
+    by_row = torch.linspace(0.0, 1.0, 4).view(1, 4, 1).expand(3, 4, 6).clone()
+    assert row_rank_loss(by_row, labels, 0.1).item() == pytest.approx(math.log(2))
+    terrain = (labels == 1).float()
+    assert row_rank_loss(terrain, labels, 0.1).item() < 1e-3
+    mixed = labels.clone()
+    mixed[:, 0] = 1  # a row of positives only: no pair, so its scores have no gradient
+    p = by_row.clone().requires_grad_(True)
+    row_rank_loss(p, mixed, 0.1).backward()
+    assert torch.all(p.grad[:, 0] == 0) and p.grad[:, 1:].abs().sum() > 0
 
 
 def test_nt_xent_prefers_matching_views():

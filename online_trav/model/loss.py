@@ -1,4 +1,5 @@
-"""The paper's objective: L_OCC on positives, L_CE on unlabeled pixels, a view loss.
+"""The paper's objective: L_OCC on positives, L_CE on unlabeled pixels, a view loss; and
+the within-row PU ranking loss that makes position unprofitable.
 
 Labels live at image resolution; losses are taken on feature cells, each labelled by the
 majority code of its pixels (1 positive, 0 unlabeled, 255 ignore), so no threshold is
@@ -71,6 +72,22 @@ def prototype_loss(logits: torch.Tensor, unlabeled: torch.Tensor, cfg: ModelConf
     return -(targets * log_q).sum(dim=1).mean()
 
 
+def row_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Within-row PU ranking: mean softplus((p_u - p_l) / temperature) over (labeled
+    positive, unlabeled) cell pairs of the same row of the batch. Position cannot pay here:
+    a score that depends on the row alone leaves it at log 2. It stays valid with unlabeled
+    positives, since the AUC of positives against unlabeled cells is a linear function of
+    that against the negatives among them (labels selected at random within a row)."""
+    total, pairs = p.sum() * 0.0, 0
+    for r in range(p.shape[-2]):
+        row, codes = p[:, r].reshape(-1), labels[:, r].reshape(-1)
+        pos, unl = row[codes == 1], row[codes == 0]
+        if len(pos) and len(unl):
+            total = total + F.softplus((unl[None, :] - pos[:, None]) / temperature).sum()
+            pairs += len(pos) * len(unl)
+    return total / max(pairs, 1)
+
+
 def nt_xent(a: torch.Tensor, b: torch.Tensor, temperature: float) -> torch.Tensor:
     """SimCLR's NT-Xent over the 2N L2-normalised views; a[i] and b[i] are positives."""
     z = torch.cat([a, b], dim=0)
@@ -100,14 +117,23 @@ def total_loss(
     ce = zero
     if cfg.unlabeled_loss:
         ce = prototype_loss(out["prototype_logits"], labels == 0, cfg)
+    rank = zero
+    if cfg.row_rank_weight > 0:
+        rank = cfg.row_rank_weight * row_rank_loss(out["p"], labels, cfg.row_rank_temperature)
     view = zero
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
         view = nt_xent(a, b, cfg.contrastive_temperature)
     elif "reconstruction" in out:
         view = F.mse_loss(out["reconstruction"], inputs)
-    total = occ + ce + view
-    return {"total": total, "occ": occ.detach(), "ce": ce.detach(), "view": view.detach()}
+    total = occ + ce + rank + view
+    return {
+        "total": total,
+        "occ": occ.detach(),
+        "ce": ce.detach(),
+        "rank": rank.detach(),
+        "view": view.detach(),
+    }
 
 
 def supervised_loss(p: torch.Tensor, masks: torch.Tensor) -> dict[str, torch.Tensor]:
