@@ -512,6 +512,7 @@ online:
   realtime_stale_s: 0.15  # --realtime: a frame this far behind the clock is not scored
   eval_window: 50  # frames of the running prequential metrics
   eval_window_bins: 1000  # score bins of per-frame histograms
+  eval_window_row_bins: 50  # score bins per row of the per-frame histograms behind the running and tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with 1000 bins got 0.651 with 50)
   eval_tail: 100  # last frames of a segment reported apart
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
   recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin

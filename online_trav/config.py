@@ -854,6 +854,14 @@ class OnlineConfig(Section):
     )
     eval_window: int = Field(50, gt=1, description="frames of the running prequential metrics")
     eval_window_bins: int = Field(1000, gt=1, description="score bins of per-frame histograms")
+    eval_window_row_bins: int = Field(
+        50,
+        gt=1,
+        description="score bins per row of the per-frame histograms behind the running and"
+        " tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2"
+        " counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with"
+        " 1000 bins got 0.651 with 50)",
+    )
     eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
     recovery_auroc: float = Field(
         0.9, gt=0, le=1, description="running AUROC that counts as recovered after a change"

@@ -9,6 +9,7 @@ from sklearn.metrics import average_precision_score, precision_recall_curve, roc
 
 from online_trav.config import load_config
 from online_trav.eval.metrics import (
+    RowHistogram,
     ScoreHistogram,
     binned_counts,
     exact_metrics,
@@ -144,3 +145,112 @@ def test_prequential_histograms_equal_binning_each_one_alone(window_bins):
     window.add(score, gt)
     assert np.array_equal(seg.recent[-1][0].pos, window.pos)
     assert np.array_equal(seg.recent[-1][0].neg, window.neg)
+
+
+# --- the within-row AUROC -----------------------------------------------------------------
+def _frames(seed: int, frames: int = 5, rows: int = 6, width: int = 7) -> np.ndarray:
+    """Ground truth of a few small frames, with ignored pixels."""
+    rng = np.random.default_rng(seed)
+    return rng.choice(np.array([0, 1, 2, IGNORE], np.uint8), size=(frames, rows, width))
+
+
+def _row_histogram(scores: np.ndarray, gt: np.ndarray, bins: int) -> RowHistogram:
+    hist = RowHistogram(bins)
+    for s, g in zip(scores, gt, strict=True):
+        hist.add(s, g)
+    return hist
+
+
+def test_any_function_of_the_row_scores_exactly_one_half():
+    gt = _frames(0, frames=8, rows=30, width=40)
+    rng = np.random.default_rng(1)
+    for _ in range(3):  # the row prior and random functions of the row
+        of_row = rng.random(gt.shape[1])
+        scores = np.broadcast_to(of_row[None, :, None], gt.shape)
+        assert _row_histogram(scores, gt, 1000).auroc() == 0.5
+    prior = np.broadcast_to(row_prior(*gt.shape[1:]), gt.shape)
+    assert _row_histogram(prior, gt, 1000).auroc() == 0.5
+
+
+def test_perfect_scores_reach_one_and_a_single_class_gives_none():
+    gt = _frames(2)
+    perfect = (gt == 1).astype(np.float32)
+    assert _row_histogram(perfect, gt, 10).auroc() == 1.0
+    assert _row_histogram(1 - perfect, gt, 10).auroc() == 0.0
+    assert _row_histogram(perfect, np.ones_like(gt), 10).auroc() is None
+
+
+def test_within_row_auroc_counts_the_pairs_of_each_row():
+    """Against a brute-force count: every (traversable, not traversable) pair of pixels in
+    the same row of any frames, ties half; scores on bin centres, so binning is exact."""
+    bins = 10
+    gt = _frames(3)
+    rng = np.random.default_rng(4)
+    scores = (rng.integers(0, bins, gt.shape) + 0.5) / bins
+    concordant = pairs = 0.0
+    for row in range(gt.shape[1]):
+        g, s = gt[:, row].ravel(), scores[:, row].ravel()
+        for p in s[g == 1]:
+            for n in s[(g != 1) & (g != IGNORE)]:
+                concordant += 1.0 if p > n else 0.5 if p == n else 0.0
+                pairs += 1
+    hist = _row_histogram(scores, gt, bins)  # frames wait, then are counted in batches
+    assert hist.pairs == pairs
+    assert hist.auroc() == pytest.approx(concordant / pairs, abs=1e-12)
+
+
+def test_merged_row_histograms_equal_one_and_other_heights_map_by_relative_row():
+    gt = _frames(5, rows=8)
+    scores = np.random.default_rng(6).random(gt.shape)
+    whole, a, b = (
+        _row_histogram(scores, gt, 50),
+        _row_histogram(scores[:2], gt[:2], 50),
+        _row_histogram(scores[2:], gt[2:], 50),
+    )
+    a.merge(b)
+    assert np.array_equal(a.pos, whole.pos) and np.array_equal(a.neg, whole.neg)
+    # a frame twice as high: rows 2k and 2k + 1 fall in row k, as if side by side
+    half = RowHistogram(50)
+    half.add(scores[0, ::2], gt[0, ::2])
+    half.add(scores[1], gt[1])
+    side = RowHistogram(50)
+    side.add(scores[0, ::2], gt[0, ::2])
+    side.add(scores[1].reshape(4, -1), gt[1].reshape(4, -1))
+    assert half.rows == 4
+    assert np.array_equal(half.pos, side.pos) and np.array_equal(half.neg, side.neg)
+
+
+@pytest.mark.parametrize("window_row_bins", [50, 33])  # coarse cells of the fine ones, or not
+def test_prequential_within_row_figures_equal_row_histograms_of_their_frames(window_row_bins):
+    config = load_config(
+        None,
+        [
+            "online.eval_window=3",
+            "online.eval_tail=4",
+            f"online.eval_window_row_bins={window_row_bins}",
+        ],
+    )
+    pre = Prequential(config)
+    gt = _frames(7, frames=9, rows=12, width=20)
+    scores = np.clip(0.3 * (gt == 1) + np.random.default_rng(8).random(gt.shape), 0, 1)
+    for i in range(6):
+        pre.add(i, "a", scores[i], gt[i], 0)
+    for i in range(6, 9):
+        pre.add(i, "b", scores[i], gt[i], 0)
+    seg = pre.segments[0]
+    assert len(seg.row_window.queue) == 3 and len(seg.row_tail.queue) == 4  # constant memory
+    for total, first in ((seg.row_window.total, 3), (seg.row_tail.total, 2)):
+        alone = _row_histogram(scores[first:6], gt[first:6], window_row_bins)
+        assert np.array_equal(total.pos, alone.pos) and np.array_equal(total.neg, alone.neg)
+    summary = pre.summary()
+    a = summary["segments"][0]
+    fine = config.evaluation.row_bins
+    assert a["within_row_auroc"] == round(_row_histogram(scores[:6], gt[:6], fine).auroc(), 4)
+    assert a["tail"]["within_row_auroc"] == round(seg.row_tail.total.auroc(), 4)
+    assert a["reference"]["within_row_auroc"] == a["tail"]["reference"]["within_row_auroc"] == 0.5
+    overall = summary["overall"]
+    assert overall["within_row_auroc"] == round(_row_histogram(scores, gt, fine).auroc(), 4)
+    assert overall["reference"]["within_row_auroc"] == 0.5
+    last = _row_histogram(scores[6:], gt[6:], window_row_bins).auroc()
+    assert pre.series[-1]["within_row_auroc"] == round(last, 4)
+    assert pre.latest(8) is pre.series[-1] and pre.latest(7) is None

@@ -133,63 +133,124 @@ def row_prior_counts(gt: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]
     return pos, neg
 
 
+def row_cells(scores: np.ndarray, gt: np.ndarray, rows: int, bins: int) -> np.ndarray:
+    """The cell of each valid pixel of a frame among 2 x ``rows`` x ``bins`` counts (class,
+    not traversable first; image row; score bin) as one flat index. The frame's rows map
+    onto ``rows`` by their relative height. Cells at ``bins`` floor-divided by ``bins //
+    coarse`` are the cells at ``coarse`` bins, so one pass over the pixels feeds both."""
+    scores, gt = np.asarray(scores), np.asarray(gt)
+    if scores.shape != gt.shape or scores.ndim != 2:
+        raise ValueError(f"score shape {scores.shape} and ground truth {gt.shape} differ")
+    h = gt.shape[0]
+    row = (np.arange(h) * rows) // h
+    keep = gt != IGNORE
+    cell = (row[:, None] * bins + score_bins(scores, bins))[keep]
+    return cell + rows * bins * (gt[keep] == 1)
+
+
+def cell_counts(cells: np.ndarray, rows: int, bins: int) -> np.ndarray:
+    """Counts of ``row_cells`` as a (2, rows, bins) array: not traversable, traversable."""
+    return np.bincount(cells, minlength=2 * rows * bins).reshape(2, rows, bins)
+
+
 class RowHistogram:
     """Streaming within-row AUROC: positives and negatives counted per image row in
     ``bins`` equal score bins. It is the AUROC over (traversable, not traversable) pixel
     pairs that lie in the same row, pooled over frames and weighted by each row's pair
     count, so any score that depends on the row alone gets exactly 0.5: what a model knows
     of terrain beyond where drivable ground usually lies in the picture. Frames of another
-    height are mapped onto the first frame's rows by their relative height."""
+    height are mapped onto the first frame's rows (or ``rows``) by their relative height.
 
-    def __init__(self, bins: int):
+    Pixels are counted in batches: a frame's cells wait until the waiting ones outnumber
+    the histogram's counts, since one bincount per frame of a 192-row, 1000-bin histogram
+    spent most of its time on its 384,000-count output, not on the frame's pixels."""
+
+    def __init__(self, bins: int, rows: int = 0):
         if bins < 2:
             raise ValueError(f"a row histogram needs >= 2 bins, got {bins}")
         self.bins = bins
         self.rows = 0
-        self.pos = np.zeros((0, bins), dtype=np.int64)
-        self.neg = np.zeros((0, bins), dtype=np.int64)
+        self._pos = self._neg = np.zeros((0, bins), dtype=np.int64)
+        self._waiting: list[np.ndarray] = []
+        self._waiting_cells = 0
+        if rows:
+            self._start(rows)
+
+    def _start(self, rows: int) -> None:
+        self.rows = rows
+        self._pos = np.zeros((rows, self.bins), dtype=np.int64)
+        self._neg = np.zeros((rows, self.bins), dtype=np.int64)
 
     def add(self, scores: np.ndarray, gt: np.ndarray) -> None:
-        scores, gt = np.asarray(scores), np.asarray(gt)
-        if scores.shape != gt.shape or scores.ndim != 2:
-            raise ValueError(f"score shape {scores.shape} and ground truth {gt.shape} differ")
-        h = gt.shape[0]
         if not self.rows:
-            self.rows = h
-            self.pos = np.zeros((h, self.bins), dtype=np.int64)
-            self.neg = np.zeros((h, self.bins), dtype=np.int64)
-        row = (np.arange(h) * self.rows) // h
-        keep = gt != IGNORE
-        cell = (row[:, None] * self.bins + score_bins(scores, self.bins))[keep]
-        is_pos = (gt[keep] == 1).astype(np.int64)
-        size = self.rows * self.bins
-        counts = np.bincount(cell + size * is_pos, minlength=2 * size)
-        self.neg += counts[:size].reshape(self.rows, self.bins)
-        self.pos += counts[size:].reshape(self.rows, self.bins)
+            self._start(np.shape(gt)[0])
+        self.add_cells(row_cells(scores, gt, self.rows, self.bins))
+
+    def add_cells(self, cells: np.ndarray) -> None:
+        """Add ``row_cells`` made at this histogram's rows and bins."""
+        if not self.rows:
+            raise ValueError("a row histogram takes cells once its rows are known")
+        self._waiting.append(cells)
+        self._waiting_cells += cells.size
+        if self._waiting_cells >= 2 * self.rows * self.bins:
+            self._count()
+
+    def _count(self) -> None:
+        if self._waiting:
+            neg, pos = cell_counts(np.concatenate(self._waiting), self.rows, self.bins)
+            self._neg += neg
+            self._pos += pos
+            self._waiting, self._waiting_cells = [], 0
+
+    @property
+    def pos(self) -> np.ndarray:
+        """Traversable pixels per (row, score bin)."""
+        self._count()
+        return self._pos
+
+    @property
+    def neg(self) -> np.ndarray:
+        """Not traversable pixels per (row, score bin)."""
+        self._count()
+        return self._neg
+
+    def add_counts(self, pos: np.ndarray, neg: np.ndarray) -> None:
+        """Add (rows, bins) counts; negative ones take a frame out of a running window."""
+        if not self.rows:
+            self._start(pos.shape[0])
+        if pos.shape != self._pos.shape:
+            raise ValueError(f"cannot add row counts {pos.shape} to a histogram {self._pos.shape}")
+        self._pos += pos
+        self._neg += neg
 
     def merge(self, other: RowHistogram) -> None:
         if other.bins != self.bins:
             raise ValueError(f"cannot merge row histograms of {other.bins} and {self.bins} bins")
-        if not other.rows:
-            return
-        if not self.rows:
-            self.rows, self.pos, self.neg = other.rows, other.pos.copy(), other.neg.copy()
-            return
-        if other.rows != self.rows:
-            raise ValueError(f"cannot merge row histograms of {other.rows} and {self.rows} rows")
-        self.pos += other.pos
-        self.neg += other.neg
+        if other.rows:
+            self.add_counts(other.pos, other.neg)
 
     @property
-    def pairs(self) -> int:
-        """(traversable, not traversable) pixel pairs that share a row."""
-        return int((self.pos.sum(axis=1) * self.neg.sum(axis=1)).sum())
+    def pairs(self) -> float:
+        """(traversable, not traversable) pixel pairs that share a row (a float: the count
+        grows with the square of the frames and would overflow int64 on a long stream)."""
+        return float((self.pos.sum(axis=1).astype(np.float64) * self.neg.sum(axis=1)).sum())
 
     def auroc(self) -> float | None:
         """The within-row AUROC (ties count half), or None while no row holds both classes."""
         pairs = self.pairs
         if pairs == 0:
             return None
-        below = np.cumsum(self.neg, axis=1) - self.neg  # negatives in lower bins, per row
-        concordant = (self.pos * (below + 0.5 * self.neg)).sum()
+        pos, neg = self.pos, self.neg
+        below = np.cumsum(neg, axis=1) - neg  # negatives in lower bins, per row
+        concordant = (pos.astype(np.float64) * (below + 0.5 * neg)).sum()
         return float(concordant / pairs)
+
+
+ROW_ONLY_WITHIN_ROW = 0.5
+"""The within-row AUROC of any score that depends on the row alone: every pair is a tie."""
+
+
+def row_prior_within_row(hist: RowHistogram) -> float | None:
+    """The row prior's within-row AUROC on the pixels ``hist`` counted, wherever they hold a
+    pair (no second histogram of the prior)."""
+    return ROW_ONLY_WITHIN_ROW if hist.pairs else None

@@ -3,27 +3,39 @@ can have been trained on, and the scores are compared with ground truth as they 
 
 Metrics are kept per condition segment (a new segment starts whenever the condition
 changes), for the last ``tail`` frames of each segment, and as a running window inside the
-segment, all beside the row prior on the same pixels. Memory is bounded: per-frame
-histograms live only in the window and tail queues.
+segment, all beside the row prior on the same pixels, each with its within-row AUROC.
+Memory is bounded: per-frame histograms live only in the window and tail queues (the
+within-row ones in coarse bins, kept as running sums).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from online_trav.config import Config
 from online_trav.eval.metrics import (
+    ROW_ONLY_WITHIN_ROW,
+    RowHistogram,
     ScoreHistogram,
     binned_counts,
+    cell_counts,
+    row_cells,
     row_prior_counts,
+    row_prior_within_row,
     valid_pixels,
 )
 
 SUMMARY_KEYS = ("auroc", "maxf", "ap")
+DIGITS = 4
+"""Decimals of the figures in the summary and the series."""
+
+
+def _rounded(value: float | None) -> float | None:
+    return None if value is None else round(value, DIGITS)
 
 
 def _metrics(hist: ScoreHistogram) -> dict[str, float] | None:
@@ -31,7 +43,13 @@ def _metrics(hist: ScoreHistogram) -> dict[str, float] | None:
     if hist.pos.sum() == 0 or hist.neg.sum() == 0:
         return None
     full = hist.metrics()
-    return {k: round(full[k], 4) for k in SUMMARY_KEYS}
+    return {k: _rounded(full[k]) for k in SUMMARY_KEYS}
+
+
+def _figures(hist: ScoreHistogram, within_row: float | None) -> dict | None:
+    """``_metrics`` and the within-row AUROC of the same pixels, or None."""
+    found = _metrics(hist)
+    return found and {**found, "within_row_auroc": _rounded(within_row)}
 
 
 def _merged(hists, bins: int) -> ScoreHistogram:
@@ -41,24 +59,49 @@ def _merged(hists, bins: int) -> ScoreHistogram:
     return total
 
 
+class RowWindow:
+    """Within-row counts of the last ``frames`` frames: a frame's counts are added when it
+    comes and subtracted when it leaves, so a frame costs two small sums however long the
+    window (merging the queue each frame would cost the window's length)."""
+
+    def __init__(self, frames: int, bins: int) -> None:
+        self.frames = frames
+        self.queue: deque[np.ndarray] = deque()
+        self.total = RowHistogram(bins)
+
+    def push(self, counts: np.ndarray) -> None:
+        """A frame's ``cell_counts``."""
+        self.queue.append(counts)
+        self.total.add_counts(counts[1], counts[0])
+        if len(self.queue) > self.frames:
+            neg, pos = self.queue.popleft()
+            self.total.add_counts(-pos, -neg)
+
+
 @dataclass
 class Segment:
+    """One condition's run of frames: its histograms, the recent frames' coarse ones and the
+    running window and tail of its within-row counts."""
+
     condition: str
     start: int
-    bins: int
-    window_bins: int
-    window: int
-    tail: int
+    model: ScoreHistogram
+    prior: ScoreHistogram
+    recent: deque
+    rows: RowHistogram
+    row_window: RowWindow
+    row_tail: RowWindow
     end: int = 0
     frames: int = 0
     best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
-    model: ScoreHistogram = None
-    prior: ScoreHistogram = None
-    recent: deque = field(default_factory=deque)
 
-    def __post_init__(self) -> None:
-        self.model, self.prior = ScoreHistogram(self.bins), ScoreHistogram(self.bins)
-        self.recent = deque(maxlen=max(self.window, self.tail))
+    def add_rows(self, cells: np.ndarray, coarse: np.ndarray) -> None:
+        """A frame's within-row cells for the segment, and its coarse counts (int32: one
+        frame's fit) for the running window and the tail, which share them."""
+        self.rows.add_cells(cells)
+        coarse = coarse.astype(np.int32)
+        self.row_window.push(coarse)
+        self.row_tail.push(coarse)
 
 
 class Prequential:
@@ -66,22 +109,36 @@ class Prequential:
         online = config.online
         self.bins = config.evaluation.bins
         self.window_bins = online.eval_window_bins
+        self.row_bins = config.evaluation.row_bins
+        self.window_row_bins = online.eval_window_row_bins
         self.window = online.eval_window
         self.tail = online.eval_tail
         self.recovery_auroc = online.recovery_auroc
         self.recovery_margin = online.recovery_margin
         self.segments: list[Segment] = []
         self.overall = (ScoreHistogram(self.bins), ScoreHistogram(self.bins))
+        self.rows = 0  # image rows of the within-row counts: the first frame's
         self.series: list[dict] = []
+
+    def _segment(self, condition: str, start: int) -> Segment:
+        return Segment(
+            condition,
+            start,
+            model=ScoreHistogram(self.bins),
+            prior=ScoreHistogram(self.bins),
+            recent=deque(maxlen=max(self.window, self.tail)),
+            rows=RowHistogram(self.row_bins, self.rows),
+            row_window=RowWindow(self.window, self.window_row_bins),
+            row_tail=RowWindow(self.tail, self.window_row_bins),
+        )
 
     def add(
         self, index: int, condition: str | None, score: np.ndarray, gt: np.ndarray, version: int
     ) -> None:
         condition = condition or "all"
+        self.rows = self.rows or gt.shape[0]
         if not self.segments or self.segments[-1].condition != condition:
-            self.segments.append(
-                Segment(condition, index, self.bins, self.window_bins, self.window, self.tail)
-            )
+            self.segments.append(self._segment(condition, index))
         seg = self.segments[-1]
         small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
         # each score map is binned once per histogram size, not once per histogram: six
@@ -101,6 +158,13 @@ class Prequential:
             else:
                 window.add_counts(*count(self.window_bins))
         seg.recent.append(small)
+        # within-row: fine cells for the segment, coarse counts for its window and tail
+        cells = row_cells(score, gt, self.rows, self.row_bins)
+        if self.row_bins % self.window_row_bins == 0:  # coarse cells of the fine ones
+            coarse = cells // (self.row_bins // self.window_row_bins)
+        else:
+            coarse = row_cells(score, gt, self.rows, self.window_row_bins)
+        seg.add_rows(cells, cell_counts(coarse, self.rows, self.window_row_bins))
         seg.frames += 1
         seg.end = index
         recent = list(seg.recent)
@@ -117,10 +181,18 @@ class Prequential:
                 "condition": condition,
                 "version": version,
                 "auroc": run and run["auroc"],
+                "within_row_auroc": _rounded(seg.row_window.total.auroc()),
                 "reference_auroc": run_prior and run_prior["auroc"],
                 "window_frames": len(window),
             }
         )
+
+    def latest(self, index: int) -> dict | None:
+        """The series row of frame ``index`` if it is the last frame added, else None (a
+        frame without ground truth or not scored adds none)."""
+        if self.series and self.series[-1]["frame"] == index:
+            return self.series[-1]
+        return None
 
     def _recovery(self, seg: Segment, target: float | None) -> int | None:
         """Frames from the segment's start until the running AUROC over a full window of
@@ -142,7 +214,8 @@ class Prequential:
         segments = []
         for seg in self.segments:
             tail = list(seg.recent)[-self.tail :]
-            tail_metrics = _metrics(_merged((w[0] for w in tail), self.window_bins)) or {}
+            tail_model = _merged((w[0] for w in tail), self.window_bins)
+            tail_metrics = _figures(tail_model, seg.row_tail.total.auroc()) or {}
             tail_level = tail_metrics.get("auroc")
             if tail_level is not None:
                 tail_level -= self.recovery_margin
@@ -152,22 +225,28 @@ class Prequential:
                     "start": seg.start,
                     "end": seg.end,
                     "frames": seg.frames,
-                    **(_metrics(seg.model) or {}),
-                    "reference": _metrics(seg.prior),
+                    **(_figures(seg.model, seg.rows.auroc()) or {}),
+                    "reference": _figures(seg.prior, row_prior_within_row(seg.rows)),
                     "tail": {
                         "frames": len(tail),
                         **tail_metrics,
-                        "reference": _metrics(_merged((w[1] for w in tail), self.window_bins)),
+                        "reference": _figures(
+                            _merged((w[1] for w in tail), self.window_bins),
+                            row_prior_within_row(seg.row_tail.total),
+                        ),
                     },
                     "best_tail_auroc": seg.best_tail_auroc,
                     "recovery_frames": self._recovery(seg, self.recovery_auroc),
                     "recovery_to_tail_frames": self._recovery(seg, tail_level),
                 }
             )
+        rows = RowHistogram(self.row_bins)  # the segments' sum: one addition less a frame
+        for seg in self.segments:
+            rows.merge(seg.rows)
         return {
             "overall": {
-                **(_metrics(self.overall[0]) or {}),
-                "reference": _metrics(self.overall[1]),
+                **(_figures(self.overall[0], rows.auroc()) or {}),
+                "reference": _figures(self.overall[1], row_prior_within_row(rows)),
             },
             "segments": segments,
             "recovery_auroc": self.recovery_auroc,
@@ -185,11 +264,11 @@ class Prequential:
         plt.close(fig)
 
     def figure(self, title: str = "prequential AUROC", training_start: int | None = None):
-        """Running AUROC over frames, the row prior dashed, the recovery target and where
-        training starts labelled, condition changes marked. ``training_start`` is the first
-        frame the trainer stepped on; without it the plot marks the first frame scored with
-        trained weights (a model version above the first frame's), which is where training
-        starts to show."""
+        """Running AUROC over frames, its within-row AUROC dotted, the row prior dashed (its
+        within-row AUROC is 0.5, a thin line), the recovery target and where training starts
+        labelled, condition changes marked. ``training_start`` is the first frame the trainer
+        stepped on; without it the plot marks the first frame scored with trained weights (a
+        model version above the first frame's), which is where training starts to show."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -197,8 +276,23 @@ class Prequential:
 
         frames = [r["frame"] for r in self.series]
         fig, ax = plt.subplots(figsize=(10, 4))
-        ax.plot(frames, [r["auroc"] for r in self.series], label="online model")
-        ax.plot(frames, [r["reference_auroc"] for r in self.series], "--", label="row prior")
+        line = ax.plot(frames, [r["auroc"] for r in self.series], label="online model")[0]
+        ax.plot(
+            frames,
+            [r["within_row_auroc"] for r in self.series],
+            ":",
+            color=line.get_color(),
+            label="online model, within-row",
+        )
+        prior = ax.plot(
+            frames, [r["reference_auroc"] for r in self.series], "--", label="row prior"
+        )[0]
+        ax.axhline(
+            ROW_ONLY_WITHIN_ROW,
+            color=prior.get_color(),
+            lw=0.6,
+            label="row prior, within-row",
+        )
         ax.axhline(
             self.recovery_auroc,
             color="grey",
