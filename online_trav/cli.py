@@ -432,7 +432,8 @@ def evaluate(
         typer.Option(help="a second checkpoint (e.g. the supervised bound) scored beside it"),
     ] = None,
 ) -> None:
-    """AUROC, MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to
+    """AUROC, within-row AUROC (pairs of pixels in one image row: any function of the row
+    scores 0.5), MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to
     the row prior (and a reference checkpoint), overall and per condition."""
     from online_trav.eval.evaluate import evaluate_model
 

@@ -147,6 +147,8 @@ def test_train_resume_and_evaluate(labels, tmp_path):
         assert 0 <= result[key] <= 1 and 0 <= result["reference"][key] <= 1
     assert result["frames"] == 4 and set(result["conditions"]) == {"dusk"}
     assert result["conditions"]["dusk"]["pixels"] < result["pixels"]
+    for level in (result, result["conditions"]["dusk"]):
+        assert 0 <= level["within_row_auroc"] <= 1 and level["reference"]["within_row_auroc"] == 0.5
 
 
 def test_supervised_bound_trains_on_the_gt_masks_and_eval_scores_it_beside(labels, tmp_path):
@@ -171,6 +173,7 @@ def test_supervised_bound_trains_on_the_gt_masks_and_eval_scores_it_beside(label
     assert bound["checkpoint"] == again["checkpoint"] and bound["pixels"] == result["pixels"]
     alone = evaluate_model(again["checkpoint"], frames, config)
     assert bound["auroc"] == pytest.approx(alone["auroc"])
+    assert bound["within_row_auroc"] == pytest.approx(alone["within_row_auroc"])
     assert result["conditions"]["dusk"]["reference_model"]["pixels"] < result["pixels"]
 
 

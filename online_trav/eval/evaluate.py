@@ -1,7 +1,8 @@
 """Evaluate a trained model on frames with ground truth, next to the row prior.
 
 Both are accumulated in streaming score histograms over the same pixels (gt != 255), overall
-and per ``frame.condition``, so memory stays constant however long the sequence is.
+and per ``frame.condition``, so memory stays constant however long the sequence is; per-row
+histograms beside them give the within-row AUROC (the row prior's is 0.5).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from online_trav.config import Config
-from online_trav.eval.metrics import ScoreHistogram, row_prior
+from online_trav.eval.metrics import RowHistogram, ScoreHistogram, row_prior
 from online_trav.frames import Frame
 from online_trav.learning.checkpoint import load_model
 
@@ -19,19 +20,24 @@ REFERENCE = "reference_model"
 
 
 class Accumulator:
-    """Histograms of one scorer, overall and per condition."""
+    """Histograms of one scorer, overall and per condition: scores, and scores per row."""
 
-    def __init__(self, bins: int):
-        self.bins = bins
-        self.groups: dict[str, ScoreHistogram] = {}
+    def __init__(self, bins: int, row_bins: int):
+        self.bins, self.row_bins = bins, row_bins
+        self.groups: dict[str, tuple[ScoreHistogram, RowHistogram]] = {}
 
     def add(self, condition: str | None, scores, gt) -> None:
         for key in {OVERALL, condition or OVERALL}:
-            self.groups.setdefault(key, ScoreHistogram(self.bins)).add(scores, gt)
+            if key not in self.groups:
+                self.groups[key] = ScoreHistogram(self.bins), RowHistogram(self.row_bins)
+            for hist in self.groups[key]:
+                hist.add(scores, gt)
 
     def metrics(self, key: str) -> dict:
-        hist = self.groups[key]
-        return {**hist.metrics(), "pixels": hist.pixels}
+        hist, rows = self.groups[key]
+        metrics = hist.metrics()  # the within-row AUROC printed beside the AUROC
+        auroc = {"auroc": metrics.pop("auroc"), "within_row_auroc": rows.auroc()}
+        return {**auroc, **metrics, "pixels": hist.pixels}
 
 
 def evaluate_model(
@@ -42,10 +48,11 @@ def evaluate_model(
 ) -> dict:
     """Metrics of the checkpoint's model on ``frames`` (those without gt_mask are skipped).
 
-    Returns auroc, maxf, ap, pre, rec, fpr, fnr, threshold (overall), ``reference`` (the same
-    for the row prior), ``conditions`` {name: {..., reference}} when frames carry conditions,
-    and the frame counts. A ``reference`` checkpoint (the supervised upper bound, say) is
-    scored on the same pixels and reported as ``reference_model`` at each level.
+    Returns auroc, within_row_auroc, maxf, ap, pre, rec, fpr, fnr, threshold (overall),
+    ``reference`` (the same for the row prior, whose within_row_auroc is 0.5), ``conditions``
+    {name: {..., reference}} when frames carry conditions, and the frame counts. A
+    ``reference`` checkpoint (the supervised upper bound, say) is scored on the same pixels
+    and reported as ``reference_model`` at each level.
     """
     if reference is None:
         return evaluate_models({"model": checkpoint}, frames, config)["model"]
@@ -68,9 +75,9 @@ def evaluate_models(
     """``evaluate_model`` for several checkpoints in one pass over the frames (a source is
     read, or a synthetic world rendered, once for all of them); keyed like ``checkpoints``."""
     models = {name: load_model(path)[0] for name, path in checkpoints.items()}
-    bins = config.evaluation.bins
-    ours = {name: Accumulator(bins) for name in models}
-    prior = Accumulator(bins)
+    bins = config.evaluation.bins, config.evaluation.row_bins
+    ours = {name: Accumulator(*bins) for name in models}
+    prior = Accumulator(*bins)
     used = skipped = 0
     for frame in frames:
         if frame.gt_mask is None or frame.image is None:
