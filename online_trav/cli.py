@@ -375,19 +375,25 @@ def label(
     stop: StopOpt = None,
     stride: StrideOpt = 1,
     viz: VizOpt = "none",
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace the label set already in --out")
+    ] = False,
 ) -> None:
     """Self-supervised labels from the vehicle's own trajectory: images, PU masks, poses and
     summary.json (precision and recall against ground truth where the source has it)."""
     from online_trav.labeling.run import label_source
+    from online_trav.labelset import claim_folder
     from online_trav.viz import open_viewer
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
-    viewer = open_viewer(viz, cfg.viz)
-    try:
-        summary = label_source(src, cfg, out, viewer)
-    finally:
-        viewer.close()
+    with run_lock(out):
+        claim_folder(out, overwrite)
+        viewer = open_viewer(viz, cfg.viz)
+        try:
+            summary = label_source(src, cfg, out, viewer)
+        finally:
+            viewer.close()
     summary.pop("empty_frames")
     write_summary(summary, None)  # label_source wrote summary.json into the label set
 
@@ -413,7 +419,8 @@ def train(
     from online_trav.learning.offline import train_offline
 
     cfg = load_config(config, set_ or [])
-    write_summary(train_offline(labels, cfg, out, resume, init, supervised), out)
+    with run_lock(out):
+        write_summary(train_offline(labels, cfg, out, resume, init, supervised), out)
 
 
 @app.command("eval")

@@ -15,6 +15,7 @@ Layout (one name ``NNNNNN`` per frame, the frame's source index, six digits):
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -25,10 +26,13 @@ from torch.utils.data import Dataset
 
 from online_trav.config import ModelConfig
 from online_trav.frames import IGNORE, Frame, LabeledFrame
+from online_trav.jsonfile import read_json
 from online_trav.model.preprocess import to_working_size
+from online_trav.runlock import LOCK_NAME
 from online_trav.sources.io import read_image, read_mask
 
 PU_CODES = (0, 1, IGNORE)
+ENTRIES = ("images", "labels", "gt", "poses.txt", "summary.json")  # what a label set holds
 
 
 def _name(index: int) -> str:
@@ -96,6 +100,35 @@ class LabelSetWriter:
         self.close()
 
 
+def claim_folder(root: Path, overwrite: bool = False) -> None:
+    """Make ``root`` ready for a new label set: a second set written into the folder of a
+    first mixed them (19 images, 14 listed) and ``train`` read all of them. An existing
+    set is replaced only with ``overwrite``; a folder holding anything else (a stream run,
+    whose summary.json the set would replace) is refused."""
+    if not root.exists():
+        return
+    if not root.is_dir():
+        raise ValueError(f"--out {root} is a file, not a folder")
+    held = {p.name for p in root.iterdir()} - {LOCK_NAME}
+    others = sorted(held - set(ENTRIES))
+    if others:
+        raise ValueError(
+            f"--out {root} holds more than a label set ({', '.join(others[:3])}): give"
+            " label a folder of its own"
+        )
+    if held and not overwrite:
+        raise ValueError(
+            f"--out {root} already holds a label set: give a new folder, or --overwrite to"
+            " replace it"
+        )
+    for name in held:
+        path = root / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
+
 def write_labelset(root: str | Path, frames: Iterable[LabeledFrame], meta: dict | None = None):
     """Write all ``frames`` to ``root``; returns the summary."""
     writer = LabelSetWriter(root, meta)
@@ -112,11 +145,17 @@ class LabelSet:
         summary_path = self.root / "summary.json"
         if not summary_path.is_file():
             raise FileNotFoundError(f"label set {self.root}: summary.json is missing")
-        self.summary = json.loads(summary_path.read_text())
+        self.summary = read_json(summary_path)
         self.entries = {e["name"]: e for e in self.summary.get("per_frame", [])}
         self.names = sorted(p.stem for p in (self.root / "labels").glob("*.png"))
         if not self.names:
             raise FileNotFoundError(f"label set {self.root}: labels/ holds no masks")
+        unlisted = [n for n in self.names if n not in self.entries]
+        if unlisted:
+            raise ValueError(
+                f"label set {self.root}: {len(unlisted)} of {len(self.names)} masks are not"
+                f" listed in summary.json ({', '.join(unlisted[:3])}, ...): two sets mixed?"
+            )
         missing = [n for n in self.names if not (self.root / "images" / f"{n}.png").is_file()]
         if missing:
             raise FileNotFoundError(f"label set {self.root}: no image for labels {missing[:5]}")

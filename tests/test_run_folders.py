@@ -132,3 +132,46 @@ def test_a_signal_inside_a_push_ends_the_stream_after_that_frame(tmp_path, monke
     assert summary["interrupted"] == "SIGINT" and summary["frames"] == 10
     assert sum(s["frames"] for s in summary["prequential"]["segments"]) == 10
     assert signal.getsignal(signal.SIGINT) is before  # handed back
+
+
+# --- label never mixes two label sets (row 3) -------------------------------------------
+
+
+def _label(out: Path, stop: int, *extra: str):
+    args = ["label", SOURCE, "--stop", str(stop), "--out", str(out), *SETS, *extra]
+    return runner.invoke(app, args)
+
+
+def test_label_refuses_a_label_set_or_a_run_unless_told_to_replace_the_set(tmp_path):
+    from online_trav.labelset import LabelSet
+
+    labels = tmp_path / "labels"
+    assert _label(labels, 10).exit_code == 0
+    first = sorted(p.name for p in (labels / "images").iterdir())
+    again = _label(labels, 14)
+    assert again.exit_code == 2 and "Traceback" not in again.output
+    assert f"error: --out {labels} already holds a label set" in again.output
+    assert "--overwrite" in again.output
+    assert sorted(p.name for p in (labels / "images").iterdir()) == first
+    replaced = _label(labels, 12, "--overwrite")
+    assert replaced.exit_code == 0, replaced.output
+    kept = LabelSet(labels)
+    images = sorted(p.name for p in (labels / "images").iterdir())
+    assert len(kept) == len(images) == kept.summary["count"] and images != first
+    run = tmp_path / "run"
+    _stream(tiny("online.lockstep=1"), run, frames=4)
+    before = (run / "summary.json").read_text()
+    into_run = _label(run, 6, "--overwrite")
+    assert into_run.exit_code == 2 and f"--out {run} holds more than a label set" in into_run.output
+    assert (run / "summary.json").read_text() == before and not (run / "images").exists()
+
+
+def test_a_label_set_with_masks_its_summary_does_not_list_is_refused(tmp_path):
+    from toy_world import toy_labelset
+
+    from online_trav.labelset import LabelSet
+
+    labels = toy_labelset(tmp_path / "labels", count=3, seed=0)
+    (labels / "labels" / "000099.png").write_bytes((labels / "labels" / "000000.png").read_bytes())
+    with pytest.raises(ValueError, match="1 of 4 masks are not listed in summary.json"):
+        LabelSet(labels)
