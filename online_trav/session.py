@@ -360,10 +360,18 @@ class Session:
                 "model/head_steps": info.head_steps,
                 "model/encoder_steps": info.encoder_steps,
             }
+        running = self.prequential.latest(frame.index)
+        if running is not None:  # the running window's figures, up to this frame
+            scalars |= {
+                "prequential/auroc": running["auroc"],
+                "prequential/within_row_auroc": running["within_row_auroc"],
+                "prequential/row_prior_auroc": running["reference_auroc"],
+            }
         log_scalars(viewer, frame, scalars)
 
     def progress(self, prediction: Prediction) -> dict[str, str]:
-        """A few live figures for a progress bar: latency, model version, running AUROC."""
+        """A few live figures for a progress bar: latency, model version, running AUROC
+        and within-row AUROC."""
         shown = {"ms": "-" if prediction.latency_ms is None else f"{prediction.latency_ms:.0f}"}
         if self.trainer is not None:
             shown |= {
@@ -371,9 +379,10 @@ class Session:
                 "head": str(self.trainer.head_steps),
                 "enc": str(self.trainer.encoder_steps),
             }
-        series = self.prequential.series
-        if series and series[-1]["frame"] == prediction.index and series[-1]["auroc"]:
-            shown["auroc"] = f"{series[-1]['auroc']:.3f}"
+        running = self.prequential.latest(prediction.index) or {}
+        for key, name in (("auroc", "auroc"), ("within_row_auroc", "in-row")):
+            if running.get(key):
+                shown[name] = f"{running[key]:.3f}"
         return shown
 
     # -- end -----------------------------------------------------------------------------

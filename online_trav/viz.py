@@ -311,7 +311,8 @@ def log_ground_truth(viewer: Viewer, frame: Frame) -> None:
 
 
 def log_scalars(viewer: Viewer, frame: Frame, values: dict[str, float | None]) -> None:
-    """Time series (losses, replay size, model version, latencies) under ``metrics/``."""
+    """Time series (losses, replay size, model version, latencies, the running prequential
+    figures) under ``metrics/``; None values are left out."""
     if not viewer.enabled:
         return
     viewer.set_frame(frame)

@@ -196,5 +196,7 @@ def test_recording_holds_ground_truth_the_closing_labels_and_both_step_counts(tm
     paths = {path for _, path in spy.logged}
     assert any(p.endswith("/ground_truth") for p in paths)
     assert {"metrics/model/head_steps", "metrics/model/encoder_steps"} <= paths
+    running = ("auroc", "within_row_auroc", "row_prior_auroc")
+    assert {f"metrics/prequential/{name}" for name in running} <= paths
     labeled = {frame for frame, path in spy.logged if path.endswith("/label")}
     assert max(labeled) == 13  # the frames the closing flush labels are in the recording
