@@ -421,12 +421,31 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     assert set(row) == {"run", "frozen", "offline", "row prior"}
     assert 0 <= row["run"]["auroc"] <= 1 and row["run"]["auroc"] != row["offline"]["auroc"]
     assert row["frozen"] == row["offline"]  # a frozen run is scored with its init weights
+    assert 0 <= row["run"]["within_row_auroc"] <= 1 and row["row prior"]["within_row_auroc"] == 0.5
     segments = summary["prequential_segments"]
     assert set(segments) == {"run", "frozen"}
     assert [s["segment"] for s in segments["run"]] == ["unpaved@0", "snowy@6"]
     assert "recovery_to_tail_frames" in segments["frozen"][1]
+    assert 0 <= segments["run"][1]["within_row_auroc"] <= 1
+    assert segments["run"][1]["reference"]["within_row_auroc"] == 0.5
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
     assert "snowy@6" in result.output and "final weights" in result.output
+    assert "in-row" in result.output
+
+
+def test_compare_shows_a_dash_for_runs_from_before_the_within_row_auroc(tmp_path):
+    from online_trav.eval.compare import compare_runs, format_table
+
+    tail = {"frames": 5, "auroc": 0.8, "maxf": 0.7, "ap": 0.6}
+    segment = {"condition": "a", "start": 0, "tail": {**tail, "reference": tail}}
+    (tmp_path / "old").mkdir()
+    summary = {"prequential": {"segments": [segment]}}
+    (tmp_path / "old" / "summary.json").write_text(json.dumps(summary))
+    result = compare_runs([tmp_path / "old"], [], None, tiny())
+    row = result["prequential_segments"]["old"][0]
+    assert row["within_row_auroc"] is None and row["auroc"] == 0.8
+    line = format_table(result).splitlines()[-1]
+    assert line.split()[2:5] == ["0.800", "-", "0.700"]
 
 
 def test_stale_frames_are_labeled_but_not_scored(tmp_path):

@@ -1,6 +1,6 @@
 """Several online runs and offline checkpoints on the same frames: per condition segment,
 each run's prequential figures (scored before training on them), and every model's final
-weights scored on the frames, beside the row prior.
+weights scored on the frames, beside the row prior; each with its within-row AUROC.
 
 A run is a folder of ``online-trav stream``: its prequential figures come from its
 summary.json, its final weights from its online checkpoint (a ``--no-learn --init`` run
@@ -19,7 +19,9 @@ from online_trav.eval.evaluate import evaluate_models
 from online_trav.frames import Frame
 from online_trav.learning.online import CHECKPOINT_NAME
 
-TABLE_KEYS = ("auroc", "maxf", "ap")
+HEADERS = {"auroc": "AUROC", "within_row_auroc": "in-row", "maxf": "MaxF", "ap": "AP"}
+"""The figures of every table and summary.json, with their column headers."""
+TABLE_KEYS = tuple(HEADERS)
 REFERENCE = "row prior"
 
 
@@ -129,7 +131,7 @@ def format_table(result: dict) -> str:
     lines = []
     if result["prequential_segments"]:
         lines.append("prequential, last frames of each segment (tail); recovery to the tail level")
-        header = ("AUROC", "MaxF", "AP", "best100", "recover", "prior")
+        header = (*HEADERS.values(), "best100", "recover", "prior")
         lines.append(f"{'segment':<16}{'run':<18}" + "".join(f"{h:>9}" for h in header))
         by_segment: dict[str, list[tuple[str, dict]]] = {}
         for name, rows in result["prequential_segments"].items():
@@ -144,7 +146,8 @@ def format_table(result: dict) -> str:
     if "conditions" in result:
         lines.append("")
         lines.append(f"final weights on {result['frames']} frames")
-        lines.append(f"{'condition':<16}{'scorer':<18}" + "".join(f"{k:>9}" for k in TABLE_KEYS))
+        header = "".join(f"{h:>9}" for h in HEADERS.values())
+        lines.append(f"{'condition':<16}{'scorer':<18}{header}")
         for condition, row in result["conditions"].items():
             for name, metrics in row.items():
                 values = "".join(_cell(metrics[k]) for k in TABLE_KEYS)
