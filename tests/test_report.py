@@ -34,14 +34,19 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     for row in report["rows"].values():
         assert set(row["conditions"]) == {"all", "unpaved", "snowy"}
         assert 0 <= row["conditions"]["all"]["auroc"] <= 1
+        assert 0 <= row["conditions"]["snowy"]["within_row_auroc"] <= 1
     assert set(report["row_prior"]) == {"all", "unpaved", "snowy"}
+    assert {m["within_row_auroc"] for m in report["row_prior"].values()} == {0.5}
     assert report["rows"]["supervised"]["train"]["supervised"]
     assert report["rows"]["realnvp_flow"]["train"]["labels"].endswith("labels/base")
     assert report["rows"]["no_occlusion"]["train"]["labels"].endswith("labels/no_occlusion")
     text = (out / "report.md").read_text()
     methods = text.split("## Methods")[1].split("## Ablations")[0]
     # header, rule, ours, supervised, Real-NVP, autoencoder and the row prior
-    assert len([line for line in methods.splitlines() if line.startswith("|")]) == 7
+    table = [line for line in methods.splitlines() if line.startswith("|")]
+    assert len(table) == 7 and "all within-row" in table[0]
+    assert len({line.count("|") for line in table}) == 1  # every line has every column
+    assert "| variant | AUROC | within-row | MaxF | AP | paper AUROC |" in text
     assert "| Real-NVP instead of FastFlow |" in text and "0.950" in text  # the paper's too
     assert sorted(p.name for p in out.glob("grid_*.png")) == ["grid_snowy.png", "grid_unpaved.png"]
 
@@ -49,8 +54,16 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     (out / "cells" / "supervised.json").unlink()
     for path in (out / "models" / "supervised").iterdir():
         path.unlink()
+    # a cell cached before the within-row AUROC was measured: "–" in its place
+    old = json.loads((out / "cells" / "realnvp.json").read_text())
+    for level in (old, *old["conditions"].values()):
+        del level["within_row_auroc"], level["reference"]["within_row_auroc"]
+    (out / "cells" / "realnvp.json").write_text(json.dumps(old))
     again, output = _report(out)
     assert "computed 2 cells: models/supervised, cells/supervised" in output
+    assert again["rows"]["realnvp"]["conditions"]["all"]["within_row_auroc"] is None
+    line = next(x for x in output.splitlines() if x.startswith("| Real-NVP on a contrastive"))
+    assert line.split(" | ")[1].split(" / ")[1] == "–"
     for name, mtime in models.items():
         if name != "supervised":  # cached cells are not trained again
             assert (out / "models" / name / "checkpoint.pt").stat().st_mtime_ns == mtime

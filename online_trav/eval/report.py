@@ -14,6 +14,8 @@ can be finished over several runs:
 
 One model per row is trained on labels from every preset of the spec (as the paper trains
 one model on all its conditions) and evaluated per preset on another seed of the world.
+Every table has the within-row AUROC beside the AUROC (the row prior's is 0.5); cells cached
+before it was measured show "–" there.
 """
 
 from __future__ import annotations
@@ -38,8 +40,14 @@ SUMMARY_NAME = "train_summary.json"
 PLAN_NAME = "plan.json"
 SPEED_ONLY = ("train.threads", "train.workers")
 """Settings that change how fast a cell is made, not what it holds: free to differ."""
-MAIN_KEYS = ("auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr")
-SHORT_KEYS = ("auroc", "maxf", "ap")
+MAIN_KEYS = ("auroc", "within_row_auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr")
+SHORT_KEYS = ("auroc", "within_row_auroc", "maxf", "ap")
+PAPER_KEYS = ("auroc", "maxf", "ap")
+"""The figures the paper publishes (it has no within-row AUROC)."""
+HEADERS = {
+    "auroc": "AUROC", "within_row_auroc": "within-row", "maxf": "MaxF", "ap": "AP",
+    "pre": "PRE", "rec": "REC", "fpr": "FPR", "fnr": "FNR",
+}
 ALL = "all"
 
 
@@ -246,17 +254,19 @@ def _score_elsewhere(plan: ReportPlan, trained: dict, computed: list[str]) -> di
             paths, trained, lambda spec=spec: open_source(spec, plan.config), plan.config,
             computed,
         )
-        out[spec] = {name: {k: r[k] for k in SHORT_KEYS} for name, r in results.items()}
-        out[spec]["row_prior"] = {k: results[rows[0].name]["reference"][k] for k in SHORT_KEYS}
+        out[spec] = {name: {k: r.get(k) for k in SHORT_KEYS} for name, r in results.items()}
+        prior = results[rows[0].name]["reference"]
+        out[spec]["row_prior"] = {k: prior.get(k) for k in SHORT_KEYS}
     return out
 
 
 def _by_condition(cell: dict, prior: bool = False) -> dict[str, dict]:
-    """{condition or 'all': metrics} of one evaluation (the row prior's with ``prior``)."""
+    """{condition or 'all': metrics} of one evaluation (the row prior's with ``prior``); a
+    figure the cell predates is None."""
     pick = (lambda m: m["reference"]) if prior else (lambda m: m)
-    out = {ALL: {k: pick(cell)[k] for k in MAIN_KEYS}}
+    out = {ALL: {k: pick(cell).get(k) for k in MAIN_KEYS}}
     for name, metrics in cell.get("conditions", {}).items():
-        out[name] = {k: pick(metrics)[k] for k in MAIN_KEYS}
+        out[name] = {k: pick(metrics).get(k) for k in MAIN_KEYS}
     return out
 
 
@@ -269,6 +279,7 @@ def markdown(report: dict) -> str:
     rows = report["rows"]
     conditions = report["conditions"]
     budget = report["budget_minutes"]
+    short = " / ".join(HEADERS[k] for k in SHORT_KEYS)
     lines = [
         "# The paper's tables on the synthetic world",
         "",
@@ -279,15 +290,17 @@ def markdown(report: dict) -> str:
         "",
         "## Methods",
         "",
-        "| method | " + " | ".join(f"{c} AUROC / MaxF / AP" for c in conditions)
-        + " | all AUROC | all MaxF | all AP | PRE | REC | FPR | FNR | paper AUROC / MaxF / AP |",
-        "|---|" + "---|" * (len(conditions) + 8),
+        "| method | " + " | ".join(f"{c} {short}" for c in conditions)
+        + " | " + " | ".join(f"all {HEADERS[k]}" if k in SHORT_KEYS else HEADERS[k]
+                             for k in MAIN_KEYS)
+        + f" | paper {' / '.join(HEADERS[k] for k in PAPER_KEYS)} |",
+        "|---|" + "---|" * (len(conditions) + len(MAIN_KEYS) + 1),
     ]
 
     def main_line(title: str, by: dict, paper: dict | None) -> str:
         per = [" / ".join(_fmt(by[c][k]) for k in SHORT_KEYS) for c in conditions]
         overall = [_fmt(by[ALL][k]) for k in MAIN_KEYS]
-        published = " / ".join(_fmt((paper or {}).get(k)) for k in SHORT_KEYS) if paper else "–"
+        published = " / ".join(_fmt((paper or {}).get(k)) for k in PAPER_KEYS) if paper else "–"
         return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
 
     for row in rows.values():
@@ -298,8 +311,8 @@ def markdown(report: dict) -> str:
         "",
         "## Ablations (all conditions)",
         "",
-        "| variant | AUROC | MaxF | AP | paper AUROC |",
-        "|---|---|---|---|---|",
+        "| variant | " + " | ".join(HEADERS[k] for k in SHORT_KEYS) + " | paper AUROC |",
+        "|---|" + "---|" * (len(SHORT_KEYS) + 1),
     ]
     for row in rows.values():
         if row["table"] == "ablation" or row["title"] == "Ours":
@@ -321,7 +334,8 @@ def markdown(report: dict) -> str:
             lines.append(f"| `{spec}` | " + " | ".join(
                 " / ".join(_fmt(m[k]) for k in SHORT_KEYS) for m in by.values()) + " |")
         lines.append("")
-        lines.append("Each cell: AUROC / MaxF / AP. The paper on RELLIS-3D (trained there): "
+        lines.append(f"Each cell: {short}. The paper on RELLIS-3D (trained there), AUROC / "
+                     "MaxF / AP: "
                      "Ours 0.904 / 0.862 / 0.916, Real-NVP 0.563 / 0.700 / 0.571, "
                      "AE 0.735 / 0.744 / 0.708.")
     return "\n".join(lines) + "\n"
