@@ -499,6 +499,8 @@ online:
   snapshot_every_steps: 5  # publish weights every N head steps (full: encoder steps)
   snapshot_every_s: 5.0  # or at least every T seconds
   checkpoint_every_s: 60.0  # write a checkpoint this often
+  max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
+  max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
   trainer_nice: auto  # Linux: the trainer thread runs this much nicer (0 to 19) than the rest, so it takes only the time the predictor and the bookkeeping leave; auto: 19 with --realtime, where a frame must not wait for a step, else 0 (19 starves the trainer in a stream that runs as fast as it can)

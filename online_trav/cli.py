@@ -12,6 +12,7 @@ import functools
 import json
 import logging
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -280,6 +281,7 @@ def _stream_source(
         interrupted = None
         stored_up_to = None  # --resume: frames of this source the replay memory already holds
         already_stored = 0
+        stopped = None  # why online learning stopped, once it has
         try:
             online = session.config.online
             frames = prefetched(src, online.read_ahead, online.background_nice)
@@ -303,6 +305,9 @@ def _stream_source(
                     predict = pacer.wait(frame.time) if pacer else True
                     prediction = session.push(frame, predict=predict)
                 bar.set_postfix(session.progress(prediction), refresh=False)
+                if stopped is None and session.trainer is not None and session.trainer.stopped:
+                    stopped = session.trainer.stopped  # said once; scoring goes on
+                    tqdm.write(f"error: {stopped}", file=sys.stderr)
         except KeyboardInterrupt as exc:
             interrupted = str(exc) or "SIGINT"
         finally:

@@ -26,7 +26,8 @@ PositiveRange = Annotated[tuple[float, float], AfterValidator(_ordered_range)]
 class Section(BaseModel):
     """Base of every config section: unknown keys are errors, never silently ignored."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # a non-finite number is never a setting: online.lr=1e999 trained to NaN weights
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class KittiConfig(Section):
@@ -792,6 +793,18 @@ class OnlineConfig(Section):
     )
     snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
     checkpoint_every_s: float = Field(60.0, gt=0, description="write a checkpoint this often")
+    max_nonfinite_steps: int = Field(
+        5,
+        ge=1,
+        description="training steps in a row skipped for a non-finite loss, gradient or"
+        " weight before online learning stops (the stream goes on with the last good weights)",
+    )
+    max_update_ratio: float = Field(
+        100.0,
+        gt=0,
+        description="a step that moves a weight tensor by more than this many times its norm"
+        " (plus 1) diverged: it is skipped like a non-finite one",
+    )
     lockstep: float | None = Field(
         None,
         ge=0,

@@ -454,6 +454,8 @@ class Session:
                 "head_steps": trainer.head_steps,
                 "encoder_steps": trainer.encoder_steps,
                 "refreshed_features": trainer.refreshed,
+                "nonfinite_steps": trainer.guard.skipped,
+                "learning_stopped": trainer.stopped,
                 "model_version": trainer.version,
                 "replay_frames": stats.replay_frames,
                 "checkpoint": str(trainer.checkpoint_path),

@@ -38,6 +38,7 @@ from online_trav.learning.averaging import WeightAverage
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_batch, feature_record
+from online_trav.learning.guard import FiniteSteps
 from online_trav.learning.offline import LOSS_TERMS, train_step
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel, total_loss
@@ -113,6 +114,8 @@ class OnlineTrainer:
         self.losses: dict[str, float] = {}
         self.last_kind: str | None = None  # "head" or "encoder": the step behind ``losses``
         self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
+        self.guard = FiniteSteps(online.max_nonfinite_steps, online.max_update_ratio)
+        self.stopped: str | None = None  # why learning stopped (the stream goes on scoring)
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
         if resumed:
@@ -193,7 +196,7 @@ class OnlineTrainer:
     def head_step(self) -> dict[str, float] | None:
         """Flow, centre and prototypes on cached features (None while there are none
         recent enough)."""
-        if not self.ready or self.adapt == "full":
+        if self.stopped or not self.ready or self.adapt == "full":
             return None
         online = self.config.online
         start = time.perf_counter()
@@ -202,13 +205,15 @@ class OnlineTrainer:
         if not records:
             return None
         features, cells = (t.to(self.device) for t in feature_batch(records))
+        kept = self.guard.keep(self.model, self.model.is_head)
         out = self.model.heads(features, cluster_into_flow=self.cluster_into_flow)
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
-        if self.model.bank is not None:  # cached features are of frames as they are
-            self.model.bank.remember(out["flow"], cells)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
-        self.head_optimizer.step()
+        if not self.guard.step(losses["total"], [self.head_optimizer], kept):
+            return self._skipped("head")
+        if self.model.bank is not None:  # cached features are of frames as they are
+            self.model.bank.remember(out["flow"], cells)
         if self.average is not None:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
@@ -217,7 +222,7 @@ class OnlineTrainer:
     def encoder_step(self) -> dict[str, float] | None:
         """One whole-network step on a replay batch of images (None while the memory is too
         small); in two_speed it then refreshes a few stale cached features."""
-        if not self.ready or self.encoder_optimizer is None:
+        if self.stopped or not self.ready or self.encoder_optimizer is None:
             return None
         start = time.perf_counter()
         items = self.replay.sample(self.config.online.batch_size)
@@ -228,16 +233,31 @@ class OnlineTrainer:
             for module in self.model.modules():
                 if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
                     module.eval()
+        kept = self.guard.keep(self.model)
         losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
         self.encoder_optimizer.zero_grad(set_to_none=True)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
-        self.encoder_optimizer.step()
-        self.head_optimizer.step()
+        optimizers = [self.encoder_optimizer, self.head_optimizer]
+        if not self.guard.step(losses["total"], optimizers, kept):
+            return self._skipped("encoder")
         if self.average is not None:
             self.average.update(self.model, "encoder")
         self.encoder_steps += 1
         return self._finish("encoder", losses, start)
+
+    def _skipped(self, kind: str) -> None:
+        """A step skipped for non-finite numbers; after ``online.max_nonfinite_steps`` in a
+        row learning stops, and the stream goes on with the last good weights."""
+        if self.guard.exhausted and self.stopped is None:
+            self.stopped = (
+                f"online learning stopped: {self.guard.in_a_row} steps in a row (the last one"
+                f" of the {kind}) had a non-finite loss, gradient or weight; the stream goes on"
+                f" scoring with model version {self.version}. Look at online.lr,"
+                " online.head_lr, online.warm_start_lr_scale, online.head_logdet_cap and"
+                " model.logdet_weight"
+            )  # `stream` says it as an error line; the summary keeps it
+        return None
 
     def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}

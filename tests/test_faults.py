@@ -1,0 +1,82 @@
+"""The faults of issue 26 that end in one ``error:`` line (exit 2, no traceback, nothing
+half written), and a trainer that cannot publish garbage."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from online_trav.cli import app
+from online_trav.learning.guard import FiniteSteps
+from online_trav.learning.online import CHECKPOINT_NAME
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_online import SOURCE, TINY  # noqa: E402
+
+runner = CliRunner()
+
+
+def _sets(*extra: str) -> list[str]:
+    return [a for s in [*TINY, *extra] for a in ("--set", s)]
+
+
+def _fails_cleanly(result, *expected: str) -> None:
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    line = next(x for x in result.output.splitlines() if x.startswith("error: "))
+    for part in expected:
+        assert part in line, line
+
+
+# --- row 8: learning rates that train to NaN --------------------------------------------
+
+
+def test_a_non_finite_setting_is_an_error_naming_its_key(tmp_path):
+    result = runner.invoke(
+        app, ["stream", SOURCE, "--out", str(tmp_path / "run"), *_sets("online.lr=1e999")]
+    )
+    _fails_cleanly(result, "online.lr")
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_guard_skips_and_restores_a_step_that_is_not_finite():
+    layer = torch.nn.Linear(3, 1)
+    before = layer.weight.detach().clone()
+    guard = FiniteSteps(limit=2, max_ratio=100.0)
+    for lr, scale in ((float("inf"), 1.0), (1.0, float("nan"))):  # weights, then loss
+        optimizer = torch.optim.SGD(layer.parameters(), lr=lr)
+        kept = guard.keep(layer)
+        loss = layer(torch.ones(1, 3)).sum() * scale
+        loss.backward()
+        assert not guard.step(loss, [optimizer], kept)
+        assert torch.equal(layer.weight, before)
+        optimizer.zero_grad()
+    assert guard.exhausted and guard.skipped == 2
+    optimizer = torch.optim.SGD(layer.parameters(), lr=0.1)
+    kept = guard.keep(layer)
+    loss = layer(torch.ones(1, 3)).sum()
+    loss.backward()
+    assert guard.step(loss, [optimizer], kept) and not guard.exhausted
+    assert not torch.equal(layer.weight, before) and guard.skipped == 2
+
+
+def test_a_diverging_trainer_stops_learning_and_scores_on_with_finite_weights(tmp_path):
+    run = tmp_path / "run"
+    args = ["stream", SOURCE, "--stop", "20", "--out", str(run), "--lockstep", "1"]
+    result = runner.invoke(
+        app, [*args, "--encoder-steps", "0.3", *_sets("online.lr=1e30", "online.head_lr=1e30")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "error: online learning stopped: 5 steps in a row" in result.output
+    assert "online.lr" in result.output and "online.head_lr" in result.output
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["nonfinite_steps"] == 5 and "stopped" in summary["learning_stopped"]
+    assert summary["frames"] == 20 and summary["prequential"]["overall"]["auroc"] is not None
+    state = torch.load(run / CHECKPOINT_NAME, weights_only=True)
+    for weights in (state["model"], state["average"]["model"]):
+        assert all(torch.isfinite(v).all() for v in weights.values() if v.is_floating_point())
