@@ -1,6 +1,7 @@
 """CamVid acceptance check: corridor labels of the first frames, offline training,
 evaluation on the remaining frames against the human masks, next to the row prior and the
-supervised upper bound (the same network trained on the human masks of the same frames).
+supervised upper bound (the same network trained on the human masks of the same frames):
+AUROC, within-row AUROC (the row prior's is 0.5), MaxF and AP.
 
     python tools/camvid_check.py ../shared/data/camvid_0016E5 --out runs/camvid [--set k=v]
 """
@@ -46,8 +47,11 @@ def main() -> None:
     result = {"train": training, "supervised": bound, "eval": ev}
     (out / "summary.json").write_text(json.dumps(result, indent=2))
     rows = (("model", ev), ("row prior", ev["reference"]), ("supervised", ev["reference_model"]))
-    for name, m in rows:
-        print(f"{name:10s} AUROC {m['auroc']:.3f}  MaxF {m['maxf']:.3f}  AP {m['ap']:.3f}")
+    for name, m in rows:  # summary.json holds within_row_auroc at each level too
+        print(
+            f"{name:10s} AUROC {m['auroc']:.3f}  within-row {m['within_row_auroc']:.3f}"
+            f"  MaxF {m['maxf']:.3f}  AP {m['ap']:.3f}"
+        )
 
 
 if __name__ == "__main__":
