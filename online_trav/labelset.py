@@ -25,8 +25,8 @@ import torch
 from torch.utils.data import Dataset
 
 from online_trav.config import ModelConfig
+from online_trav.files import read_json
 from online_trav.frames import IGNORE, Frame, LabeledFrame
-from online_trav.jsonfile import read_json
 from online_trav.model.preprocess import to_working_size
 from online_trav.runlock import LOCK_NAME
 from online_trav.sources.io import read_image, read_mask

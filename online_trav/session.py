@@ -18,8 +18,8 @@ import torch
 
 from online_trav.config import Config
 from online_trav.eval.prequential import Prequential
+from online_trav.files import read_json, write_json
 from online_trav.frames import Frame, LabeledFrame
-from online_trav.jsonfile import read_json, write_json
 from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights, resume_config

@@ -80,3 +80,36 @@ def test_a_diverging_trainer_stops_learning_and_scores_on_with_finite_weights(tm
     state = torch.load(run / CHECKPOINT_NAME, weights_only=True)
     for weights in (state["model"], state["average"]["model"]):
         assert all(torch.isfinite(v).all() for v in weights.values() if v.is_floating_point())
+
+
+# --- rows 7, 9, 12: sources and presets that cannot be read -----------------------------
+
+
+@pytest.mark.parametrize("rate", ["0", "-1", "nan", "fast"])
+def test_a_rate_that_is_not_a_positive_number_is_named(drive, tmp_path, rate):
+    result = runner.invoke(
+        app, ["stream", f"kitti:{drive}?rate={rate}", "--out", str(tmp_path / "run"), *_sets()]
+    )
+    _fails_cleanly(result, f"?rate={rate}", "positive")
+    assert not (tmp_path / "run").exists()  # nothing half written
+
+
+@pytest.mark.parametrize("kind", ["empty", "random", "text", "folder"])
+def test_a_file_that_is_not_a_bag_is_named(tmp_path, kind):
+    bag = tmp_path / "drive.bag"
+    if kind == "folder":  # a ROS 2 bag folder without its metadata.yaml
+        bag.mkdir()
+    else:
+        bag.write_bytes({"empty": b"", "random": bytes(range(256)) * 4, "text": b"hello"}[kind])
+    result = runner.invoke(app, ["info", f"rosbag:{bag}?image=/image"])
+    _fails_cleanly(result, f"rosbag:{bag}: not a readable ROS 1 or ROS 2 bag")
+
+
+def test_binary_calibration_and_preset_files_are_named(drive, tmp_path):
+    preset = tmp_path / "preset.yaml"
+    preset.write_bytes(bytes(range(128, 256)))
+    _fails_cleanly(runner.invoke(app, ["info", "synthetic:unpaved", "--config", str(preset)]),
+                   f"config file {preset}")
+    calib = drive.parent / "calib_cam_to_cam.txt"
+    calib.write_bytes(bytes(range(128, 256)))
+    _fails_cleanly(runner.invoke(app, ["info", f"kitti:{drive}"]), f"{calib}: not a text file")

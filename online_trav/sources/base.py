@@ -29,6 +29,21 @@ def existing_dir(scheme: str, target: str) -> Path:
     return path
 
 
+def rate_param(scheme: str, target: str, params: dict, default: float) -> float:
+    """A spec's ``?rate=HZ`` (else ``default``): a positive, finite number. ``rate=0``
+    ended in an IntegrityError traceback and ``rate=-1`` skipped every frame but one."""
+    text = params.get("rate")
+    if text is None:
+        return default
+    try:
+        rate = float(text)
+    except ValueError:
+        rate = float("nan")
+    if not 0 < rate < float("inf"):
+        raise SourceError(f"{scheme}:{target}?rate={text}: the rate must be a positive Hz")
+    return rate
+
+
 @dataclass
 class Selection:
     """Frame indices to read: ``range(start, stop, stride)`` clipped to the source."""

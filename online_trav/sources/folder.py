@@ -10,7 +10,7 @@ from pathlib import Path
 
 from online_trav.config import Config, FolderConfig
 from online_trav.frames import Frame
-from online_trav.sources.base import Selection, Source, SourceError, existing_dir
+from online_trav.sources.base import Selection, Source, SourceError, existing_dir, rate_param
 from online_trav.sources.io import read_image, read_mask
 from online_trav.sources.labels import traversability_mask
 
@@ -70,5 +70,5 @@ def open_folder(target: str, params: dict, config: Config, selection: Selection)
         image_dir = root
     mask_name = params.get("masks", settings.mask_dir)
     mask_dir = root / mask_name if mask_name and (root / mask_name).is_dir() else None
-    rate = float(params.get("rate", settings.rate_hz))
+    rate = rate_param("folder", target, params, settings.rate_hz)
     return FolderSource(root, image_dir, mask_dir, settings, rate, selection)

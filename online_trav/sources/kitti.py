@@ -21,8 +21,16 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
+from online_trav.files import read_text
 from online_trav.frames import Calibration, Frame, check_intrinsics, check_rotation
-from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
+from online_trav.sources.base import (
+    FrameError,
+    Selection,
+    Source,
+    SourceError,
+    existing_dir,
+    rate_param,
+)
 from online_trav.sources.io import (
     read_image,
     read_mask,
@@ -41,7 +49,7 @@ MASKS = "gt_mask"
 def read_calib_file(path: Path) -> dict[str, np.ndarray]:
     """``key: numbers`` lines of a KITTI calibration file; non-numeric values are skipped."""
     values: dict[str, np.ndarray] = {}
-    for line in path.read_text().splitlines():
+    for line in read_text(path).splitlines():
         key, sep, rest = line.partition(":")
         if not sep:
             continue
@@ -102,7 +110,7 @@ def kitti_calibration(drive: Path, image_size: tuple[int, int]) -> Calibration:
 def read_timestamps(path: Path) -> np.ndarray:
     """Seconds since the first line of a KITTI ``timestamps.txt`` (nanosecond strings)."""
     times = []
-    for n, line in enumerate(path.read_text().split("\n"), start=1):
+    for n, line in enumerate(read_text(path).split("\n"), start=1):
         line = line.strip()
         if not line:
             continue
@@ -179,7 +187,7 @@ class KittiSource(Source):
         """The lines of an optional per-frame file; one per image, or it is an error."""
         if not path.is_file():
             return None
-        lines = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+        lines = [line.strip() for line in read_text(path).splitlines() if line.strip()]
         if len(lines) != len(self.images):
             raise SourceError(f"{path}: {len(lines)} lines for {len(self.images)} images")
         return lines
@@ -244,5 +252,5 @@ class KittiSource(Source):
 
 def open_kitti(target: str, params: dict, config: Config, selection: Selection) -> KittiSource:
     drive = existing_dir("kitti", target)
-    rate = float(params.get("rate", config.sources.kitti.rate_hz))
+    rate = rate_param("kitti", target, params, config.sources.kitti.rate_hz)
     return KittiSource(drive, rate, selection)

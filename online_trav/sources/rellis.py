@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from online_trav.config import Config, RellisConfig
+from online_trav.files import read_text
 from online_trav.frames import Calibration, Frame
 from online_trav.sources.base import FrameError, Selection, Source, SourceError, existing_dir
 from online_trav.sources.io import read_image, read_mask, read_scan_bin, valid_points
@@ -44,10 +45,10 @@ def rellis_calibration(root: Path, image_size: tuple[int, int]) -> Calibration:
         if not path.is_file():
             raise SourceError(f"rellis:{root}: calibration file {path.name} is missing")
     try:
-        fx, fy, cx, cy = (float(v) for v in info.read_text().split()[:4])
+        fx, fy, cx, cy = (float(v) for v in read_text(info).split()[:4])
     except ValueError as exc:
         raise SourceError(f"{info}: expected four numbers fx fy cx cy") from exc
-    pose = (yaml.safe_load(transforms.read_text()) or {}).get(TRANSFORM_KEY)
+    pose = (yaml.safe_load(read_text(transforms)) or {}).get(TRANSFORM_KEY)
     if not pose or "q" not in pose or "t" not in pose:
         raise SourceError(f"{transforms}: no {TRANSFORM_KEY} entry with q and t")
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])

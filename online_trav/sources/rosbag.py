@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 
 from online_trav.config import Config, RosbagConfig
 from online_trav.frames import Calibration, Frame
@@ -53,9 +53,18 @@ class RosbagSource(Source):
         self.settings = settings
         self.topics = topics
         self.has_lidar = "points" in topics
-        with AnyReader([bag]) as reader:
+        reader = AnyReader([bag])
+        try:
+            reader.open()
+        except (AnyReaderError, UnicodeDecodeError, FileNotFoundError) as exc:
+            # an empty, random or foreign file; a bag folder without metadata.yaml
+            why = str(exc).splitlines()[0]
+            raise SourceError(f"rosbag:{bag}: not a readable ROS 1 or ROS 2 bag ({why})") from None
+        try:
             self._index(reader)
             self._calibration = self._read_calibration(reader)
+        finally:
+            reader.close()
 
     def _index(self, reader: AnyReader) -> None:
         """Bag times of images and scans and the pairing between them (no decoding)."""

@@ -1,8 +1,9 @@
-"""JSON files of run folders, label sets and reports: read with errors that name the file,
-written atomically.
+"""Text and JSON files (calibration, presets, run folders, label sets, reports): read with
+errors that name the file, JSON written atomically.
 
-A truncated ``plan.json`` or ``summary.json`` used to end in ``Unterminated string`` with
-no file named, and a process killed while writing one left exactly such a file behind.
+A truncated ``plan.json`` or ``summary.json`` used to end in ``Unterminated string``, a
+binary calibration file in ``'utf-8' codec can't decode``, with no file named; and a
+process killed while writing a JSON file left a truncated one behind.
 """
 
 from __future__ import annotations
@@ -13,13 +14,19 @@ from pathlib import Path
 from typing import Any
 
 
+def read_text(path: Path) -> str:
+    """The text of ``path``; ValueError naming the file when it is not UTF-8 text."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
+
+
 def read_json(path: Path, kind: type = dict) -> Any:
     """The JSON value in ``path``, which must be a ``kind``; ValueError naming the file
     when it is not readable text, not JSON or of another kind."""
     try:
-        value = json.loads(Path(path).read_text())
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text file") from None
+        value = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc}); remove or restore it") from None
     if not isinstance(value, kind):
