@@ -56,7 +56,7 @@ model:
   flow_seed: 0  # seed of the fixed channel permutations
   centres: 1  # traversable centres C_p; p takes the nearest (paper: 1). On a trained unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against 0.879 / 0.719
   prototypes: 256  # K prototypes for unlabeled pixels (paper)
-  readout: positives  # how a cell's flow vector z becomes its score: 'centre' (the paper: p, the cosine to C_p), 'positives' (mean cosine to its bank_k most similar remembered positive cells: offline the label set's, online those of recent head steps), 'contrast' (that minus the same to unlabeled cells); held-out AUROC on four trained models 0.017 to 0.051 above the centre (docs/design.md). Training is the same
+  readout: positives  # how a cell's flow vector z becomes its score: 'centre' (the paper: p, the cosine to C_p, which the within-row ranking trains), 'positives' (mean cosine to its bank_k most similar remembered positive cells: offline the label set's, online those of recent head steps), 'contrast' (that minus the same to unlabeled cells). Measured in docs/design.md ('What the score knows')
   bank_size: 4096  # cells each readout bank remembers (first in, first out)
   bank_k: 5  # nearest remembered cells a bank readout averages
   cluster_on: flow  # features the prototypes cluster: flow z (spreads unlabeled pixels away from C_p) or encoder f
@@ -65,6 +65,9 @@ model:
   sinkhorn_epsilon: 0.05  # Sinkhorn entropy weight (SwAV)
   logdet_weight: 0.01  # weight of the per-dimension log|det J| term in L_OCC
   unlabeled_loss: true  # False: ablation 'without unlabeled pixels'
+  row_rank_weight: 1.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective)
+  row_rank_temperature: 0.1  # scale of the score differences in the ranking loss
+  row_rank_trim: null  # unlabeled cells scoring above this quantile of their row's positives are taken for unlabeled positives and left out of the ranking (None: all ranked)
   view_loss: contrastive  # third loss; 'reconstruction' and 'none' are ablations
   contrastive_hidden: 128  # hidden width of the view MLP
   contrastive_dim: 128  # embedding size of the view head
@@ -132,6 +135,13 @@ labeling:
     min_range_m: 2.0  # returns nearer than this (the vehicle itself) never occlude
     roi_margin_m: 1.0  # returns this far beyond the farthest contact are kept as neighbours
     roi_margin_deg: 2.0  # angular margin around the contacts of the returns examined
+  segments:
+    enabled: false  # grow positives to their segments; off by default: on the shared KITTI drive the grown labels reach onto the car ahead (docs/design.md)
+    scale: 100.0  # Felzenszwalb's scale at the reduced size: larger, larger segments
+    sigma: 0.8  # Gaussian smoothing before segmenting (px)
+    min_size: 15  # smallest segment at the reduced size (px)
+    downscale: 0.5  # image size the segments are made at, as a fraction
+    min_positive_fraction: 0.3  # share of a segment's valid pixels that must be positive
 synthetic:
   seed: 0  # world seed when the spec gives none
   frames: 2000  # frames per condition when the spec has no @N

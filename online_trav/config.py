@@ -193,10 +193,10 @@ class ModelConfig(Section):
     readout: Literal["centre", "positives", "contrast"] = Field(
         "positives",
         description="how a cell's flow vector z becomes its score: 'centre' (the paper: p,"
-        " the cosine to C_p), 'positives' (mean cosine to its bank_k most similar remembered"
-        " positive cells: offline the label set's, online those of recent head steps),"
-        " 'contrast' (that minus the same to unlabeled cells); held-out AUROC on four trained"
-        " models 0.017 to 0.051 above the centre (docs/design.md). Training is the same",
+        " the cosine to C_p, which the within-row ranking trains), 'positives' (mean cosine to"
+        " its bank_k most similar remembered positive cells: offline the label set's, online"
+        " those of recent head steps), 'contrast' (that minus the same to unlabeled cells)."
+        " Measured in docs/design.md ('What the score knows')",
     )
     bank_size: int = Field(
         4096, gt=0, description="cells each readout bank remembers (first in, first out)"
@@ -215,13 +215,20 @@ class ModelConfig(Section):
     )
     unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
     row_rank_weight: float = Field(
-        0.0,
+        1.0,
         ge=0.0,
         description="weight of the within-row PU ranking loss: each positive cell's p ranked"
         " above the unlabeled cells of the same row (0: the paper's objective)",
     )
     row_rank_temperature: float = Field(
         0.1, gt=0.0, description="scale of the score differences in the ranking loss"
+    )
+    row_rank_trim: float | None = Field(
+        None,
+        gt=0.0,
+        le=1.0,
+        description="unlabeled cells scoring above this quantile of their row's positives are"
+        " taken for unlabeled positives and left out of the ranking (None: all ranked)",
     )
     view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
         "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"
@@ -370,6 +377,28 @@ class OcclusionConfig(Section):
     )
 
 
+class SegmentsConfig(Section):
+    """Growing the wheel strips to the image segments they mostly cover
+    (``labeling/segments.py``)."""
+
+    enabled: bool = Field(
+        False,
+        description="grow positives to their segments; off by default: on the shared KITTI drive"
+        " the grown labels reach onto the car ahead (docs/design.md)",
+    )
+    scale: float = Field(
+        100.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"
+    )
+    sigma: float = Field(0.8, ge=0, description="Gaussian smoothing before segmenting (px)")
+    min_size: int = Field(15, ge=1, description="smallest segment at the reduced size (px)")
+    downscale: float = Field(
+        0.5, gt=0, le=1, description="image size the segments are made at, as a fraction"
+    )
+    min_positive_fraction: float = Field(
+        0.3, gt=0, le=1, description="share of a segment's valid pixels that must be positive"
+    )
+
+
 class LabelingConfig(Section):
     """Self-supervised PU labels from the vehicle's own future trajectory."""
 
@@ -389,6 +418,7 @@ class LabelingConfig(Section):
     ignore_right: float = Field(0.0, ge=0, lt=1)
     denoise: DenoiseConfig = DenoiseConfig()
     occlusion: OcclusionConfig = OcclusionConfig()
+    segments: SegmentsConfig = SegmentsConfig()
 
 
 class SynthMaterialConfig(Section):

@@ -20,6 +20,7 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.metrics import above_ground_share, positive_counts, precision_recall
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
+from online_trav.labeling.segments import grow_to_segments
 
 GROUND_Z = -1.73
 TRAIL_HALF_WIDTH = 1.5
@@ -269,6 +270,27 @@ def test_clip_near_keeps_only_the_part_in_front():
 
 
 # --- labeler ---------------------------------------------------------------------------
+
+
+def test_strips_grow_over_the_surface_they_lie_on_and_no_further():
+    """A strip down the middle of a brown trail labels the whole trail, not the green grass
+    beside it; ignored pixels stay ignored, and a segment the strip barely touches stays
+    unlabeled."""
+    rng = np.random.default_rng(0)
+    image = np.zeros((96, 128, 3), np.uint8)
+    image[:, :] = (40, 110, 30)  # grass
+    image[:, 40:88] = (120, 90, 60)  # the trail
+    image = np.clip(image + rng.integers(-6, 7, image.shape), 0, 255).astype(np.uint8)
+    mask = np.zeros((96, 128), np.uint8)
+    mask[:, 56:72] = 1  # the wheel strip, a third of the trail
+    mask[:, 30:40] = 0
+    mask[:4] = IGNORE
+    before = int((mask == 1).sum())
+    added = grow_to_segments(image, mask, Config().labeling.segments)
+    assert added > 0 and added == int((mask == 1).sum()) - before
+    assert (mask[4:, 44:84] == 1).all()  # segments are made at half size: edges blur
+    assert (mask[4:, :36] == 0).all() and (mask[4:, 92:] == 0).all()
+    assert (mask[:4] == IGNORE).all()
 
 
 def test_label_covers_the_trail_ahead_with_high_precision():

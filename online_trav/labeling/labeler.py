@@ -21,6 +21,7 @@ from online_trav.labeling.contacts import wheel_contacts
 from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
+from online_trav.labeling.segments import grow_to_segments
 from online_trav.odometry import implausible_step
 
 
@@ -85,6 +86,7 @@ def empty_label(
         "occluded": 0,
         "examined_returns": 0,
         "denoised": 0,
+        "grown_pixels": 0,
         "positive_pixels": 0,
         "positive_fraction": 0.0,
         "reason": reason,
@@ -105,7 +107,8 @@ def label_frame(
 
     Frames with fewer than ``min_future`` future poses get an empty label. ``info`` counts
     contact points (``contacts``, ``contacts_in_view``, ``occluded``), the returns near them
-    (``examined_returns``) and those removed as noise (``denoised``), the positive pixels
+    (``examined_returns``) and those removed as noise (``denoised``), the pixels the strips
+    gained from their image segments (``grown_pixels``), the positive pixels
     (``positive_pixels``, ``positive_fraction`` of the valid area), stage times in
     ``timing_ms``, and ``reason`` (None for a full label). With ``detail``,
     ``info["detail"]`` holds a ``LabelDetail`` for the viewer.
@@ -143,6 +146,11 @@ def label_frame(
     quads = strip_quads(contacts, visible.reshape(contacts.shape[:3]))
     positives = draw_strips(mask, calib, quads, lab.near_m)
     info["timing_ms"]["projection"] = _ms(start)
+    if lab.segments.enabled and positives and frame.image is not None:
+        start = time.perf_counter()
+        info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments)
+        positives += info["grown_pixels"]
+        info["timing_ms"]["segments"] = _ms(start)
     valid = int((mask != IGNORE).sum())
     info["positive_pixels"] = positives
     info["positive_fraction"] = positives / valid if valid else 0.0

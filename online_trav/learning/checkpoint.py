@@ -84,7 +84,11 @@ def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
 
 # settings added after checkpoints were written, with the value the older files were made
 # with where it differs from today's default
-ADDED_SETTINGS = {("model", "width"): 1.0, ("model", "readout"): "centre"}
+ADDED_SETTINGS = {
+    ("model", "width"): 1.0,
+    ("model", "readout"): "centre",
+    ("model", "row_rank_weight"): 0.0,
+}
 
 
 def made_with(saved: dict) -> Config:
@@ -104,6 +108,9 @@ LOSS_SETTINGS = (
     "sinkhorn_epsilon",
     "logdet_weight",
     "unlabeled_loss",
+    "row_rank_weight",
+    "row_rank_temperature",
+    "row_rank_trim",
     "contrastive_temperature",
 )
 

@@ -37,7 +37,7 @@ from online_trav.model.loss import (
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
-LOSS_TERMS = ("occ", "ce", "view")
+LOSS_TERMS = ("occ", "ce", "rank", "view")
 SUPERVISED_TERMS = ("bce",)
 METHOD_TERMS = {"autoencoder": ("recon",), "realnvp": ("nll", "view")}
 

@@ -1,0 +1,46 @@
+"""Positives grown to the image segments they mostly cover.
+
+The wheel strips label the middle of the ground the vehicle drove on, never its margins,
+so the labeled pixels of a row are the centre of a surface whose sides look the same and
+stay unlabeled: a learner then ranks by where a pixel lies against the strip, not by what
+it shows. Growing each strip to the colour segments (Felzenszwalb's graph segmentation) it
+covers for the most part labels the rest of that surface, as Wild Visual Navigation
+spreads footprints over superpixels. Segments are made at a reduced size, for speed.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from online_trav.config import SegmentsConfig
+from online_trav.frames import IGNORE
+
+
+def segment_labels(image: np.ndarray, cfg: SegmentsConfig) -> np.ndarray:
+    """H x W segment ids of an RGB image, segmented at ``cfg.downscale`` of its size."""
+    from skimage.segmentation import felzenszwalb
+
+    h, w = image.shape[:2]
+    small = image
+    if cfg.downscale != 1.0:
+        size = (max(1, round(w * cfg.downscale)), max(1, round(h * cfg.downscale)))
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    ids = felzenszwalb(small, scale=cfg.scale, sigma=cfg.sigma, min_size=cfg.min_size)
+    if ids.shape != (h, w):
+        ids = cv2.resize(ids.astype(np.int32), (w, h), interpolation=cv2.INTER_NEAREST)
+    return ids
+
+
+def grow_to_segments(image: np.ndarray, mask: np.ndarray, cfg: SegmentsConfig) -> int:
+    """Mark positive, in place, the unlabeled pixels of every segment whose valid pixels are
+    at least ``cfg.min_positive_fraction`` positive; returns how many were added."""
+    ids = segment_labels(image, cfg).ravel()
+    flat = mask.ravel()
+    count = int(ids.max()) + 1
+    positive = np.bincount(ids, weights=flat == 1, minlength=count)
+    valid = np.bincount(ids, weights=flat != IGNORE, minlength=count)
+    grown = positive >= cfg.min_positive_fraction * np.maximum(valid, 1)
+    added = grown[ids] & (flat == 0)
+    flat[added] = 1
+    return int(added.sum())
