@@ -20,7 +20,7 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.metrics import above_ground_share, positive_counts, precision_recall
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
-from online_trav.labeling.segments import grow_to_segments
+from online_trav.labeling.segments import grow_to_segments, lidar_pixels
 
 GROUND_Z = -1.73
 TRAIL_HALF_WIDTH = 1.5
@@ -291,6 +291,24 @@ def test_strips_grow_over_the_surface_they_lie_on_and_no_further():
     assert (mask[4:, 44:84] == 1).all()  # segments are made at half size: edges blur
     assert (mask[4:, :36] == 0).all() and (mask[4:, 92:] == 0).all()
     assert (mask[:4] == IGNORE).all()
+    strip = np.zeros((96, 128), np.uint8)
+    strip[:, 56:72] = 1
+    hit = np.zeros((96, 128), bool)
+    hit[::8, ::8] = True
+    raised = hit & (np.arange(128) > 76)[None, :]  # the LiDAR sees the trail's right part rise
+    assert grow_to_segments(image, strip, Config().labeling.segments, (hit, raised)) == 0
+
+
+def test_lidar_pixels_mark_returns_above_the_wheels_ground_plane():
+    """Returns on a plane through the contacts are hits, not raised; one 1 m above is."""
+    calib = Calibration(K=np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]),
+                        T_cam_lidar=np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0],
+                                              [0, 0, 0, 1]], float), image_size=(48, 64))
+    contacts = np.array([[x, y, -1.7 + 0.02 * x] for x in (3.0, 8.0, 15.0) for y in (-0.8, 0.8)])
+    ground = np.array([[6.0, 0.5, -1.7 + 0.12], [10.0, -1.0, -1.7 + 0.2]])
+    xyz = np.vstack([ground, [[12.0, 0.0, -1.7 + 0.24 + 1.0]]])
+    hit, raised = lidar_pixels(xyz, calib, contacts, 0.3)
+    assert hit.sum() == 3 and raised.sum() == 1
 
 
 def test_label_covers_the_trail_ahead_with_high_precision():

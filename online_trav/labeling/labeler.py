@@ -21,7 +21,7 @@ from online_trav.labeling.contacts import wheel_contacts
 from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
-from online_trav.labeling.segments import grow_to_segments
+from online_trav.labeling.segments import grow_to_segments, lidar_pixels
 from online_trav.odometry import implausible_step
 
 
@@ -146,9 +146,11 @@ def label_frame(
     quads = strip_quads(contacts, visible.reshape(contacts.shape[:3]))
     positives = draw_strips(mask, calib, quads, lab.near_m)
     info["timing_ms"]["projection"] = _ms(start)
-    if lab.segments.enabled and positives and frame.image is not None:
+    if lab.segments.enabled and positives and frame.image is not None and frame.has_scan:
         start = time.perf_counter()
-        info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments)
+        kept = contacts.reshape(-1, 3)[visible & in_view]
+        lidar = lidar_pixels(frame.scan[:, :3], calib, kept, lab.segments.max_height_m)
+        info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar)
         positives += info["grown_pixels"]
         info["timing_ms"]["segments"] = _ms(start)
     valid = int((mask != IGNORE).sum())

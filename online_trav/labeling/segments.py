@@ -6,6 +6,9 @@ stay unlabeled: a learner then ranks by where a pixel lies against the strip, no
 it shows. Growing each strip to the colour segments (Felzenszwalb's graph segmentation) it
 covers for the most part labels the rest of that surface, as Wild Visual Navigation
 spreads footprints over superpixels. Segments are made at a reduced size, for speed.
+Colour alone lets a strip leak onto an obstacle of the road's colour (a dark car on dark
+asphalt), so where the LiDAR sees a segment rise above the ground the wheels drove on, the
+segment is not grown.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import cv2
 import numpy as np
 
 from online_trav.config import SegmentsConfig
-from online_trav.frames import IGNORE
+from online_trav.frames import IGNORE, Calibration
 
 
 def segment_labels(image: np.ndarray, cfg: SegmentsConfig) -> np.ndarray:
@@ -32,15 +35,46 @@ def segment_labels(image: np.ndarray, cfg: SegmentsConfig) -> np.ndarray:
     return ids
 
 
-def grow_to_segments(image: np.ndarray, mask: np.ndarray, cfg: SegmentsConfig) -> int:
+def lidar_pixels(
+    xyz: np.ndarray, calibration: Calibration, contacts: np.ndarray, max_height_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(pixels a LiDAR return projects to, those whose return lies more than
+    ``max_height_m`` above the plane fitted to the wheel contacts), as H x W masks."""
+    h, w = calibration.height, calibration.width
+    hit, raised = np.zeros(h * w, bool), np.zeros(h * w, bool)
+    uv, _, idx = calibration.project(xyz)
+    if len(contacts) < 3 or not len(idx):
+        return hit.reshape(h, w), raised.reshape(h, w)
+    design = np.c_[contacts[:, :2], np.ones(len(contacts))]
+    plane = np.linalg.lstsq(design, contacts[:, 2], rcond=None)[0]
+    points = xyz[idx]
+    height = points[:, 2] - np.c_[points[:, :2], np.ones(len(points))] @ plane
+    pixel = uv[:, 1].astype(np.int64) * w + uv[:, 0].astype(np.int64)
+    hit[pixel] = True
+    raised[pixel[height > max_height_m]] = True
+    return hit.reshape(h, w), raised.reshape(h, w)
+
+
+def grow_to_segments(
+    image: np.ndarray,
+    mask: np.ndarray,
+    cfg: SegmentsConfig,
+    lidar: tuple[np.ndarray, np.ndarray] | None = None,
+) -> int:
     """Mark positive, in place, the unlabeled pixels of every segment whose valid pixels are
-    at least ``cfg.min_positive_fraction`` positive; returns how many were added."""
+    at least ``cfg.min_positive_fraction`` positive and, given ``lidar`` (``lidar_pixels``),
+    whose LiDAR-hit pixels are at most ``cfg.max_raised_share`` raised; returns how many
+    pixels were added."""
     ids = segment_labels(image, cfg).ravel()
     flat = mask.ravel()
     count = int(ids.max()) + 1
     positive = np.bincount(ids, weights=flat == 1, minlength=count)
     valid = np.bincount(ids, weights=flat != IGNORE, minlength=count)
     grown = positive >= cfg.min_positive_fraction * np.maximum(valid, 1)
+    if lidar is not None:
+        hit = np.bincount(ids, weights=lidar[0].ravel(), minlength=count)
+        raised = np.bincount(ids, weights=lidar[1].ravel(), minlength=count)
+        grown &= raised <= cfg.max_raised_share * hit
     added = grown[ids] & (flat == 0)
     flat[added] = 1
     return int(added.sum())
