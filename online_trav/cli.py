@@ -227,27 +227,31 @@ def stream(
 
 class FrameInterrupts:
     """SIGINT and SIGTERM end a stream between two frames: a signal that arrives while a
-    frame is pushed waits for the push to finish (a second one does not wait). Raised
-    inside a push, it left one SIGINT'd run with 103 frames counted and 104 scored."""
+    frame is pushed (or the session starts) waits for that to finish; a second one does
+    not wait. Raised inside a push, it left one SIGINT'd run with 103 frames counted and
+    104 scored; raised while the session started, it skipped the session's close."""
 
     def __init__(self) -> None:
-        self.pushing = False
+        self.holding = False
         self.pending: str | None = None
 
     def __call__(self, signum: int, frame: Any) -> None:
         name = signal.Signals(signum).name
-        if self.pushing and self.pending is None:
+        if self.holding and self.pending is None:
             self.pending = name
             return
         raise KeyboardInterrupt(name)
 
     @contextlib.contextmanager
-    def push(self) -> Iterator[None]:
-        self.pushing = True
+    def held(self) -> Iterator[None]:
+        """A signal in this block is kept for ``raise_pending``."""
+        self.holding = True
         try:
             yield
         finally:
-            self.pushing = False
+            self.holding = False
+
+    def raise_pending(self) -> None:
         if self.pending is not None:
             raise KeyboardInterrupt(self.pending)
 
@@ -273,16 +277,18 @@ def _stream_source(
 
     # before the viewer starts: a SIGTERM during start-up must still close its server
     with FrameInterrupts().installed() as interrupts:
-        session = Session(
-            cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume, init=init,
-            realtime=realtime,
-        )
+        with interrupts.held():
+            session = Session(
+                cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume, init=init,
+                realtime=realtime,
+            )
         pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
         interrupted = None
         stored_up_to = None  # --resume: frames of this source the replay memory already holds
         already_stored = 0
         stopped = None  # why online learning stopped, once it has
         try:
+            interrupts.raise_pending()
             online = session.config.online
             frames = prefetched(src, online.read_ahead, online.background_nice)
             bar = tqdm(frames, total=len(src), desc="stream", unit="frame")
@@ -299,11 +305,12 @@ def _stream_source(
                     if frame.index <= stored_up_to:
                         already_stored += 1
                         continue
-                with interrupts.push():
+                with interrupts.held():
                     if session.stats.first_push is None:  # before the clock starts: the trace
                         session.warm_up(frame)
                     predict = pacer.wait(frame.time) if pacer else True
                     prediction = session.push(frame, predict=predict)
+                interrupts.raise_pending()
                 bar.set_postfix(session.progress(prediction), refresh=False)
                 if stopped is None and session.trainer is not None and session.trainer.stopped:
                     stopped = session.trainer.stopped  # said once; scoring goes on
@@ -311,17 +318,18 @@ def _stream_source(
         except KeyboardInterrupt as exc:
             interrupted = str(exc) or "SIGINT"
         finally:
-            summary = session.close(
-                extra={
-                    "source": src.spec,
-                    "labeler": src.labeler,
-                    "skipped": src.skipped.count + session.stats.skipped_predictions,
-                    "skipped_bad_frames": src.skipped.count,
-                    "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
-                    "interrupted": interrupted,
-                    "already_stored": already_stored,
-                }
-            )
+            with interrupts.held():  # a signal now would cut the close short
+                summary = session.close(
+                    extra={
+                        "source": src.spec,
+                        "labeler": src.labeler,
+                        "skipped": src.skipped.count + session.stats.skipped_predictions,
+                        "skipped_bad_frames": src.skipped.count,
+                        "skipped_frames": {str(k): v for k, v in src.skipped.reasons.items()},
+                        "interrupted": interrupted,
+                        "already_stored": already_stored,
+                    }
+                )
     return summary
 
 

@@ -3,7 +3,8 @@
 ``--viz`` targets: ``save:PATH.rrd`` (a recording file), ``serve[:PORT]`` or
 ``serve:HOST:PORT`` (a gRPC proxy that viewers connect to; loopback unless a host is given),
 ``none``. ``serve`` runs rerun's own headless server as a child process, because the SDK's
-in-process server always listens on every interface.
+in-process server always listens on every interface; under ``online_trav.watchdog``, so
+that it ends with the stream even when the stream is killed.
 """
 
 from __future__ import annotations
@@ -48,13 +49,19 @@ def parse_viz(spec: str) -> VizTarget:
     if kind == "none" and not rest:
         return VizTarget("none")
     if kind == "save" and rest:
+        if Path(rest).is_dir():
+            raise ValueError(f"--viz {spec!r}: {rest} is a folder; give a file, PATH.rrd")
         return VizTarget("save", path=Path(rest))
     if kind == "serve":
         host, _, port = rest.rpartition(":") if ":" in rest else ("", "", rest)
         try:
-            return VizTarget("serve", host=host or LOOPBACK, port=int(port or DEFAULT_PORT))
+            number = int(port or DEFAULT_PORT)
         except ValueError:
-            pass
+            number = None
+        if number is not None and not 0 < number < 65536:
+            raise ValueError(f"--viz {spec!r}: port {number} is not in 1 to 65535")
+        if number is not None:
+            return VizTarget("serve", host=host or LOOPBACK, port=number)
     raise ValueError(
         f"--viz {spec!r}: expected save:PATH.rrd, serve[:PORT], serve:HOST:PORT or none"
     )
@@ -165,8 +172,9 @@ class Viewer:
                 f"--viz serve: port {port} on {reach} is already in use (a rerun server left"
                 " running?); stop it or choose another port with serve:PORT"
             )
+        watchdog = [sys.executable, "-m", "online_trav.watchdog", str(os.getpid())]
         self.server = subprocess.Popen(
-            [exe, "--serve-grpc", "--bind", host, "--port", str(port)],
+            [*watchdog, exe, "--serve-grpc", "--bind", host, "--port", str(port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             start_new_session=True,  # its own process group, stopped as a whole on close

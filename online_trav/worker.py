@@ -43,9 +43,12 @@ class OrderedWorker:
         self.raise_if_failed()
 
     def raise_if_failed(self) -> None:
-        """Raise the first failure once; the calls after it are dropped."""
+        """Raise the first failure once; the calls after it are dropped. An OSError (a full
+        disk) is raised as it is, to be one error line naming the file."""
         if self._error is not None and not self._reported:
             self._reported = True
+            if isinstance(self._error, OSError):
+                raise self._error
             message = f"background {self._thread.name} failed: {self._error}"
             raise RuntimeError(message) from self._error
 

@@ -83,10 +83,13 @@ class ReplayMemory:
         self.rng = np.random.default_rng(seed)
         self._lock = threading.RLock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")  # durable against process crashes
-        self._db.executescript(SCHEMA)
+        try:
+            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")  # durable against process crashes
+            self._db.executescript(SCHEMA)
+        except sqlite3.Error as exc:  # a read-only or full disk, a file that is no database
+            raise OSError(f"replay memory {self.path}: {exc}") from None
 
     # -- bookkeeping -------------------------------------------------------------------
     def _meta(self, key: str) -> int:
@@ -165,6 +168,9 @@ class ReplayMemory:
                     self._put_derived(new_id, item.derived)
                 self._evict(keep=new_id)
                 self._db.execute("COMMIT")
+            except sqlite3.OperationalError as exc:  # a full disk: said naming the file
+                self._db.execute("ROLLBACK")
+                raise OSError(f"replay memory {self.path}: {exc}") from None
             except BaseException:
                 self._db.execute("ROLLBACK")
                 raise

@@ -161,6 +161,35 @@ def test_sigterm_of_a_serving_stream_stops_its_server(drive, tmp_path, port):
     assert not _listening_addresses(port) and not _serve_pids(port)
 
 
+def test_sigkill_of_a_serving_stream_stops_its_server(drive, port):
+    command = [sys.executable, "-m", "online_trav.cli", "stream", f"kitti:{drive}?rate=0.2"]
+    command += ["--realtime", "--no-learn", "--viz", f"serve:{port}"]
+    stream = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not _listening_addresses(port) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _serve_pids(port)
+    finally:
+        stream.kill()  # SIGKILL: the stream closes nothing
+        stream.wait()
+    deadline = time.monotonic() + 10
+    while (_serve_pids(port) or _listening_addresses(port)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _listening_addresses(port) and not _serve_pids(port)
+
+
+def test_viz_targets_that_cannot_work_are_one_error_line(drive, tmp_path):
+    for spec, problem in (
+        ("serve:99999", "port 99999 is not in 1 to 65535"),
+        ("serve:0", "port 0 is not in 1 to 65535"),
+        (f"save:{tmp_path}", f"{tmp_path} is a folder"),
+    ):
+        result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--viz", spec])
+        assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+        assert f"error: --viz '{spec}': {problem}" in result.output
+
+
 def test_serve_finds_rerun_beside_the_interpreter_off_path(monkeypatch, port):
     monkeypatch.setenv("PATH", "/nonexistent")
     viewer = Viewer(parse_viz(f"serve:{port}"), Config().viz)

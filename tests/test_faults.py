@@ -113,3 +113,35 @@ def test_binary_calibration_and_preset_files_are_named(drive, tmp_path):
     calib = drive.parent / "calib_cam_to_cam.txt"
     calib.write_bytes(bytes(range(128, 256)))
     _fails_cleanly(runner.invoke(app, ["info", f"kitti:{drive}"]), f"{calib}: not a text file")
+
+
+# --- row 10: a run folder that cannot be written ----------------------------------------
+
+
+def test_an_out_folder_under_a_file_is_named(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    run = tmp_path / "file" / "run"
+    result = runner.invoke(app, ["stream", SOURCE, "--stop", "2", "--out", str(run), *_sets()])
+    _fails_cleanly(result, str(tmp_path / "file"), "Not a directory")
+
+
+def test_a_full_disk_at_the_checkpoint_is_one_error_line_and_leaves_no_temporary_file(
+    tmp_path, monkeypatch
+):
+    def full_disk(payload, path) -> None:
+        Path(path).write_bytes(b"PK\x03\x04 half a checkpoint")
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 704 vs 598")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    run = tmp_path / "run"
+    args = ["stream", SOURCE, "--stop", "10", "--out", str(run), "--lockstep", "1", *_sets()]
+    _fails_cleanly(runner.invoke(app, args), f"{run / CHECKPOINT_NAME}: could not write", "full")
+    assert not (run / f"{CHECKPOINT_NAME}.tmp").exists() and not (run / CHECKPOINT_NAME).exists()
+
+
+def test_a_replay_memory_that_is_no_database_is_named(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "replay.db").write_bytes(b"not a database" * 100)
+    result = runner.invoke(app, ["stream", SOURCE, "--stop", "2", "--resume", str(run), *_sets()])
+    _fails_cleanly(result, f"replay memory {run / 'replay.db'}", "not a database")

@@ -32,7 +32,8 @@ def save_checkpoint(
     path: str | Path, weights: dict[str, torch.Tensor], config: Config, **state
 ) -> None:
     """Write atomically (temporary file, then rename) so an interrupted save never leaves a
-    broken checkpoint behind; ``state`` holds step, epoch, optimizer, scheduler, ..."""
+    broken checkpoint behind, and a failed one (a full disk) no temporary file either;
+    ``state`` holds step, epoch, optimizer, scheduler, ..."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -43,8 +44,13 @@ def save_checkpoint(
         **state,
     }
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except RuntimeError as exc:  # torch's words for a full disk: "unexpected pos 704 vs 598"
+        raise OSError(f"{path}: could not write the checkpoint (a full disk?): {exc}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _load_failure(exc: Exception) -> str:

@@ -379,6 +379,10 @@ class OnlineTrainer:
             self._error = exc
 
     def raise_if_failed(self) -> None:
+        """The trainer thread's failure, in the foreground; an OSError (a checkpoint on a
+        full disk) as it is, to be one error line naming the file."""
+        if isinstance(self._error, OSError):
+            raise self._error
         if self._error is not None:
             raise TrainerError(
                 f"online trainer failed at step {self.steps}: "
