@@ -531,3 +531,18 @@ online:
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
   recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin
   seed: 0  # seed of initialisation and augmentation
+ros2:
+  distro: jazzy  # ROS 2 distribution of the system: its message definitions and type hashes (Jazzy, Kilted and Rolling share them; Humble has none)
+  domain_id: null  # ROS domain id (None: $ROS_DOMAIN_ID, else 0)
+  connect: ['tcp/localhost:7447']  # Zenoh endpoints to connect to: the rmw_zenoh router
+  listen: ['tcp/localhost:0']  # Zenoh endpoints to listen on, for peers on this host
+  node_name: online_trav  # the node's name in the ROS graph
+  namespace: /  # the node's namespace
+  score_topic: ~/score  # score image (32FC1, 0 to 1)
+  mask_topic: ~/mask  # thresholded score (mono8, 255 at or above viz.score_threshold)
+  status_topic: ~/status  # per-frame status, JSON in std_msgs/String
+  tf_static_topic: /tf_static  # static transforms (the extrinsic)
+  image_transport: auto  # type the image subscription announces (auto: compressed when the topic ends in /compressed); either type is decoded
+  sensor_qos: sensor_data  # QoS of the inputs and outputs: sensor_data (best effort, depth 5, as camera and LiDAR drivers publish) or reliable (depth 10)
+  pair_wait_s: 0.3  # longest an image waits for its scan before it goes without
+  inbox: 64  # received messages held for the node; beyond, new ones drop

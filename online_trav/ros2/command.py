@@ -1,0 +1,91 @@
+"""``online-trav ros2``: the node's life, from start-up to the final checkpoint and summary
+(as ``stream`` ends a run)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import time
+from pathlib import Path
+
+from online_trav.config import load_config
+
+log = logging.getLogger(__name__)
+
+
+class StopOnSignal:
+    """SIGINT and SIGTERM stop the node between two frames; a second one interrupts."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self.received: str | None = None
+
+    def __call__(self, signum: int, frame) -> None:
+        name = signal.Signals(signum).name
+        if self.received is not None:
+            raise KeyboardInterrupt(name)
+        self.received = name
+        self.node.stop()
+
+
+def run_node(
+    image: str,
+    points: str,
+    camera_info: str | None,
+    config: Path | None,
+    overrides: list[str],
+    init: Path | None,
+    out: Path | None,
+    resume: Path | None,
+    domain_id: int | None,
+    connect: list[str] | None,
+    viz: str,
+    learn: bool,
+) -> dict:
+    """Run the node until a signal; returns the summary (also in the run folder)."""
+    from online_trav.ros2.participant import import_zenoh
+
+    import_zenoh()  # the missing extra is one error line, before anything starts
+    from online_trav.ros2.node import TraversabilityNode
+    from online_trav.session import REPLAY_NAME, Session
+    from online_trav.viz import open_viewer
+
+    if resume is not None and out is not None and resume != out:
+        raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
+    if resume is not None and not resume.is_dir():
+        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
+    run_dir = resume or out
+    if run_dir is None and learn:
+        run_dir = Path("runs") / time.strftime("ros2-%Y%m%d-%H%M%S")
+    if resume is None and run_dir is not None and (run_dir / REPLAY_NAME).exists():
+        raise ValueError(
+            f"--out {run_dir} already holds a run ({REPLAY_NAME}): continue it with"
+            f" --resume {run_dir}, or give a new folder"
+        )
+    cfg = load_config(config, overrides)
+    node = TraversabilityNode(cfg, image, points, camera_info, domain_id, connect)
+    stopper = StopOnSignal(node)
+    earlier = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
+    interrupted = None
+    try:
+        session = Session(
+            cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
+            init=init, realtime=True,
+        )
+        log.warning(
+            "ros2: node /%s on domain %d; %s", node.participant.name.name,
+            node.participant.name.domain_id,
+            ", ".join(f"{role} {topic}" for role, topic in node.topics.items()),
+        )
+        try:
+            node.run(session)
+        except KeyboardInterrupt as exc:
+            interrupted = str(exc)
+        finally:
+            interrupted = interrupted or stopper.received
+            summary = session.close(extra={"interrupted": interrupted, **node.summary()})
+    finally:
+        node.close()
+        for signum, handler in earlier.items():
+            signal.signal(signum, handler)
+    return summary

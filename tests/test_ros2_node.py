@@ -1,0 +1,223 @@
+"""The ROS 2 node end to end, with no ROS installed: a Zenoh peer in this test plays a bag
+written with rosbags exactly as rmw_zenoh puts messages on the wire (data keys with the type
+hash, CDR payloads, attachments, liveliness tokens), to ``online-trav ros2`` on loopback;
+its scores equal those of the ``rosbag:`` stream of the same bag, one per image, under the
+image's header; SIGINT ends it with the final checkpoint and summary."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Writer
+from test_online import TINY, tiny
+
+from online_trav.ros2.interfaces import CAMERA_INFO, IMAGE, POINT_CLOUD, STRING, TF_MESSAGE
+from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, entity_gid, graph_keyexpr
+from online_trav.session import Session
+from online_trav.sources import open_source
+
+pytest.importorskip("zenoh")
+pytest.importorskip("xxhash")
+from online_trav.ros2.interfaces import Interfaces  # noqa: E402
+from online_trav.ros2.participant import Participant  # noqa: E402
+
+FRAMES, DOMAIN = 12, 7
+TOPICS = {"image": "/camera/image", "points": "/lidar/points", "info": "/camera/camera_info"}
+T0_NS = 1_700_000_000 * 10**9
+# reproducible whatever the load: steps in lockstep, no frame stale, pairs by stamp alone
+SETS = [*TINY, "online.lockstep=1", "online.realtime_stale_s=600", "ros2.pair_wait_s=600"]
+
+
+def _quaternion(R: np.ndarray) -> dict[str, float]:
+    """A unit quaternion of a proper rotation matrix (Shepperd's method)."""
+    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x, y, z = np.copysign(x, R[2, 1] - R[1, 2]), np.copysign(y, R[0, 2] - R[2, 0]), np.copysign(
+        z, R[1, 0] - R[0, 1]
+    )
+    return {"w": float(w), "x": float(x), "y": float(y), "z": float(z)}
+
+
+def _bag_messages(ts, frames):
+    """(topic, msgtype, bag time ns, message) of the synthetic frames, in bag order."""
+    t = ts.types
+    Time, Header = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
+
+    def header(ns, frame_id):
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame_id)
+
+    calib = frames[0].calibration
+    T_lidar_cam = np.linalg.inv(calib.T_cam_lidar)
+    tf = t["geometry_msgs/msg/TransformStamped"](
+        header=header(T0_NS, "lidar"),
+        child_frame_id="camera",
+        transform=t["geometry_msgs/msg/Transform"](
+            translation=t["geometry_msgs/msg/Vector3"](*T_lidar_cam[:3, 3]),
+            rotation=t["geometry_msgs/msg/Quaternion"](**_quaternion(T_lidar_cam[:3, :3])),
+        ),
+    )
+    height, width = calib.image_size
+    K = calib.K
+    info = t[CAMERA_INFO](
+        header=header(T0_NS, "camera"), height=height, width=width, distortion_model="plumb_bob",
+        d=np.zeros(5), k=K.ravel(), r=np.eye(3).ravel(), p=np.hstack([K, np.zeros((3, 1))]).ravel(),
+        binning_x=0, binning_y=0,
+        roi=t["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        ),
+    )
+    Field = t["sensor_msgs/msg/PointField"]
+    fields = [
+        Field(name=n, offset=4 * i, datatype=7, count=1)
+        for i, n in enumerate(["x", "y", "z", "intensity", "t"])
+    ]
+    msgs = [("/tf_static", TF_MESSAGE, T0_NS, t[TF_MESSAGE](transforms=[tf])),
+            (TOPICS["info"], CAMERA_INFO, T0_NS, info)]
+    for frame in frames:
+        ns = T0_NS + round(frame.time * 1e9)
+        points = np.hstack([frame.scan, frame.point_times[:, None]]).astype(np.float32)
+        cloud = t[POINT_CLOUD](
+            header=header(ns, "lidar"), height=1, width=len(points), fields=fields,
+            is_bigendian=False, point_step=20, row_step=20 * len(points),
+            data=points.view(np.uint8).ravel(), is_dense=True,
+        )
+        image = t[IMAGE](
+            header=header(ns, "camera"), height=height, width=width, encoding="rgb8",
+            is_bigendian=0, step=3 * width, data=frame.image.ravel(),
+        )
+        msgs.append((TOPICS["image"], IMAGE, ns, image))
+        msgs.append((TOPICS["points"], POINT_CLOUD, ns + 5_000_000, cloud))  # a scan arrives later
+    return sorted(msgs, key=lambda m: m[2])
+
+
+def _write_bag(path: Path, interfaces: Interfaces) -> list[tuple[str, str, bytes]]:
+    """A ROS 2 bag of synthetic frames; returns its (topic, type, CDR) in bag order."""
+    frames = list(open_source("synthetic:unpaved", tiny(), stop=FRAMES))
+    ts = interfaces.store
+    played = []
+    with Writer(path, version=9) as writer:
+        conns = {}
+        for topic, msgtype, ns, msg in _bag_messages(ts, frames):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
+            data = interfaces.serialize(msg, msgtype)
+            writer.write(conns[topic], ns, data)
+            played.append((topic, msgtype, data))
+    return played
+
+
+def _reference_scores(bag: Path, run: Path) -> list[np.ndarray]:
+    """What ``stream rosbag:`` scores on the bag (its loop: warm up, then push each frame)."""
+    spec = f"rosbag:{bag}?image={TOPICS['image']}&points={TOPICS['points']}&info={TOPICS['info']}"
+    config = tiny("online.lockstep=1")
+    session = Session(config, run)
+    scores = []
+    for frame in open_source(spec, config):
+        if session.stats.first_push is None:
+            session.warm_up(frame)
+        scores.append(session.push(frame).score)
+    session.close()
+    return scores
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(condition, timeout: float, what: str, proc: subprocess.Popen):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        if proc.poll() is not None:
+            pytest.fail(f"the node exited ({proc.returncode}) while waiting for {what}:"
+                        f" {proc.stderr.read()}")
+        time.sleep(0.1)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path):
+    interfaces = Interfaces("jazzy")
+    bag = tmp_path / "drive"
+    played = _write_bag(bag, interfaces)
+    reference = _reference_scores(bag, tmp_path / "reference")
+    port = _free_port()
+    player = Participant("bag_player", interfaces, DOMAIN, connect=[],
+                         listen=[f"tcp/127.0.0.1:{port}"])
+    run = tmp_path / "node"
+    args = ["ros2", "--image", TOPICS["image"], "--points", TOPICS["points"],
+            "--camera-info", TOPICS["info"], "--domain-id", str(DOMAIN),
+            "--connect", f"tcp/127.0.0.1:{port}", "--out", str(run)]
+    for s in SETS:
+        args += ["--set", s]
+    proc = subprocess.Popen([sys.executable, "-m", "online_trav.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        scores, statuses = [], []
+        player.subscribe("/online_trav/score", IMAGE, SENSOR_DATA, scores.append)
+        player.subscribe("/online_trav/status", STRING, QoS(), statuses.append)
+
+        def node_tokens():  # the node, its 4 subscriptions and 3 publishers
+            replies = player.session.liveliness().get(graph_keyexpr(DOMAIN), timeout=2)
+            keys = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+            mine = [k for k in keys if "/online_trav" in k]
+            return mine if len(mine) == 8 else None
+
+        tokens = _wait(node_tokens, 120, "the node's liveliness tokens", proc)
+        zid = tokens[0].split("/")[2]
+        prefix = f"@ros2_lv/{DOMAIN}/{zid}/0"
+        hashed = {t: interfaces.type_hash(t) for t in (IMAGE, POINT_CLOUD, STRING)}
+        assert f"{prefix}/0/NN/%/%/online_trav" in tokens  # `ros2 node list` sees /online_trav
+        image_sub = (f"MS/%/%/online_trav/%camera%image/sensor_msgs::msg::dds_::Image_/"
+                     f"{hashed[IMAGE]}/2::,5:,:,:,,")
+        assert any(t.endswith(image_sub) for t in tokens)
+        score_pub = next(t for t in tokens if "/MP/" in t and "%online_trav%score/" in t)
+        assert score_pub.endswith(f"/sensor_msgs::msg::dds_::Image_/{hashed[IMAGE]}/2::,5:,:,:,,")
+
+        publishers = {}
+        for topic, msgtype, _ in played:
+            qos = TF_STATIC if topic == "/tf_static" else SENSOR_DATA
+            if topic not in publishers:
+                publishers[topic] = player.publisher(topic, msgtype, qos)
+        for topic, _, data in played:
+            publishers[topic].put(data)
+            time.sleep(0.02)
+        _wait(lambda: len(scores) >= FRAMES, 240, f"{FRAMES} scores", proc)
+        time.sleep(0.5)  # nothing more should come
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        player.close()
+    assert proc.returncode == 0, err
+    assert len(scores) == FRAMES  # one output per input image
+    images = [interfaces.deserialize(d, IMAGE) for t, ty, d in played if t == TOPICS["image"]]
+    gid = entity_gid(score_pub)
+    for k, (sample, image, expected) in enumerate(zip(scores, images, reference, strict=True)):
+        msg = interfaces.deserialize(sample.payload, IMAGE)
+        assert msg.header.stamp == image.header.stamp and msg.header.frame_id == "camera"
+        assert (msg.encoding, msg.height, msg.width) == ("32FC1", image.height, image.width)
+        score = np.frombuffer(msg.data.tobytes(), "<f4").reshape(msg.height, msg.width)
+        np.testing.assert_allclose(score, expected, atol=1e-5)
+        assert sample.attachment.sequence_number == k + 1 and sample.attachment.gid == gid
+    assert json.loads(interfaces.deserialize(statuses[-1].payload, STRING).data)["frames"] == FRAMES
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["frames"] == FRAMES and summary["interrupted"] == "SIGINT"
+    assert summary["ros2"]["published_scores"] == FRAMES and summary["head_steps"] > 0
+    assert summary["ros2"]["unpaired_images"] == 0 and summary["ros2"]["bad_messages"] == 0
+    assert (run / "online_checkpoint.pt").exists()
+    assert json.loads(out)["frames"] == FRAMES  # the summary is printed, as stream prints it
