@@ -87,6 +87,12 @@ def _finish_progress_bars() -> None:
         bar.close()
 
 
+def progress(items: Any, total: int, desc: str) -> Iterator[Any]:
+    """``items`` behind a progress bar that appears with the first item, so that an error
+    before it (a bad checkpoint, found while the models load) is the only line."""
+    yield from tqdm(items, total=total, desc=desc, unit="frame")
+
+
 def write_summary(summary: dict, out: Path | None) -> None:
     """Print a summary and, with --out, write it as summary.json."""
     text = json.dumps(summary, indent=2)
@@ -367,7 +373,7 @@ def compare(
     frames = None
     if score:
         src = open_source(source, cfg, start, stop, stride)
-        frames = tqdm(src, total=len(src), desc="score", unit="frame")
+        frames = progress(src, len(src), "score")
     result = compare_runs(list(online or []), list(offline or []), frames, cfg)
     result["source"] = source
     typer.echo(format_table(result))
@@ -459,8 +465,7 @@ def evaluate(
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
-    frames = tqdm(src, total=len(src), desc="eval", unit="frame")
-    result = evaluate_model(model, frames, cfg, reference=reference)
+    result = evaluate_model(model, progress(src, len(src), "eval"), cfg, reference=reference)
     write_summary({"source": src.spec, **result}, out)
 
 

@@ -145,3 +145,32 @@ def test_a_replay_memory_that_is_no_database_is_named(tmp_path):
     (run / "replay.db").write_bytes(b"not a database" * 100)
     result = runner.invoke(app, ["stream", SOURCE, "--stop", "2", "--resume", str(run), *_sets()])
     _fails_cleanly(result, f"replay memory {run / 'replay.db'}", "not a database")
+
+
+# --- row 12: run, report and label-set files that cannot be read ------------------------
+
+
+@pytest.mark.parametrize(
+    "text, problem", [('{"spec": "synth', "not valid JSON"), ("[1, 2]", "expected a JSON object")]
+)
+def test_a_broken_report_plan_is_named(tmp_path, text, problem):
+    (tmp_path / "plan.json").write_text(text)
+    result = runner.invoke(app, ["report", "synthetic:unpaved", "--out", str(tmp_path)])
+    _fails_cleanly(result, f"{tmp_path / 'plan.json'}: {problem}")
+
+
+def test_truncated_cells_and_summaries_are_named(tmp_path):
+    from online_trav.eval.report import _read
+
+    cell = tmp_path / "cells" / "ours.json"
+    cell.parent.mkdir()
+    cell.write_text('{"conditions": {"all": {"auroc": 0.8')
+    with pytest.raises(ValueError, match=f"{cell}: not valid JSON"):
+        _read(cell)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_bytes(b'{"frames": 3, "prequ')
+    result = runner.invoke(app, ["compare", SOURCE, "--online", str(run), "--no-score"])
+    _fails_cleanly(result, f"{run / 'summary.json'}: not valid JSON")
+    resumed = runner.invoke(app, ["stream", SOURCE, "--stop", "2", "--resume", str(run), *_sets()])
+    _fails_cleanly(resumed, f"{run / 'summary.json'}: not valid JSON")

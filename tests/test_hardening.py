@@ -203,7 +203,8 @@ def test_a_foreign_checkpoint_is_one_error_line(make, drive, tmp_path):
         load_checkpoint(path)
     result = runner.invoke(app, ["eval", f"kitti:{drive}", "--model", str(path)])
     assert result.exit_code == 2 and "Traceback" not in result.output
-    assert f"\nerror: checkpoint {path} is not a readable" in result.output  # after the bar
+    # the checkpoint is read before the frames: no progress bar before the error line
+    assert result.output.startswith(f"error: checkpoint {path} is not a readable")
 
 
 # --- 11: error lines after progress bars ------------------------------------------------

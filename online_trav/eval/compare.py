@@ -10,12 +10,12 @@ takes.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
 from online_trav.config import Config
 from online_trav.eval.evaluate import evaluate_models
+from online_trav.files import read_json
 from online_trav.frames import Frame
 from online_trav.learning.online import CHECKPOINT_NAME
 
@@ -44,7 +44,7 @@ def _run_summary(run: Path) -> dict:
     path = run / "summary.json"
     if not path.is_file():
         raise FileNotFoundError(f"run {run} has no summary.json (is it a stream run folder?)")
-    return json.loads(path.read_text())
+    return read_json(path)
 
 
 def _final_weights(run: Path, summary: dict) -> Path | None:

@@ -20,7 +20,6 @@ before it was measured show "–" there.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.eval.evaluate import evaluate_models
+from online_trav.files import read_json, write_json
 from online_trav.labeling.run import label_source
 from online_trav.labelset import LabelSet
 from online_trav.learning.checkpoint import ADDED_SETTINGS, load_model
@@ -130,13 +130,13 @@ def _score_missing(
     missing = {n: trained[n]["checkpoint"] for n, path in paths.items() if not path.is_file()}
     if missing:
         for name, result in evaluate_models(missing, frames(), config).items():
-            paths[name].write_text(json.dumps(result, indent=2) + "\n")
+            write_json(paths[name], result)
             computed.append(f"cells/{paths[name].stem}")
     return {name: _read(path) for name, path in paths.items()}
 
 
 def _read(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_json(path) if path.is_file() else None
 
 
 def _labels(plan: ReportPlan, row: Row, log: list[str]) -> Path:
@@ -154,7 +154,7 @@ def _train(plan: ReportPlan, row: Row, labels: Path, log: list[str]) -> dict:
     if done is None:
         resume = (out / CHECKPOINT_NAME).is_file()
         done = train_offline(labels, plan.configure(row.model), out, resume, None, row.supervised)
-        (out / SUMMARY_NAME).write_text(json.dumps(done, indent=2) + "\n")
+        write_json(out / SUMMARY_NAME, done)
         log.append(f"models/{row.name}")
     return done
 
@@ -182,11 +182,11 @@ def check_plan(plan: ReportPlan) -> None:
     path = plan.out / PLAN_NAME
     if not path.is_file():
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(wanted, indent=1) + "\n")
+        write_json(path, wanted, indent=1)
         return
     # a setting added after the folder was made held the value older code had
     added = {f"{section}.{key}": value for (section, key), value in ADDED_SETTINGS.items()}
-    held = {**added, **json.loads(path.read_text())}
+    held = {**added, **read_json(path)}
     differ = [
         (k, held.get(k), wanted.get(k))
         for k in sorted(held | wanted)
@@ -234,7 +234,7 @@ def run_report(plan: ReportPlan) -> dict:
         "row_prior": _by_condition(cells[plan.rows[0].name], prior=True),
         "other_data": other,
     }
-    (plan.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_json(plan.out / "report.json", report)
     (plan.out / "report.md").write_text(markdown(report))
     report["grids"] = write_grids(plan, trained)
     return {**report, "computed": computed}
