@@ -19,14 +19,21 @@ import pytest
 from rosbags.rosbag2 import Writer
 from test_online import TINY, tiny
 
-from online_trav.ros2.interfaces import CAMERA_INFO, IMAGE, POINT_CLOUD, STRING, TF_MESSAGE
+from online_trav.ros2.interfaces import (
+    CAMERA_INFO,
+    IMAGE,
+    POINT_CLOUD,
+    STRING,
+    TF_MESSAGE,
+    Interfaces,
+)
+from online_trav.ros2.playback import calibration_messages, frame_messages
 from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, entity_gid, graph_keyexpr
 from online_trav.session import Session
 from online_trav.sources import open_source
 
 pytest.importorskip("zenoh")
 pytest.importorskip("xxhash")
-from online_trav.ros2.interfaces import Interfaces  # noqa: E402
 from online_trav.ros2.participant import Participant  # noqa: E402
 
 FRAMES, DOMAIN = 12, 7
@@ -36,67 +43,16 @@ T0_NS = 1_700_000_000 * 10**9
 SETS = [*TINY, "online.lockstep=1", "online.realtime_stale_s=600", "ros2.pair_wait_s=600"]
 
 
-def _quaternion(R: np.ndarray) -> dict[str, float]:
-    """A unit quaternion of a proper rotation matrix (Shepperd's method)."""
-    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
-    y = np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
-    z = np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
-    x, y, z = np.copysign(x, R[2, 1] - R[1, 2]), np.copysign(y, R[0, 2] - R[2, 0]), np.copysign(
-        z, R[1, 0] - R[0, 1]
-    )
-    return {"w": float(w), "x": float(x), "y": float(y), "z": float(z)}
-
-
-def _bag_messages(ts, frames):
-    """(topic, msgtype, bag time ns, message) of the synthetic frames, in bag order."""
-    t = ts.types
-    Time, Header = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
-
-    def header(ns, frame_id):
-        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame_id)
-
-    calib = frames[0].calibration
-    T_lidar_cam = np.linalg.inv(calib.T_cam_lidar)
-    tf = t["geometry_msgs/msg/TransformStamped"](
-        header=header(T0_NS, "lidar"),
-        child_frame_id="camera",
-        transform=t["geometry_msgs/msg/Transform"](
-            translation=t["geometry_msgs/msg/Vector3"](*T_lidar_cam[:3, 3]),
-            rotation=t["geometry_msgs/msg/Quaternion"](**_quaternion(T_lidar_cam[:3, :3])),
-        ),
-    )
-    height, width = calib.image_size
-    K = calib.K
-    info = t[CAMERA_INFO](
-        header=header(T0_NS, "camera"), height=height, width=width, distortion_model="plumb_bob",
-        d=np.zeros(5), k=K.ravel(), r=np.eye(3).ravel(), p=np.hstack([K, np.zeros((3, 1))]).ravel(),
-        binning_x=0, binning_y=0,
-        roi=t["sensor_msgs/msg/RegionOfInterest"](
-            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
-        ),
-    )
-    Field = t["sensor_msgs/msg/PointField"]
-    fields = [
-        Field(name=n, offset=4 * i, datatype=7, count=1)
-        for i, n in enumerate(["x", "y", "z", "intensity", "t"])
-    ]
-    msgs = [("/tf_static", TF_MESSAGE, T0_NS, t[TF_MESSAGE](transforms=[tf])),
-            (TOPICS["info"], CAMERA_INFO, T0_NS, info)]
+def _bag_messages(interfaces: Interfaces, frames):
+    """(topic, msgtype, bag time ns, message) of the synthetic frames, in bag order; a scan
+    is stamped as its image and comes 5 ms after it."""
+    tf, info = calibration_messages(interfaces, frames[0].calibration, T0_NS)
+    msgs = [("/tf_static", TF_MESSAGE, T0_NS, tf), (TOPICS["info"], CAMERA_INFO, T0_NS, info)]
     for frame in frames:
         ns = T0_NS + round(frame.time * 1e9)
-        points = np.hstack([frame.scan, frame.point_times[:, None]]).astype(np.float32)
-        cloud = t[POINT_CLOUD](
-            header=header(ns, "lidar"), height=1, width=len(points), fields=fields,
-            is_bigendian=False, point_step=20, row_step=20 * len(points),
-            data=points.view(np.uint8).ravel(), is_dense=True,
-        )
-        image = t[IMAGE](
-            header=header(ns, "camera"), height=height, width=width, encoding="rgb8",
-            is_bigendian=0, step=3 * width, data=frame.image.ravel(),
-        )
+        image, cloud = frame_messages(interfaces, frame, ns)
         msgs.append((TOPICS["image"], IMAGE, ns, image))
-        msgs.append((TOPICS["points"], POINT_CLOUD, ns + 5_000_000, cloud))  # a scan arrives later
+        msgs.append((TOPICS["points"], POINT_CLOUD, ns + 5_000_000, cloud))
     return sorted(msgs, key=lambda m: m[2])
 
 
@@ -107,7 +63,7 @@ def _write_bag(path: Path, interfaces: Interfaces) -> list[tuple[str, str, bytes
     played = []
     with Writer(path, version=9) as writer:
         conns = {}
-        for topic, msgtype, ns, msg in _bag_messages(ts, frames):
+        for topic, msgtype, ns, msg in _bag_messages(interfaces, frames):
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
             data = interfaces.serialize(msg, msgtype)

@@ -10,12 +10,15 @@ token's XXH3-128 hash) and ``qos.cpp`` (the defaults the QoS chunk leaves out);
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
 from online_trav.ros2.interfaces import IMAGE, NO_TYPE_HASH, STRING, Interfaces
 from online_trav.ros2.messages import mask_image, score_image, status_message
 from online_trav.ros2.pairing import Stamped, StampPairer
+from online_trav.ros2.participant import MissingExtra, import_zenoh
 from online_trav.ros2.wire import (
     SENSOR_DATA,
     TF_STATIC,
@@ -138,3 +141,9 @@ def test_pairing_by_stamp():
     assert pairer.ready(now=0.5) == []
     (image, scan), = pairer.ready(now=1.5)  # waited long enough: no scan within 0.05 s
     assert (image.item, scan, pairer.unpaired) == ("i2", None, 1)
+
+
+def test_without_the_extra_the_node_says_how_to_get_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "zenoh", None)  # as if not installed
+    with pytest.raises(MissingExtra, match=r"pip install -e '\.\[ros2\]'"):
+        import_zenoh()

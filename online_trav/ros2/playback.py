@@ -1,0 +1,107 @@
+"""Frames as the messages a vehicle's drivers publish: camera image (rgb8), point cloud
+(x, y, z, intensity, per-point time t), CameraInfo and the /tf_static transform from the
+LiDAR to the camera. What the tests write into bags and play to the node, and what
+``tools/bench_ros2.py`` plays to it live."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from online_trav.frames import Calibration, Frame
+from online_trav.ros2.interfaces import CAMERA_INFO, IMAGE, POINT_CLOUD, TF_MESSAGE, Interfaces
+
+CAMERA_FRAME, LIDAR_FRAME = "camera", "lidar"
+_FIELDS = ("x", "y", "z", "intensity", "t")
+
+
+def quaternion(R: np.ndarray) -> dict[str, float]:
+    """The unit quaternion of a proper rotation matrix."""
+    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    return {"w": float(w), "x": float(x), "y": float(y), "z": float(z)}
+
+
+def header(interfaces: Interfaces, stamp_ns: int, frame_id: str) -> Any:
+    sec, nanosec = divmod(stamp_ns, 10**9)
+    stamp = interfaces.new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
+    return interfaces.new("std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
+
+
+def calibration_messages(
+    interfaces: Interfaces, calibration: Calibration, stamp_ns: int
+) -> tuple[Any, Any]:
+    """The /tf_static message (LiDAR parent, camera child) and the CameraInfo."""
+    new = interfaces.new
+    T_lidar_cam = np.linalg.inv(calibration.T_cam_lidar)
+    x, y, z = (float(v) for v in T_lidar_cam[:3, 3])
+    transform = new(
+        "geometry_msgs/msg/TransformStamped",
+        header=header(interfaces, stamp_ns, LIDAR_FRAME),
+        child_frame_id=CAMERA_FRAME,
+        transform=new(
+            "geometry_msgs/msg/Transform",
+            translation=new("geometry_msgs/msg/Vector3", x=x, y=y, z=z),
+            rotation=new("geometry_msgs/msg/Quaternion", **quaternion(T_lidar_cam[:3, :3])),
+        ),
+    )
+    K = calibration.K
+    info = new(
+        CAMERA_INFO,
+        header=header(interfaces, stamp_ns, CAMERA_FRAME),
+        height=calibration.height,
+        width=calibration.width,
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=K.ravel(),
+        r=np.eye(3).ravel(),
+        p=np.hstack([K, np.zeros((3, 1))]).ravel(),
+        binning_x=0,
+        binning_y=0,
+        roi=new(
+            "sensor_msgs/msg/RegionOfInterest",
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False,
+        ),
+    )
+    return new(TF_MESSAGE, transforms=[transform]), info
+
+
+def frame_messages(interfaces: Interfaces, frame: Frame, stamp_ns: int) -> tuple[Any, Any]:
+    """The frame's image and point cloud, both stamped ``stamp_ns``."""
+    new = interfaces.new
+    height, width = frame.image.shape[:2]
+    image = new(
+        IMAGE,
+        header=header(interfaces, stamp_ns, CAMERA_FRAME),
+        height=height,
+        width=width,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=3 * width,
+        data=np.ascontiguousarray(frame.image).ravel(),
+    )
+    times = np.zeros(len(frame.scan)) if frame.point_times is None else frame.point_times
+    points = np.hstack([frame.scan, times[:, None]]).astype(np.float32)
+    fields = [
+        new("sensor_msgs/msg/PointField", name=name, offset=4 * i, datatype=7, count=1)
+        for i, name in enumerate(_FIELDS)
+    ]
+    cloud = new(
+        POINT_CLOUD,
+        header=header(interfaces, stamp_ns, LIDAR_FRAME),
+        height=1,
+        width=len(points),
+        fields=fields,
+        is_bigendian=False,
+        point_step=4 * len(_FIELDS),
+        row_step=4 * len(_FIELDS) * len(points),
+        data=points.view(np.uint8).ravel(),
+        is_dense=True,
+    )
+    return image, cloud
