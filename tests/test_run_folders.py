@@ -175,3 +175,32 @@ def test_a_label_set_with_masks_its_summary_does_not_list_is_refused(tmp_path):
     (labels / "labels" / "000099.png").write_bytes((labels / "labels" / "000000.png").read_bytes())
     with pytest.raises(ValueError, match="1 of 4 masks are not listed in summary.json"):
         LabelSet(labels)
+
+
+# --- SIGKILL before the first checkpoint: every frame stored once ----------------------
+
+
+def test_a_stream_killed_before_its_first_checkpoint_resumes_to_every_frame_once(tmp_path):
+    from test_online import _cli, _wait_for_replay
+
+    run, stop = tmp_path / "run", 24  # the whole of SOURCE
+    args = ["--stop", str(stop), "--lockstep", "1", *SETS]
+    first = subprocess.Popen(
+        _cli("stream", SOURCE, "--out", str(run), *args), stderr=subprocess.DEVNULL
+    )
+    _wait_for_replay(run, 1)  # labels start after the horizon, long before a checkpoint
+    first.kill()
+    first.wait()
+    with ReplayMemory(run / "replay.db") as memory:
+        stored = len(memory)
+    assert 0 < stored < stop and not (run / CHECKPOINT_NAME).exists()
+    last = subprocess.run(
+        _cli("stream", SOURCE, "--resume", str(run), *args), capture_output=True, text=True
+    )
+    assert last.returncode == 0, last.stderr
+    assert "does not exist (the run stopped before its first checkpoint)" in last.stderr
+    with ReplayMemory(run / "replay.db") as memory:
+        keys = [(i.sequence, i.frame_index) for i in map(memory.get, memory.ids())]
+    assert sorted(k[1] for k in keys) == list(range(stop))  # every frame, each once
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["already_stored"] + summary["frames"] == stop

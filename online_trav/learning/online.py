@@ -250,10 +250,11 @@ class OnlineTrainer:
         """A step skipped for non-finite numbers; after ``online.max_nonfinite_steps`` in a
         row learning stops, and the stream goes on with the last good weights."""
         if self.guard.exhausted and self.stopped is None:
+            article = "an" if kind == "encoder" else "a"
             self.stopped = (
-                f"online learning stopped: {self.guard.in_a_row} steps in a row (the last one"
-                f" of the {kind}) had a non-finite loss, gradient or weight; the stream goes on"
-                f" scoring with model version {self.version}. Look at online.lr,"
+                f"online learning stopped: {self.guard.in_a_row} steps in a row (the last"
+                f" {article} {kind} step) had a non-finite loss, gradient or weight or diverged;"
+                f" the stream goes on scoring with model version {self.version}. Look at online.lr,"
                 " online.head_lr, online.warm_start_lr_scale, online.head_logdet_cap and"
                 " model.logdet_weight"
             )  # `stream` says it as an error line; the summary keeps it
