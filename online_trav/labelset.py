@@ -103,14 +103,15 @@ class LabelSetWriter:
 def claim_folder(root: Path, overwrite: bool = False) -> None:
     """Make ``root`` ready for a new label set: a second set written into the folder of a
     first mixed them (19 images, 14 listed) and ``train`` read all of them. An existing
-    set is replaced only with ``overwrite``; a folder holding anything else (a stream run,
-    whose summary.json the set would replace) is refused."""
+    set (with a recording of its labelling, ``*.rrd``) is replaced only with ``overwrite``;
+    a folder holding anything else (a stream run, whose summary.json the set would replace)
+    is refused."""
     if not root.exists():
         return
     if not root.is_dir():
         raise ValueError(f"--out {root} is a file, not a folder")
     held = {p.name for p in root.iterdir()} - {LOCK_NAME}
-    others = sorted(held - set(ENTRIES))
+    others = sorted(n for n in held - set(ENTRIES) if not n.endswith(".rrd"))
     if others:
         raise ValueError(
             f"--out {root} holds more than a label set ({', '.join(others[:3])}): give"

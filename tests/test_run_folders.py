@@ -146,7 +146,7 @@ def test_label_refuses_a_label_set_or_a_run_unless_told_to_replace_the_set(tmp_p
     from online_trav.labelset import LabelSet
 
     labels = tmp_path / "labels"
-    assert _label(labels, 10).exit_code == 0
+    assert _label(labels, 10, "--viz", f"save:{labels / 'label.rrd'}").exit_code == 0
     first = sorted(p.name for p in (labels / "images").iterdir())
     again = _label(labels, 14)
     assert again.exit_code == 2 and "Traceback" not in again.output
