@@ -22,7 +22,7 @@ from online_trav.files import read_json, write_json
 from online_trav.frames import Frame, LabeledFrame
 from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
-from online_trav.learning.checkpoint import init_weights, resume_config
+from online_trav.learning.checkpoint import init_weights, resume_config, resume_model_file
 from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_record
 from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
@@ -37,6 +37,7 @@ from replay import ReplayItem, ReplayMemory
 
 REPLAY_NAME = "replay.db"
 PLOT_NAME = "prequential.png"
+MODEL_NAME = "model.json"  # the run's model section: its frames and features are of it
 SUMMARY_NAME = "summary.json"
 
 
@@ -116,6 +117,8 @@ class Session:
             weights, config = init_weights(config, Path(init))
         if resumed:
             config = resume_config(config, checkpoint)
+        elif resume and (Path(run_dir) / MODEL_NAME).is_file():
+            config = resume_model_file(config, Path(run_dir) / MODEL_NAME)
         # every session's summary stays in the run's summary.json (``sessions``)
         self._earlier: dict | None = None
         if resume and (Path(run_dir) / SUMMARY_NAME).is_file():
@@ -162,6 +165,8 @@ class Session:
                 rc.recent_window,
                 rc.seed,
             )
+            if not (self.run_dir / MODEL_NAME).exists():
+                write_json(self.run_dir / MODEL_NAME, config.model.model_dump(mode="json"))
             self.trainer = OnlineTrainer(
                 config, self.replay, self.run_dir, resume=resume, init=weights
             )

@@ -83,11 +83,14 @@ def test_resume_without_a_checkpoint_keeps_the_stored_frames_and_says_so(tmp_pat
     (run / "summary.json").unlink()
     with ReplayMemory(run / "replay.db") as memory:
         stored = {(memory.get(i).sequence, memory.get(i).frame_index) for i in memory.ids()}
+    # without the model sizes of --set: the run's model.json holds those its frames have
+    unsized = [a for s in TINY if not s.startswith("model.") for a in ("--set", s)]
+    args = ["stream", SOURCE, "--stop", "16", "--resume", str(run), "--lockstep", "1"]
     with caplog.at_level(logging.WARNING):
-        result = runner.invoke(
-            app, ["stream", SOURCE, "--stop", "16", "--resume", str(run), "--lockstep", "1", *SETS]
-        )
+        result = runner.invoke(app, [*args, *unsized])
     assert result.exit_code == 0, result.output
+    said = f"--resume {run / 'model.json'}: using the model architecture"
+    assert any(said in r.message for r in caplog.records)
     said = [r.message for r in caplog.records if f"{run / CHECKPOINT_NAME} does not" in r.message]
     assert said and "keeps the 12 frames" in said[0]
     summary = json.loads((run / "summary.json").read_text())

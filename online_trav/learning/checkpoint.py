@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 
 from online_trav.config import Config
+from online_trav.files import read_json
 from online_trav.model import TravModel
 
 FORMAT = 1
@@ -143,6 +144,12 @@ def resume_config(config: Config, path: str | Path) -> Config:
     """``config`` with the architecture of a run's own checkpoint: a resumed run without
     the original ``--set`` model sizes ended in a ``size mismatch`` traceback."""
     return with_architecture(config, made_with(load_checkpoint(path)["config"]), f"--resume {path}")
+
+
+def resume_model_file(config: Config, path: Path) -> Config:
+    """``config`` with the architecture a run folder's ``model.json`` records: what a run
+    killed before its first checkpoint stored its frames and features with."""
+    return with_architecture(config, made_with({"model": read_json(path)}), f"--resume {path}")
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[TravModel, Config]:
