@@ -5,8 +5,9 @@ Usage: python tools/bench_ros2.py [--source synthetic:unpaved] [--frames 250] [-
        [--set key=value ...] [--out bench_results/ros2.json]
 
 The frames are rendered first, then played as a vehicle's drivers would publish them
-(``online_trav.ros2.playback``) from a Zenoh peer in this process to ``online-trav ros2``
-in another, on loopback, paced at ``--rate`` and stamped with the wall clock when sent. The
+(``online_trav.ros2.playback``, serialised ahead) from a Zenoh peer in this process to
+``online-trav ros2`` in another, on loopback, paced at ``--rate`` and stamped with the wall
+clock when sent. The
 score samples coming back give the latency (same host, same clock: stamp to arrival, so
 CDR encoding and transport are in it); the status messages say which frames went unscored
 (stale: ``online.realtime_stale_s`` late) and when the trainer had stepped. ``after_training``
@@ -19,6 +20,7 @@ import argparse
 import json
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -46,6 +48,15 @@ from online_trav.sources import open_source
 
 DOMAIN = 42
 TOPICS = {"image": "/bench/image", "points": "/bench/points", "info": "/bench/camera_info"}
+
+
+STAMP_END = 12  # CDR: a 4-byte encapsulation header, then the header's stamp (int32, uint32)
+
+
+def _stamp(ns: int) -> bytes:
+    """The start of a little-endian CDR message whose header stamp is ``ns``."""
+    sec, nanosec = divmod(ns, 10**9)
+    return bytes.fromhex("00010000") + struct.pack("<iI", sec, nanosec)
 
 
 def _port() -> int:
@@ -79,6 +90,11 @@ def main() -> None:
     config = load_config(None, args.sets)
     interfaces = Interfaces(config.ros2.distro)
     frames = list(tqdm(open_source(args.source, config, stop=args.frames), desc="render"))
+    payloads = [  # serialised ahead, so that playing costs this process next to nothing
+        (interfaces.serialize(image, IMAGE)[STAMP_END:],
+         interfaces.serialize(cloud, POINT_CLOUD)[STAMP_END:])
+        for image, cloud in (frame_messages(interfaces, f, 0) for f in frames)
+    ]
     port = _port()
     player = Participant(
         "bench_player", interfaces, DOMAIN, connect=[], listen=[f"tcp/127.0.0.1:{port}"]
@@ -106,11 +122,11 @@ def main() -> None:
             info_pub.put(interfaces.serialize(info, CAMERA_INFO))
             time.sleep(0.5)
             start = time.monotonic()
-            for k, frame in enumerate(tqdm(frames, desc="play")):
+            for k, (image, cloud) in enumerate(tqdm(payloads, desc="play")):
                 time.sleep(max(0.0, start + k / args.rate - time.monotonic()))
-                image, cloud = frame_messages(interfaces, frame, time.time_ns())
-                image_pub.put(interfaces.serialize(image, IMAGE))
-                cloud_pub.put(interfaces.serialize(cloud, POINT_CLOUD))
+                stamp = _stamp(time.time_ns())
+                image_pub.put(stamp + image)
+                cloud_pub.put(stamp + cloud)
                 if k % 10 == 0:  # CameraInfo comes with the camera, as drivers send it
                     info_pub.put(interfaces.serialize(info, CAMERA_INFO))
             played_s = time.monotonic() - start
@@ -147,7 +163,7 @@ def main() -> None:
             },
             "node": {k: summary.get(k) for k in (
                 "frames", "head_steps", "encoder_steps", "latency_ms", "foreground_ms",
-                "skipped_predictions", "training_start", "ros2",
+                "skipped_predictions", "skipped_prediction_frames", "training_start", "ros2",
             )},
             "sets": args.sets,
         },
