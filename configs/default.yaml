@@ -136,7 +136,7 @@ labeling:
     roi_margin_m: 1.0  # returns this far beyond the farthest contact are kept as neighbours
     roi_margin_deg: 2.0  # angular margin around the contacts of the returns examined
   segments:
-    enabled: false  # grow positives to their segments; off by default: on the shared KITTI drive the grown labels reach onto the car ahead (docs/design.md)
+    enabled: true  # grow positives to their segments (False: the paper's strips alone)
     scale: 100.0  # Felzenszwalb's scale at the reduced size: larger, larger segments
     sigma: 0.8  # Gaussian smoothing before segmenting (px)
     min_size: 15  # smallest segment at the reduced size (px)

@@ -11,6 +11,9 @@ model:
   row_rank_weight: 0.0    # the paper's objective: no within-row ranking
 augment:
   crop_size: 256
+labeling:
+  segments:
+    enabled: false        # the paper's labels: the wheel strips alone
 train:
   epochs: 60
   batch_size: 64

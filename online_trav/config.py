@@ -382,9 +382,8 @@ class SegmentsConfig(Section):
     (``labeling/segments.py``)."""
 
     enabled: bool = Field(
-        False,
-        description="grow positives to their segments; off by default: on the shared KITTI drive"
-        " the grown labels reach onto the car ahead (docs/design.md)",
+        True,
+        description="grow positives to their segments (False: the paper's strips alone)",
     )
     scale: float = Field(
         100.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"

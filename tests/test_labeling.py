@@ -429,10 +429,12 @@ def test_label_command_writes_a_label_set_and_a_recording(kitti_dir, tmp_path):
 # --- synthetic world -------------------------------------------------------------------
 
 PRESETS = ("unpaved", "snowy", "rainy", "paved", "night")
-VARIANTS = {
-    "on": [],
-    "occlusion_off": ["labeling.occlusion.enabled=false"],
-    "denoise_off": ["labeling.denoise.enabled=false"],
+STRIPS = ["labeling.segments.enabled=false"]
+VARIANTS = {  # the filters act on the wheel strips, so they are measured there
+    "on": STRIPS,
+    "occlusion_off": [*STRIPS, "labeling.occlusion.enabled=false"],
+    "denoise_off": [*STRIPS, "labeling.denoise.enabled=false"],
+    "grown": [],
 }
 
 
@@ -470,6 +472,18 @@ def test_synthetic_precision_with_filters_on(five_presets, preset):
     tp, fp, positives = five_presets["on"][preset]
     assert positives > 10_000
     assert tp / (tp + fp) >= 0.99
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_synthetic_strips_grown_to_their_segments_gain_recall_at_high_precision(
+    five_presets, preset
+):
+    """Growing the strips to their segments (the default) costs some precision where snow or
+    water merges the trail with its banks, and labels far more of the traversable ground."""
+    tp, fp, positives = five_presets["grown"][preset]
+    tp_strips, _, strips = five_presets["on"][preset]
+    assert tp / (tp + fp) >= 0.94
+    assert tp > 1.2 * tp_strips and positives > strips
 
 
 @pytest.mark.parametrize("preset", ["snowy", "rainy"])

@@ -70,6 +70,11 @@ class Row:
 
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
+    # the method exactly as published: wheel strips only, no within-row ranking, the centre
+    Row("paper", "The paper's method as published (strips, L_OCC + L_CE + views, C_p)", "main",
+        labeling=("labeling.segments.enabled=false",),
+        model=("model.row_rank_weight=0", "model.readout=centre"),
+        paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
     # its p is trained by cross-entropy to be the score; a bank of gt cells would be another
     # method
     Row("supervised", "Supervised upper bound (gt masks)", "main",

@@ -95,6 +95,7 @@ ADDED_SETTINGS = {
     ("model", "width"): 1.0,
     ("model", "readout"): "centre",
     ("model", "row_rank_weight"): 0.0,
+    ("labeling", "segments"): {"enabled": False},
 }
 
 
