@@ -142,7 +142,7 @@ labeling:
     min_size: 15  # smallest segment at the reduced size (px)
     downscale: 0.5  # image size the segments are made at, as a fraction
     min_positive_fraction: 0.3  # share of a segment's valid pixels that must be positive
-    max_height_m: 0.3  # a LiDAR return this far above the wheels' ground plane is raised (m)
+    max_height_m: 0.3  # a return this far above the wheels' ground plane is raised (m)
     max_raised_share: 0.05  # share of a segment's LiDAR-hit pixels that may be raised
 synthetic:
   seed: 0  # world seed when the spec gives none

@@ -397,7 +397,7 @@ class SegmentsConfig(Section):
         0.3, gt=0, le=1, description="share of a segment's valid pixels that must be positive"
     )
     max_height_m: float = Field(
-        0.3, gt=0, description="a LiDAR return this far above the wheels' ground plane is raised (m)"
+        0.3, gt=0, description="a return this far above the wheels' ground plane is raised (m)"
     )
     max_raised_share: float = Field(
         0.05, ge=0, le=1, description="share of a segment's LiDAR-hit pixels that may be raised"
