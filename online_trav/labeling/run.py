@@ -31,7 +31,7 @@ from online_trav.sources.base import Source
 if TYPE_CHECKING:
     from online_trav.viz import Viewer
 
-COUNT_KEYS = ("occluded", "denoised")
+COUNT_KEYS = ("occluded", "denoised", "grown_pixels")
 
 
 class LabelTally:
