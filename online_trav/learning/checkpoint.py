@@ -3,6 +3,7 @@ so that a run can resume and a model can be scored without its original config f
 
 from __future__ import annotations
 
+import copy
 import importlib.metadata
 import logging
 import os
@@ -95,15 +96,19 @@ ADDED_SETTINGS = {
     ("model", "width"): 1.0,
     ("model", "readout"): "centre",
     ("model", "row_rank_weight"): 0.0,
-    ("labeling", "segments"): {"enabled": False},
+    ("labeling", "segments.enabled"): False,
 }
 
 
 def made_with(saved: dict) -> Config:
     """The config a checkpoint was made with; what it predates keeps its old meaning."""
-    saved = {section: dict(values) for section, values in saved.items()}
+    saved = copy.deepcopy(saved)
     for (section, key), value in ADDED_SETTINGS.items():
-        saved.setdefault(section, {}).setdefault(key, value)
+        node = saved.setdefault(section, {})
+        *parents, leaf = key.split(".")  # a nested setting: "segments.enabled"
+        for name in parents:
+            node = node.setdefault(name, {})
+        node.setdefault(leaf, value)
     return Config.model_validate(saved)
 
 
