@@ -75,6 +75,6 @@ def grow_to_segments(
         hit = np.bincount(ids, weights=lidar[0].ravel(), minlength=count)
         raised = np.bincount(ids, weights=lidar[1].ravel(), minlength=count)
         grown &= raised <= cfg.max_raised_share * hit
-    added = grown[ids] & (flat == 0)
-    flat[added] = 1
+    added = grown[ids].reshape(mask.shape) & (mask == 0)
+    mask[added] = 1  # by index, so that a non-contiguous mask is written too
     return int(added.sum())
