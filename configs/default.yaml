@@ -545,4 +545,4 @@ ros2:
   image_transport: auto  # type the image subscription announces (auto: compressed when the topic ends in /compressed); either type is decoded
   sensor_qos: sensor_data  # QoS of the inputs and outputs: sensor_data (best effort, depth 5, as camera and LiDAR drivers publish) or reliable (depth 10)
   pair_wait_s: 0.3  # longest an image waits for its scan before it goes without
-  inbox: 64  # received messages held for the node; beyond, new ones drop
+  inbox: 64  # received messages held for the node; beyond, the oldest drop

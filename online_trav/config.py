@@ -980,7 +980,7 @@ class Ros2Config(Section):
         0.3, gt=0, description="longest an image waits for its scan before it goes without"
     )
     inbox: int = Field(
-        64, gt=0, description="received messages held for the node; beyond, new ones drop"
+        64, gt=0, description="received messages held for the node; beyond, the oldest drop"
     )
 
 

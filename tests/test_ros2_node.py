@@ -2,7 +2,9 @@
 written with rosbags exactly as rmw_zenoh puts messages on the wire (data keys with the type
 hash, CDR payloads, attachments, liveliness tokens), to ``online-trav ros2`` on loopback;
 its scores equal those of the ``rosbag:`` stream of the same bag, one per image, under the
-image's header; SIGINT ends it with the final checkpoint and summary."""
+image's header, for raw and compressed images; /tf_static, published before the node
+starts, reaches it from the publisher's cache (transient local); SIGINT ends it with the
+final checkpoint and summary."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from test_online import TINY, tiny
 
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
+    COMPRESSED_IMAGE,
     IMAGE,
     POINT_CLOUD,
     STRING,
@@ -28,7 +31,14 @@ from online_trav.ros2.interfaces import (
     Interfaces,
 )
 from online_trav.ros2.playback import calibration_messages, frame_messages
-from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, entity_gid, graph_keyexpr
+from online_trav.ros2.wire import (
+    SENSOR_DATA,
+    TF_STATIC,
+    QoS,
+    dds_type_name,
+    entity_gid,
+    graph_keyexpr,
+)
 from online_trav.session import Session
 from online_trav.sources import open_source
 
@@ -43,27 +53,33 @@ T0_NS = 1_700_000_000 * 10**9
 SETS = [*TINY, "online.lockstep=1", "online.realtime_stale_s=600", "ros2.pair_wait_s=600"]
 
 
-def _bag_messages(interfaces: Interfaces, frames):
+def _bag_messages(interfaces: Interfaces, frames, compressed: bool):
     """(topic, msgtype, bag time ns, message) of the synthetic frames, in bag order; a scan
     is stamped as its image and comes 5 ms after it."""
     tf, info = calibration_messages(interfaces, frames[0].calibration, T0_NS)
     msgs = [("/tf_static", TF_MESSAGE, T0_NS, tf), (TOPICS["info"], CAMERA_INFO, T0_NS, info)]
     for frame in frames:
         ns = T0_NS + round(frame.time * 1e9)
-        image, cloud = frame_messages(interfaces, frame, ns)
-        msgs.append((TOPICS["image"], IMAGE, ns, image))
+        image, cloud = frame_messages(interfaces, frame, ns, compressed)
+        msgs.append((_image_topic(compressed), image.__msgtype__, ns, image))
         msgs.append((TOPICS["points"], POINT_CLOUD, ns + 5_000_000, cloud))
     return sorted(msgs, key=lambda m: m[2])
 
 
-def _write_bag(path: Path, interfaces: Interfaces) -> list[tuple[str, str, bytes]]:
+def _image_topic(compressed: bool) -> str:
+    return TOPICS["image"] + ("/compressed" if compressed else "")
+
+
+def _write_bag(
+    path: Path, interfaces: Interfaces, compressed: bool
+) -> list[tuple[str, str, bytes]]:
     """A ROS 2 bag of synthetic frames; returns its (topic, type, CDR) in bag order."""
     frames = list(open_source("synthetic:unpaved", tiny(), stop=FRAMES))
     ts = interfaces.store
     played = []
     with Writer(path, version=9) as writer:
         conns = {}
-        for topic, msgtype, ns, msg in _bag_messages(interfaces, frames):
+        for topic, msgtype, ns, msg in _bag_messages(interfaces, frames, compressed):
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
             data = interfaces.serialize(msg, msgtype)
@@ -72,9 +88,9 @@ def _write_bag(path: Path, interfaces: Interfaces) -> list[tuple[str, str, bytes
     return played
 
 
-def _reference_scores(bag: Path, run: Path) -> list[np.ndarray]:
+def _reference_scores(bag: Path, run: Path, image_topic: str) -> list[np.ndarray]:
     """What ``stream rosbag:`` scores on the bag (its loop: warm up, then push each frame)."""
-    spec = f"rosbag:{bag}?image={TOPICS['image']}&points={TOPICS['points']}&info={TOPICS['info']}"
+    spec = f"rosbag:{bag}?image={image_topic}&points={TOPICS['points']}&info={TOPICS['info']}"
     config = tiny("online.lockstep=1")
     session = Session(config, run)
     scores = []
@@ -105,16 +121,19 @@ def _wait(condition, timeout: float, what: str, proc: subprocess.Popen):
     pytest.fail(f"timed out waiting for {what}")
 
 
-def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path):
+@pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
+def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path, compressed):
     interfaces = Interfaces("jazzy")
-    bag = tmp_path / "drive"
-    played = _write_bag(bag, interfaces)
-    reference = _reference_scores(bag, tmp_path / "reference")
+    bag, image_topic = tmp_path / "drive", _image_topic(compressed)
+    played = _write_bag(bag, interfaces, compressed)
+    reference = _reference_scores(bag, tmp_path / "reference", image_topic)
     port = _free_port()
     player = Participant("bag_player", interfaces, DOMAIN, connect=[],
                          listen=[f"tcp/127.0.0.1:{port}"])
+    publishers = {"/tf_static": player.publisher("/tf_static", TF_MESSAGE, TF_STATIC)}
+    publishers["/tf_static"].put(played[0][2])  # before the node exists: it asks the cache
     run = tmp_path / "node"
-    args = ["ros2", "--image", TOPICS["image"], "--points", TOPICS["points"],
+    args = ["ros2", "--image", image_topic, "--points", TOPICS["points"],
             "--camera-info", TOPICS["info"], "--domain-id", str(DOMAIN),
             "--connect", f"tcp/127.0.0.1:{port}", "--out", str(run)]
     for s in SETS:
@@ -137,18 +156,18 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path)
         prefix = f"@ros2_lv/{DOMAIN}/{zid}/0"
         hashed = {t: interfaces.type_hash(t) for t in (IMAGE, POINT_CLOUD, STRING)}
         assert f"{prefix}/0/NN/%/%/online_trav" in tokens  # `ros2 node list` sees /online_trav
-        image_sub = (f"MS/%/%/online_trav/%camera%image/sensor_msgs::msg::dds_::Image_/"
-                     f"{hashed[IMAGE]}/2::,5:,:,:,,")
-        assert any(t.endswith(image_sub) for t in tokens)
+        image_type = COMPRESSED_IMAGE if compressed else IMAGE
+        image_sub = (f"MS/%/%/online_trav/{image_topic.replace('/', '%')}/"
+                     f"{dds_type_name(image_type)}/{interfaces.type_hash(image_type)}/"
+                     "2::,5:,:,:,,")
+        assert any(t.endswith(image_sub) for t in tokens), tokens
         score_pub = next(t for t in tokens if "/MP/" in t and "%online_trav%score/" in t)
         assert score_pub.endswith(f"/sensor_msgs::msg::dds_::Image_/{hashed[IMAGE]}/2::,5:,:,:,,")
 
-        publishers = {}
         for topic, msgtype, _ in played:
-            qos = TF_STATIC if topic == "/tf_static" else SENSOR_DATA
             if topic not in publishers:
-                publishers[topic] = player.publisher(topic, msgtype, qos)
-        for topic, _, data in played:
+                publishers[topic] = player.publisher(topic, msgtype, SENSOR_DATA)
+        for topic, _, data in played[1:]:  # /tf_static went first
             publishers[topic].put(data)
             time.sleep(0.02)
         _wait(lambda: len(scores) >= FRAMES, 240, f"{FRAMES} scores", proc)
@@ -161,12 +180,12 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path)
         player.close()
     assert proc.returncode == 0, err
     assert len(scores) == FRAMES  # one output per input image
-    images = [interfaces.deserialize(d, IMAGE) for t, ty, d in played if t == TOPICS["image"]]
+    images = [interfaces.deserialize(d, ty) for t, ty, d in played if t == image_topic]
     gid = entity_gid(score_pub)
     for k, (sample, image, expected) in enumerate(zip(scores, images, reference, strict=True)):
         msg = interfaces.deserialize(sample.payload, IMAGE)
         assert msg.header.stamp == image.header.stamp and msg.header.frame_id == "camera"
-        assert (msg.encoding, msg.height, msg.width) == ("32FC1", image.height, image.width)
+        assert (msg.encoding, msg.height, msg.width) == ("32FC1", *expected.shape)
         score = np.frombuffer(msg.data.tobytes(), "<f4").reshape(msg.height, msg.width)
         np.testing.assert_allclose(score, expected, atol=1e-5)
         assert sample.attachment.sequence_number == k + 1 and sample.attachment.gid == gid

@@ -142,11 +142,20 @@ class TraversabilityNode:
 
     # -- in ------------------------------------------------------------------------------
     def _queue(self, role: str):
+        """The callback of one subscription: a full inbox drops its oldest sample, so a
+        node that fell behind catches up on the newest frames."""
+
         def put(sample: Received) -> None:
-            try:
-                self._inbox.put_nowait((role, sample))
-            except queue.Full:
-                self.stats.dropped_inbox += 1
+            while True:
+                try:
+                    self._inbox.put_nowait((role, sample))
+                    return
+                except queue.Full:
+                    try:
+                        self._inbox.get_nowait()
+                        self.stats.dropped_inbox += 1
+                    except queue.Empty:
+                        pass
 
         return put
 

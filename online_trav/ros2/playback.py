@@ -7,10 +7,18 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 
 from online_trav.frames import Calibration, Frame
-from online_trav.ros2.interfaces import CAMERA_INFO, IMAGE, POINT_CLOUD, TF_MESSAGE, Interfaces
+from online_trav.ros2.interfaces import (
+    CAMERA_INFO,
+    COMPRESSED_IMAGE,
+    IMAGE,
+    POINT_CLOUD,
+    TF_MESSAGE,
+    Interfaces,
+)
 
 CAMERA_FRAME, LIDAR_FRAME = "camera", "lidar"
 _FIELDS = ("x", "y", "z", "intensity", "t")
@@ -72,20 +80,28 @@ def calibration_messages(
     return new(TF_MESSAGE, transforms=[transform]), info
 
 
-def frame_messages(interfaces: Interfaces, frame: Frame, stamp_ns: int) -> tuple[Any, Any]:
-    """The frame's image and point cloud, both stamped ``stamp_ns``."""
+def frame_messages(
+    interfaces: Interfaces, frame: Frame, stamp_ns: int, compressed: bool = False
+) -> tuple[Any, Any]:
+    """The frame's image (``compressed``: a lossless PNG CompressedImage) and point cloud,
+    both stamped ``stamp_ns``."""
     new = interfaces.new
     height, width = frame.image.shape[:2]
-    image = new(
-        IMAGE,
-        header=header(interfaces, stamp_ns, CAMERA_FRAME),
-        height=height,
-        width=width,
-        encoding="rgb8",
-        is_bigendian=0,
-        step=3 * width,
-        data=np.ascontiguousarray(frame.image).ravel(),
-    )
+    stamped = header(interfaces, stamp_ns, CAMERA_FRAME)
+    if compressed:
+        _, png = cv2.imencode(".png", cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
+        image = new(COMPRESSED_IMAGE, header=stamped, format="png", data=png.ravel())
+    else:
+        image = new(
+            IMAGE,
+            header=stamped,
+            height=height,
+            width=width,
+            encoding="rgb8",
+            is_bigendian=0,
+            step=3 * width,
+            data=np.ascontiguousarray(frame.image).ravel(),
+        )
     times = np.zeros(len(frame.scan)) if frame.point_times is None else frame.point_times
     points = np.hstack([frame.scan, times[:, None]]).astype(np.float32)
     fields = [
