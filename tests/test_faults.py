@@ -139,6 +139,19 @@ def test_a_full_disk_at_the_checkpoint_is_one_error_line_and_leaves_no_temporary
     assert not (run / f"{CHECKPOINT_NAME}.tmp").exists() and not (run / CHECKPOINT_NAME).exists()
 
 
+def test_a_full_disk_on_a_background_thread_is_raised_as_it_is():
+    from online_trav.worker import OrderedWorker
+
+    def full(path: str) -> None:
+        raise OSError(28, "No space left on device", path)
+
+    worker = OrderedWorker("bookkeeping", 2)
+    worker.submit(full, "run/replay.db")
+    with pytest.raises(OSError, match="No space left") as err:
+        worker.close()
+    assert err.value.filename == "run/replay.db"
+
+
 def test_a_replay_memory_that_is_no_database_is_named(tmp_path):
     run = tmp_path / "run"
     run.mkdir()

@@ -257,7 +257,7 @@ def test_a_failure_on_the_bookkeeping_thread_stops_the_stream_with_that_error(tm
 
     def broken(labeled):
         if labeled:
-            raise OSError("disk on fire")
+            raise RuntimeError("disk on fire")  # an OSError goes through as it is
 
     session._remember = broken
     with pytest.raises(RuntimeError, match="odometry failed: background bookkeeping.*disk on fire"):
