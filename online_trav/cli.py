@@ -22,9 +22,10 @@ import typer
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from online_trav.config import ConfigError, load_config
+from online_trav.config import Config, ConfigError, load_config
 from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
+from online_trav.sources.base import Source
 from online_trav.worker import prefetched
 
 app = typer.Typer(
@@ -273,7 +274,13 @@ class FrameInterrupts:
 
 
 def _stream_source(
-    src, cfg, run_dir: Path | None, viz: str, learn: bool, resume: bool, init: Path | None,
+    src: Source,
+    cfg: Config,
+    run_dir: Path | None,
+    viz: str,
+    learn: bool,
+    resume: bool,
+    init: Path | None,
     realtime: bool,
 ) -> dict:
     """The stream loop over an open source; returns the session's summary."""
