@@ -8,12 +8,8 @@ model:
   output_stride: 8        # PSPNet's dilated ResNet
   image_height: 384       # not stated in the paper; large enough for 256 crops
   readout: centre         # the paper scores with its centre C_p (the default reads out a bank)
-  row_rank_weight: 0.0    # the paper's objective: no within-row ranking
 augment:
   crop_size: 256
-labeling:
-  segments:
-    enabled: false        # the paper's labels: the wheel strips alone
 train:
   epochs: 60
   batch_size: 64

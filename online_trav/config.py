@@ -215,10 +215,11 @@ class ModelConfig(Section):
     )
     unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
     row_rank_weight: float = Field(
-        1.0,
+        0.0,
         ge=0.0,
         description="weight of the within-row PU ranking loss: each positive cell's p ranked"
-        " above the unlabeled cells of the same row (0: the paper's objective)",
+        " above the unlabeled cells of the same row (0: the paper's objective; 1 in"
+        " configs/terrain.yaml)",
     )
     row_rank_temperature: float = Field(
         0.1, gt=0.0, description="scale of the score differences in the ranking loss"
@@ -382,8 +383,9 @@ class SegmentsConfig(Section):
     (``labeling/segments.py``)."""
 
     enabled: bool = Field(
-        True,
-        description="grow positives to their segments (False: the paper's strips alone)",
+        False,
+        description="grow positives to their segments (False: the paper's strips alone; true"
+        " in configs/terrain.yaml)",
     )
     scale: float = Field(
         100.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"

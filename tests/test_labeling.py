@@ -429,12 +429,11 @@ def test_label_command_writes_a_label_set_and_a_recording(kitti_dir, tmp_path):
 # --- synthetic world -------------------------------------------------------------------
 
 PRESETS = ("unpaved", "snowy", "rainy", "paved", "night")
-STRIPS = ["labeling.segments.enabled=false"]
-VARIANTS = {  # the filters act on the wheel strips, so they are measured there
-    "on": STRIPS,
-    "occlusion_off": [*STRIPS, "labeling.occlusion.enabled=false"],
-    "denoise_off": [*STRIPS, "labeling.denoise.enabled=false"],
-    "grown": [],
+VARIANTS = {
+    "on": [],
+    "occlusion_off": ["labeling.occlusion.enabled=false"],
+    "denoise_off": ["labeling.denoise.enabled=false"],
+    "grown": ["labeling.segments.enabled=true"],
 }
 
 
@@ -478,7 +477,7 @@ def test_synthetic_precision_with_filters_on(five_presets, preset):
 def test_synthetic_strips_grown_to_their_segments_gain_recall_at_high_precision(
     five_presets, preset
 ):
-    """Growing the strips to their segments (the default) costs some precision where snow or
+    """Growing the strips to their segments (configs/terrain.yaml) costs precision where snow or
     water merges the trail with its banks, and labels far more of the traversable ground."""
     tp, fp, positives = five_presets["grown"][preset]
     tp_strips, _, strips = five_presets["on"][preset]

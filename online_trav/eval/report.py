@@ -70,11 +70,11 @@ class Row:
 
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
-    # the method exactly as published: wheel strips only, no within-row ranking, the centre
-    Row("paper", "The paper's method as published (strips, L_OCC + L_CE + views, C_p)", "main",
-        labeling=("labeling.segments.enabled=false",),
-        model=("model.row_rank_weight=0", "model.readout=centre"),
-        paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
+    # the method exactly as published: ours reads out a bank of positive cells instead of C_p
+    Row("paper", "The paper's method as published (readout C_p)", "main",
+        model=("model.readout=centre",), paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
+    Row("terrain", "configs/terrain.yaml: within-row ranking, strips grown to segments", "main",
+        labeling=("labeling.segments.enabled=true",), model=("model.row_rank_weight=1",)),
     # its p is trained by cross-entropy to be the score; a bank of gt cells would be another
     # method
     Row("supervised", "Supervised upper bound (gt masks)", "main",

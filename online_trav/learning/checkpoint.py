@@ -3,7 +3,6 @@ so that a run can resume and a model can be scored without its original config f
 
 from __future__ import annotations
 
-import copy
 import importlib.metadata
 import logging
 import os
@@ -92,23 +91,14 @@ def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
 
 # settings added after checkpoints were written, with the value the older files were made
 # with where it differs from today's default
-ADDED_SETTINGS = {
-    ("model", "width"): 1.0,
-    ("model", "readout"): "centre",
-    ("model", "row_rank_weight"): 0.0,
-    ("labeling", "segments.enabled"): False,
-}
+ADDED_SETTINGS = {("model", "width"): 1.0, ("model", "readout"): "centre"}
 
 
 def made_with(saved: dict) -> Config:
     """The config a checkpoint was made with; what it predates keeps its old meaning."""
-    saved = copy.deepcopy(saved)
+    saved = {section: dict(values) for section, values in saved.items()}
     for (section, key), value in ADDED_SETTINGS.items():
-        node = saved.setdefault(section, {})
-        *parents, leaf = key.split(".")  # a nested setting: "segments.enabled"
-        for name in parents:
-            node = node.setdefault(name, {})
-        node.setdefault(leaf, value)
+        saved.setdefault(section, {}).setdefault(key, value)
     return Config.model_validate(saved)
 
 
