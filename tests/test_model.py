@@ -172,6 +172,26 @@ def test_row_rank_loss_gains_nothing_from_position_and_rewards_terrain():
     assert torch.all(p.grad[:, 0] == 0) and p.grad[:, 1:].abs().sum() > 0
 
 
+def test_terrain_preset_ranks_on_cached_features_and_trains_the_heads():
+    """configs/terrain.yaml's ranking works on the fast path: head steps on cached encoder
+    features get a ranking term whose gradient reaches the flow and the centre."""
+    from online_trav.config import load_config
+
+    terrain = load_config(Path(__file__).parents[1] / "configs" / "terrain.yaml")
+    assert terrain.model.row_rank_weight > 0 and terrain.labeling.segments.enabled
+    cfg = tiny_config(row_rank_weight=terrain.model.row_rank_weight)
+    model = TravModel(cfg)
+    gen = torch.Generator().manual_seed(0)
+    features = torch.randn(2, cfg.feature_dim, 4, 6, generator=gen)
+    cells = torch.zeros(2, 4, 6, dtype=torch.uint8)
+    cells[:, 2:, 2:4] = 1
+    losses = total_loss(model.heads(features), cells, features, cfg)
+    assert losses["rank"] > 0
+    losses["total"].backward()
+    assert model.centre.centre.grad.abs().sum() > 0
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.flow.parameters())
+
+
 def test_nt_xent_prefers_matching_views():
     a = F.normalize(torch.randn(4, 8), dim=1)
     matched = nt_xent(a, a.clone(), 0.1)
