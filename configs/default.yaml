@@ -67,7 +67,6 @@ model:
   unlabeled_loss: true  # False: ablation 'without unlabeled pixels'
   row_rank_weight: 0.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective; 1 in configs/terrain.yaml)
   row_rank_temperature: 0.1  # scale of the score differences in the ranking loss
-  row_rank_trim: null  # unlabeled cells scoring above this quantile of their row's positives are taken for unlabeled positives and left out of the ranking (None: all ranked)
   view_loss: contrastive  # third loss; 'reconstruction' and 'none' are ablations
   contrastive_hidden: 128  # hidden width of the view MLP
   contrastive_dim: 128  # embedding size of the view head

@@ -224,13 +224,6 @@ class ModelConfig(Section):
     row_rank_temperature: float = Field(
         0.1, gt=0.0, description="scale of the score differences in the ranking loss"
     )
-    row_rank_trim: float | None = Field(
-        None,
-        gt=0.0,
-        le=1.0,
-        description="unlabeled cells scoring above this quantile of their row's positives are"
-        " taken for unlabeled positives and left out of the ranking (None: all ranked)",
-    )
     view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
         "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"
     )

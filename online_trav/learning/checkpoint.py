@@ -113,7 +113,6 @@ LOSS_SETTINGS = (
     "unlabeled_loss",
     "row_rank_weight",
     "row_rank_temperature",
-    "row_rank_trim",
     "contrastive_temperature",
 )
 

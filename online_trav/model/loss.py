@@ -72,9 +72,7 @@ def prototype_loss(logits: torch.Tensor, unlabeled: torch.Tensor, cfg: ModelConf
     return -(targets * log_q).sum(dim=1).mean()
 
 
-def row_rank_loss(
-    p: torch.Tensor, labels: torch.Tensor, temperature: float, trim: float | None = None
-) -> torch.Tensor:
+def row_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
     """Within-row PU ranking: mean softplus((p_u - p_l) / temperature) over (labeled
     positive, unlabeled) cell pairs of the same row of the batch. Position cannot pay here:
     a score that depends on the row alone leaves it at log 2. It stays valid with unlabeled
@@ -84,8 +82,6 @@ def row_rank_loss(
     for r in range(p.shape[-2]):
         row, codes = p[:, r].reshape(-1), labels[:, r].reshape(-1)
         pos, unl = row[codes == 1], row[codes == 0]
-        if trim is not None and len(pos) and len(unl):
-            unl = unl[unl.detach() < torch.quantile(pos.detach(), trim)]
         if len(pos) and len(unl):
             total = total + F.softplus((unl[None, :] - pos[:, None]) / temperature).sum()
             pairs += len(pos) * len(unl)
@@ -123,9 +119,7 @@ def total_loss(
         ce = prototype_loss(out["prototype_logits"], labels == 0, cfg)
     rank = zero
     if cfg.row_rank_weight > 0:
-        rank = cfg.row_rank_weight * row_rank_loss(
-            out["p"], labels, cfg.row_rank_temperature, cfg.row_rank_trim
-        )
+        rank = cfg.row_rank_weight * row_rank_loss(out["p"], labels, cfg.row_rank_temperature)
     view = zero
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
