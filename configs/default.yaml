@@ -65,7 +65,7 @@ model:
   sinkhorn_epsilon: 0.05  # Sinkhorn entropy weight (SwAV)
   logdet_weight: 0.01  # weight of the per-dimension log|det J| term in L_OCC
   unlabeled_loss: true  # False: ablation 'without unlabeled pixels'
-  row_rank_weight: 0.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective; 1 in configs/terrain.yaml)
+  row_rank_weight: 1.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective, configs/paper.yaml; off for corridor labels, see for_labeler)
   row_rank_temperature: 0.1  # scale of the score differences in the ranking loss
   view_loss: contrastive  # third loss; 'reconstruction' and 'none' are ablations
   contrastive_hidden: 128  # hidden width of the view MLP
@@ -135,7 +135,7 @@ labeling:
     roi_margin_m: 1.0  # returns this far beyond the farthest contact are kept as neighbours
     roi_margin_deg: 2.0  # angular margin around the contacts of the returns examined
   segments:
-    enabled: false  # grow positives to their segments (False: the paper's strips alone; true in configs/terrain.yaml)
+    enabled: true  # grow positives to their segments (False: the paper's strips alone, configs/paper.yaml)
     scale: 100.0  # Felzenszwalb's scale at the reduced size: larger, larger segments
     sigma: 0.8  # Gaussian smoothing before segmenting (px)
     min_size: 15  # smallest segment at the reduced size (px)

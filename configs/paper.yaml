@@ -8,6 +8,10 @@ model:
   output_stride: 8        # PSPNet's dilated ResNet
   image_height: 384       # not stated in the paper; large enough for 256 crops
   readout: centre         # the paper scores with its centre C_p (the default reads out a bank)
+  row_rank_weight: 0.0    # the paper's objective alone (the default adds the within-row ranking)
+labeling:
+  segments:
+    enabled: false        # the paper's wheel strips (the default grows them to segments)
 augment:
   crop_size: 256
 train:

@@ -22,7 +22,7 @@ import typer
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from online_trav.config import Config, ConfigError, load_config
+from online_trav.config import Config, ConfigError, for_labeler, load_config
 from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
 from online_trav.sources.base import Source
@@ -288,6 +288,7 @@ def _stream_source(
     from online_trav.session import Session
     from online_trav.viz import open_viewer
 
+    cfg = for_labeler(cfg, src.labeler)
     # before the viewer starts: a SIGTERM during start-up must still close its server
     with FrameInterrupts().installed() as interrupts:
         with interrupts.held():

@@ -7,11 +7,14 @@ and a test keeps the two equal.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+
+log = logging.getLogger(__name__)
 
 
 def _ordered_range(value: tuple[float, float]) -> tuple[float, float]:
@@ -215,11 +218,11 @@ class ModelConfig(Section):
     )
     unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
     row_rank_weight: float = Field(
-        0.0,
+        1.0,
         ge=0.0,
         description="weight of the within-row PU ranking loss: each positive cell's p ranked"
-        " above the unlabeled cells of the same row (0: the paper's objective; 1 in"
-        " configs/terrain.yaml)",
+        " above the unlabeled cells of the same row (0: the paper's objective,"
+        " configs/paper.yaml; off for corridor labels, see for_labeler)",
     )
     row_rank_temperature: float = Field(
         0.1, gt=0.0, description="scale of the score differences in the ranking loss"
@@ -376,9 +379,9 @@ class SegmentsConfig(Section):
     (``labeling/segments.py``)."""
 
     enabled: bool = Field(
-        False,
-        description="grow positives to their segments (False: the paper's strips alone; true"
-        " in configs/terrain.yaml)",
+        True,
+        description="grow positives to their segments (False: the paper's strips alone,"
+        " configs/paper.yaml)",
     )
     scale: float = Field(
         100.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"
@@ -994,6 +997,24 @@ class Config(Section):
     replay: ReplayConfig = ReplayConfig()
     online: OnlineConfig = OnlineConfig()
     ros2: Ros2Config = Ros2Config()
+
+
+def for_labeler(config: Config, labeler: str) -> Config:
+    """``config`` fitted to where the labels come from (a warning says when it changed).
+
+    The within-row ranking needs labels that follow the surface: corridor labels
+    (image-only sources) are a fixed place in the picture, and ranking that place above the
+    rest of its row teaches the sides of the road, not the road (CamVid: AUROC 0.975 to
+    0.701). For them its weight is set to 0."""
+    model = config.model
+    if labeler != "corridor" or not model.row_rank_weight:
+        return config
+    log.warning(
+        "corridor labels (no LiDAR) mark a fixed place in the picture: the within-row"
+        " ranking (model.row_rank_weight) is off for them"
+    )
+    fitted = model.model_copy(update={"row_rank_weight": 0.0})
+    return config.model_copy(update={"model": fitted})
 
 
 class ConfigError(ValueError):

@@ -439,10 +439,11 @@ VARIANTS = {
 
 def _label_variants(spec: str, start: int, stop: int | None, horizon: int, stride: int = 1) -> dict:
     """Per variant and condition: [tp, fp, positive pixels] over the frames of ``spec``,
-    labelled from the world's true poses so that only the filters differ."""
+    labelled from the world's true poses so that only the filters differ: the wheel strips
+    alone, but for ``grown``."""
     from online_trav.sources import open_source
 
-    overrides = [f"labeling.horizon={horizon}"]
+    overrides = [f"labeling.horizon={horizon}", "labeling.segments.enabled=false"]
     labelers = {n: Labeler(load_config(None, overrides + o)) for n, o in VARIANTS.items()}
     counts = {n: {} for n in VARIANTS}
 
@@ -477,7 +478,7 @@ def test_synthetic_precision_with_filters_on(five_presets, preset):
 def test_synthetic_strips_grown_to_their_segments_gain_recall_at_high_precision(
     five_presets, preset
 ):
-    """Growing the strips to their segments (configs/terrain.yaml) costs precision where snow or
+    """Growing the strips to their segments (the default) costs precision where snow or
     water merges the trail with its banks, and labels far more of the traversable ground."""
     tp, fp, positives = five_presets["grown"][preset]
     tp_strips, _, strips = five_presets["on"][preset]

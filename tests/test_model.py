@@ -172,13 +172,27 @@ def test_row_rank_loss_gains_nothing_from_position_and_rewards_terrain():
     assert torch.all(p.grad[:, 0] == 0) and p.grad[:, 1:].abs().sum() > 0
 
 
-def test_terrain_preset_ranks_on_cached_features_and_trains_the_heads():
-    """configs/terrain.yaml's ranking works on the fast path: head steps on cached encoder
-    features get a ranking term whose gradient reaches the flow and the centre."""
-    from online_trav.config import load_config
+def test_ranking_is_off_for_corridor_labels_only():
+    """A fixed corridor is a place in the picture, not a surface: the ranking that needs
+    surface-following labels is switched off for it, and kept for LiDAR labels."""
+    from online_trav.config import for_labeler, load_config
 
-    terrain = load_config(Path(__file__).parents[1] / "configs" / "terrain.yaml")
+    terrain = load_config(None, ["model.row_rank_weight=1"])
+    assert for_labeler(terrain, "corridor").model.row_rank_weight == 0
+    assert for_labeler(terrain, "lidar") is terrain
+    assert terrain.model.row_rank_weight == 1  # the caller's config is left as it was
+
+
+def test_terrain_preset_ranks_on_cached_features_and_trains_the_heads():
+    """The default's ranking works on the fast path: head steps on cached encoder features
+    get a ranking term whose gradient reaches the flow and the centre; the paper's preset
+    keeps its own objective and labels."""
+    from online_trav.config import Config, load_config
+
+    terrain = Config()
     assert terrain.model.row_rank_weight > 0 and terrain.labeling.segments.enabled
+    paper = load_config(Path(__file__).parents[1] / "configs" / "paper.yaml")
+    assert paper.model.row_rank_weight == 0 and not paper.labeling.segments.enabled
     cfg = tiny_config(row_rank_weight=terrain.model.row_rank_weight)
     model = TravModel(cfg)
     gen = torch.Generator().manual_seed(0)

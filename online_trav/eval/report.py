@@ -62,19 +62,20 @@ class Row:
     model: tuple[str, ...] = ()
     supervised: bool = False
     paper: dict[str, float] | None = None  # published figures on the paper's own data
+    labels: str | None = None  # the label variant's folder, where rows share their labeling
 
     @property
     def label_variant(self) -> str:
-        return self.name if self.labeling else "base"
+        return self.labels or (self.name if self.labeling else "base")
 
 
+STRIPS = ("labeling.segments.enabled=false",)  # the paper's labels: wheel strips alone
 ROWS = (
     Row("ours", "Ours", "main", paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
-    # the method exactly as published: ours reads out a bank of positive cells instead of C_p
-    Row("paper", "The paper's method as published (readout C_p)", "main",
-        model=("model.readout=centre",), paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}),
-    Row("terrain", "configs/terrain.yaml: within-row ranking, strips grown to segments", "main",
-        labeling=("labeling.segments.enabled=true",), model=("model.row_rank_weight=1",)),
+    # the method exactly as published: its wheel strips, its objective, its readout C_p
+    Row("paper", "The paper's method as published (strips, its objective, readout C_p)", "main",
+        labeling=STRIPS, model=("model.readout=centre", "model.row_rank_weight=0"),
+        paper={"auroc": 0.974, "maxf": 0.908, "ap": 0.914}, labels="strips"),
     # its p is trained by cross-entropy to be the score; a bank of gt cells would be another
     # method
     Row("supervised", "Supervised upper bound (gt masks)", "main",
@@ -102,6 +103,8 @@ ROWS = (
         model=("model.view_loss=none",), paper={"auroc": 0.927}),
     Row("reconstruction", "reconstruction loss instead", "ablation",
         model=("model.view_loss=reconstruction",), paper={"auroc": 0.935}),
+    Row("no_terrain", "without the within-row ranking and grown labels", "ablation",
+        labeling=STRIPS, model=("model.row_rank_weight=0",), labels="strips"),
 )
 BY_NAME = {r.name: r for r in ROWS}
 

@@ -23,7 +23,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 from tqdm import tqdm
 
-from online_trav.config import Config, load_config
+from online_trav.config import Config, for_labeler, load_config
 from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.model import TravModel, total_loss
@@ -142,6 +142,8 @@ def train_offline(
     ckpt_path = out_dir / CHECKPOINT_NAME
     torch.manual_seed(tc.seed)  # same initial weights on every rank
     data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
+    if not supervised:
+        config = for_labeler(config, data.labels.summary.get("labeler", "lidar"))
     if supervised and config.model.method != "ours":
         raise ValueError("--supervised trains the paper's network; leave model.method at ours")
     terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
