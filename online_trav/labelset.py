@@ -162,6 +162,15 @@ class LabelSet:
             raise FileNotFoundError(f"label set {self.root}: no image for labels {missing[:5]}")
         self.poses = self._read_poses(self.root / "poses.txt")
 
+    @property
+    def labeler(self) -> str:
+        """Where the labels came from: ``lidar`` or ``corridor``; sets written without the
+        overall figures say it per frame."""
+        if "labeler" in self.summary:
+            return self.summary["labeler"]
+        frames = [e.get("info", {}).get("labeler") for e in self.entries.values()]
+        return "corridor" if frames and all(f == "corridor" for f in frames) else "lidar"
+
     @staticmethod
     def _read_poses(path: Path) -> dict[str, np.ndarray]:
         poses: dict[str, np.ndarray] = {}

@@ -134,6 +134,22 @@ def test_offline_training_ends_with_the_label_sets_positives_in_the_bank(labels,
     assert model.bank.positives.filled == 0  # its trained p is its score
 
 
+def test_corridor_label_sets_train_without_the_ranking(tmp_path, caplog):
+    """Corridor labels are a fixed place in the picture: a set of them (told by its frames
+    where its summary does not say) trains with the within-row ranking off, and says so."""
+    from online_trav.labelset import write_labelset
+
+    rng = np.random.default_rng(0)
+    frames = [toy_frame(i, rng).frame for i in range(2)]
+    write_labelset(tmp_path / "corridor", (label_frame(f, Config().corridor) for f in frames))
+    assert LabelSet(tmp_path / "corridor").labeler == "corridor"
+    assert tiny_config().model.row_rank_weight > 0
+    result = train_offline(tmp_path / "corridor", tiny_config(), tmp_path / "run")
+    model, _ = load_model(result["checkpoint"])
+    assert model.cfg.row_rank_weight == 0 and result["last_epoch_losses"]["rank"] == 0
+    assert any("corridor labels" in r.message for r in caplog.records)
+
+
 def test_train_resume_and_evaluate(labels, tmp_path):
     first = train_offline(labels, tiny_config(), tmp_path)
     assert first["epochs_done"] == 1 and first["steps"] == 2 and first["stopped_by"] == "epochs"

@@ -35,9 +35,8 @@ def main() -> None:
     labels = out / "labels"
     if not (labels / "summary.json").is_file():
         train = open_source(spec, config, 0, args.train_frames)
-        write_labelset(
-            labels, (label_frame(f, config.corridor) for f in train), {"source": spec}
-        )
+        meta = {"source": spec, "labeler": "corridor"}
+        write_labelset(labels, (label_frame(f, config.corridor) for f in train), meta)
     training = train_offline(labels, config, out / "run", resume=args.resume)
     bound = train_offline(
         labels, config, out / "supervised", resume=args.resume, supervised=True

@@ -143,7 +143,7 @@ def train_offline(
     torch.manual_seed(tc.seed)  # same initial weights on every rank
     data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
     if not supervised:
-        config = for_labeler(config, data.labels.summary.get("labeler", "lidar"))
+        config = for_labeler(config, data.labels.labeler)
     if supervised and config.model.method != "ours":
         raise ValueError("--supervised trains the paper's network; leave model.method at ours")
     terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
