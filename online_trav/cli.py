@@ -515,7 +515,8 @@ def report(
         eval_stride=eval_stride,
         also=tuple(also or ()),
     )
-    result = run_report(plan)
+    with run_lock(out):  # two reports in one folder would train and write the same cells
+        result = run_report(plan)
     typer.echo((out / "report.md").read_text())
     typer.echo(f"computed {len(result['computed'])} cells: {', '.join(result['computed']) or '-'}")
     typer.echo(f"wrote {out / 'report.md'}, {out / 'report.json'}, {len(result['grids'])} grids")

@@ -909,6 +909,14 @@ class OnlineConfig(Section):
         " 1000 bins got 0.651 with 50)",
     )
     eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
+    eval_save_every: int = Field(
+        50,
+        ge=0,
+        description="frames between two saves of the prequential counts (RUN/prequential.npz,"
+        " 15 MB a condition, 70 ms), so that a killed run resumes its figures; fewer than"
+        " labeling.horizon loses none (a resume scores again from its last stored label);"
+        " 0: at the end only",
+    )
     recovery_auroc: float = Field(
         0.9, gt=0, le=1, description="running AUROC that counts as recovered after a change"
     )

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from online_trav.config import Config
+from online_trav.eval import prequential_state
 from online_trav.eval.prequential import Prequential
 from online_trav.files import read_json, write_json
 from online_trav.frames import Frame, LabeledFrame
@@ -135,6 +136,12 @@ class Session:
         self.odometry = Odometry(config.odometry, child_process=background, nice=nice)
         self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
         self.prequential = Prequential(config)
+        # --resume: the figures of the sessions before, and the last frame they counted
+        self._counted_up_to: int | None = None
+        state = Path(run_dir) / prequential_state.STATE_NAME if run_dir is not None else None
+        if resume and state is not None and state.is_file():
+            self.prequential = prequential_state.load(config, state)
+            self._counted_up_to = prequential_state.last_frame(self.prequential)
         self.stats = SessionStats()
         self._last_position: np.ndarray | None = None
         self._started = time.perf_counter()
@@ -253,10 +260,13 @@ class Session:
         mark = began = time.perf_counter()
         if self.predictor is None:  # without a model the output is the pose
             latency = (mark - start) * 1e3
-        if scored is not None and frame.gt_mask is not None:  # prequential: off the score path
-            self.prequential.add(
+        if scored is not None and frame.gt_mask is not None and self._uncounted(frame.index):
+            self.prequential.add(  # prequential: off the score path
                 frame.index, frame.condition, scored.score, frame.gt_mask, scored.info.version
             )
+            every = self.config.online.eval_save_every
+            if every and len(self.prequential.series) % every == 0:
+                self._save_prequential()
         mark = stats.lap("evaluate", mark)
         if scored is not None and self._cache_features:
             self._pending[frame.index] = scored
@@ -276,6 +286,15 @@ class Session:
         stats.record("bookkeeping", odometry_ms + (end - began) * 1e3)  # work, not waits
         stats.settle_ms.append((end - start) * 1e3)
         return len(labeled)
+
+    def _uncounted(self, index: int) -> bool:
+        """Whether frame ``index`` is new to the figures (a resumed run scores again the
+        frames after its last stored label, some of which an earlier session counted)."""
+        return self._counted_up_to is None or index > self._counted_up_to
+
+    def _save_prequential(self) -> None:
+        if self.run_dir is not None and self.prequential.segments:
+            prequential_state.save(self.prequential, self.run_dir / prequential_state.STATE_NAME)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:
         """LiDAR labels once the horizon is driven; image-only frames get corridor labels."""
@@ -400,6 +419,7 @@ class Session:
                 for worker in (self._odometer, self._bookkeeper):  # their frames come first
                     if worker is not None:
                         worker.close()
+                self._save_prequential()  # before the flush stores the last labels
                 flushed = self.labeler.flush()
                 self._remember(flushed)
                 self.stats.labeled += len(flushed)

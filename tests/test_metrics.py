@@ -254,3 +254,31 @@ def test_prequential_within_row_figures_equal_row_histograms_of_their_frames(win
     last = _row_histogram(scores[6:], gt[6:], window_row_bins).auroc()
     assert pre.series[-1]["within_row_auroc"] == round(last, 4)
     assert pre.latest(8) is pre.series[-1] and pre.latest(7) is None
+
+
+def test_prequential_state_saved_and_loaded_goes_on_as_if_never_stopped(tmp_path):
+    """A killed run resumes its figures: the counts written to disk and read back give the
+    same summary and series, and frames added after the load move both alike. A file that
+    is not a state, or was made with other bins, is refused with its name."""
+    from online_trav.eval import prequential_state
+
+    config = load_config(None, ["online.eval_window=3", "online.eval_tail=4"])
+    gt = _frames(9, frames=12, rows=12, width=20)
+    scores = np.clip(0.3 * (gt == 1) + np.random.default_rng(9).random(gt.shape), 0, 1)
+    pre = Prequential(config)
+    for i in range(8):
+        pre.add(i, "a" if i < 5 else "b", scores[i], gt[i], 0)
+    path = tmp_path / prequential_state.STATE_NAME
+    prequential_state.save(pre, path)
+    back = prequential_state.load(config, path)
+    assert back.summary() == pre.summary() and prequential_state.last_frame(back) == 7
+    for i in range(8, 12):
+        pre.add(i, "b", scores[i], gt[i], 1)
+        back.add(i, "b", scores[i], gt[i], 1)
+    assert back.summary() == pre.summary() and back.series == pre.series
+    other = load_config(None, ["evaluation.bins=500"])
+    with pytest.raises(ValueError, match=f"{path}: made with other evaluation bins"):
+        prequential_state.load(other, path)
+    path.write_bytes(b"not numpy")
+    with pytest.raises(ValueError, match=f"{path}: not a prequential state"):
+        prequential_state.load(config, path)

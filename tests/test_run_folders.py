@@ -55,6 +55,24 @@ def test_a_second_process_cannot_take_a_held_run_folder(drive, tmp_path):
     assert (run / "summary.json").is_file() and (run / LOCK_NAME).read_text() == ""
 
 
+def test_a_report_folder_has_one_owner_too(tmp_path):
+    """Two reports on one --out would train the same cells and write one table over the
+    other: the second is refused before it labels anything."""
+    out = tmp_path / "report"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        result = runner.invoke(app, ["report", "synthetic:unpaved@3", "--out", str(out)])
+        assert result.exit_code == 2 and "Traceback" not in result.output
+        assert f"error: {out} is in use by process {holder.pid}" in result.output
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def test_the_lock_names_its_owner_warns_on_a_stale_one_and_leaves_no_empty_folder(
     tmp_path, caplog
 ):
@@ -187,7 +205,7 @@ def test_a_stream_killed_before_its_first_checkpoint_resumes_to_every_frame_once
     from test_online import _cli, _wait_for_replay
 
     run, stop = tmp_path / "run", 24  # the whole of SOURCE
-    args = ["--stop", str(stop), "--lockstep", "1", *SETS]
+    args = ["--stop", str(stop), "--lockstep", "1", *SETS, "--set", "online.eval_save_every=2"]
     first = subprocess.Popen(
         _cli("stream", SOURCE, "--out", str(run), *args), stderr=subprocess.DEVNULL
     )
@@ -207,3 +225,7 @@ def test_a_stream_killed_before_its_first_checkpoint_resumes_to_every_frame_once
     assert sorted(k[1] for k in keys) == list(range(stop))  # every frame, each once
     summary = json.loads((run / "summary.json").read_text())
     assert summary["already_stored"] + summary["frames"] == stop
+    # the figures cover the whole run: the killed session's frames came back from
+    # prequential.npz, and those it scored after its last save were scored again, once
+    segments = summary["prequential"]["segments"]  # SOURCE: two conditions, 12 frames each
+    assert [(s["condition"], s["frames"]) for s in segments] == [("unpaved", 12), ("snowy", 12)]
