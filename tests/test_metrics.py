@@ -247,6 +247,8 @@ def test_prequential_within_row_figures_equal_row_histograms_of_their_frames(win
     fine = config.evaluation.row_bins
     assert a["within_row_auroc"] == round(_row_histogram(scores[:6], gt[:6], fine).auroc(), 4)
     assert a["tail"]["within_row_auroc"] == round(seg.row_tail.total.auroc(), 4)
+    windows = [_row_histogram(scores[i : i + 4], gt[i : i + 4], window_row_bins) for i in range(3)]
+    assert a["best_tail_within_row_auroc"] == round(max(w.auroc() for w in windows), 4)
     assert a["reference"]["within_row_auroc"] == a["tail"]["reference"]["within_row_auroc"] == 0.5
     overall = summary["overall"]
     assert overall["within_row_auroc"] == round(_row_histogram(scores, gt, fine).auroc(), 4)

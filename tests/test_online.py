@@ -430,7 +430,8 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     assert segments["run"][1]["reference"]["within_row_auroc"] == 0.5
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
     assert "snowy@6" in result.output and "final weights" in result.output
-    assert "in-row" in result.output
+    assert "in-row" in result.output and "in-row100" in result.output
+    assert "best_tail_within_row_auroc" in segments["run"][0]  # the stability measure
 
 
 def test_compare_shows_a_dash_for_runs_from_before_the_within_row_auroc(tmp_path):

@@ -66,6 +66,7 @@ def _segments(summary: dict) -> list[dict]:
                 **{k: tail.get(k) for k in TABLE_KEYS},
                 "reference": {k: (tail.get("reference") or {}).get(k) for k in TABLE_KEYS},
                 "best_tail_auroc": seg.get("best_tail_auroc"),
+                "best_tail_within_row_auroc": seg.get("best_tail_within_row_auroc"),
                 "recovery_frames": seg.get("recovery_frames"),
                 "recovery_to_tail_frames": seg.get("recovery_to_tail_frames"),
             }
@@ -131,7 +132,7 @@ def format_table(result: dict) -> str:
     lines = []
     if result["prequential_segments"]:
         lines.append("prequential, last frames of each segment (tail); recovery to the tail level")
-        header = (*HEADERS.values(), "best100", "recover", "prior")
+        header = (*HEADERS.values(), "best100", "in-row100", "recover", "prior")
         lines.append(f"{'segment':<16}{'run':<18}" + "".join(f"{h:>9}" for h in header))
         by_segment: dict[str, list[tuple[str, dict]]] = {}
         for name, rows in result["prequential_segments"].items():
@@ -140,7 +141,8 @@ def format_table(result: dict) -> str:
         for segment, rows in by_segment.items():
             for name, row in rows:
                 values = [row[k] for k in TABLE_KEYS]
-                values += [row["best_tail_auroc"], row["recovery_to_tail_frames"]]
+                values += [row["best_tail_auroc"], row["best_tail_within_row_auroc"]]
+                values.append(row["recovery_to_tail_frames"])
                 values.append(row["reference"]["auroc"])
                 lines.append(f"{segment:<16}{name:<18}" + "".join(_cell(v) for v in values))
     if "conditions" in result:

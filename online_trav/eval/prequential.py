@@ -94,6 +94,7 @@ class Segment:
     end: int = 0
     frames: int = 0
     best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
+    best_tail_within_row_auroc: float | None = None  # and best within-row AUROC
 
     def add_rows(self, cells: np.ndarray, coarse: np.ndarray) -> None:
         """A frame's within-row cells for the segment, and its coarse counts (int32: one
@@ -172,6 +173,10 @@ class Prequential:
             tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
             if tail and (seg.best_tail_auroc is None or tail["auroc"] > seg.best_tail_auroc):
                 seg.best_tail_auroc = tail["auroc"]
+            within = seg.row_tail.total.auroc()
+            best = seg.best_tail_within_row_auroc
+            if within is not None and (best is None or within > best):
+                seg.best_tail_within_row_auroc = within
         window = recent[-self.window :]
         run = _metrics(_merged((w[0] for w in window), self.window_bins))
         run_prior = _metrics(_merged((w[1] for w in window), self.window_bins))
@@ -236,6 +241,7 @@ class Prequential:
                         ),
                     },
                     "best_tail_auroc": seg.best_tail_auroc,
+                    "best_tail_within_row_auroc": _rounded(seg.best_tail_within_row_auroc),
                     "recovery_frames": self._recovery(seg, self.recovery_auroc),
                     "recovery_to_tail_frames": self._recovery(seg, tail_level),
                 }

@@ -35,6 +35,7 @@ def save(prequential: Prequential, path: Path) -> None:
                 "end": seg.end,
                 "frames": seg.frames,
                 "best_tail_auroc": seg.best_tail_auroc,
+                "best_tail_within_row_auroc": seg.best_tail_within_row_auroc,
                 "rows": seg.rows.rows,
             }
         )
@@ -101,6 +102,7 @@ def load(config: Config, path: Path) -> Prequential:
         seg = prequential._segment(info["condition"], info["start"])
         seg.end, seg.frames = info["end"], info["frames"]
         seg.best_tail_auroc = info["best_tail_auroc"]
+        seg.best_tail_within_row_auroc = info["best_tail_within_row_auroc"]
         seg.model.add_counts(*arrays[f"{i}/model"])
         seg.prior.add_counts(*arrays[f"{i}/prior"])
         if info["rows"]:
