@@ -294,6 +294,7 @@ class Session:
 
     def _save_prequential(self) -> None:
         if self.run_dir is not None and self.prequential.segments:
+            self.run_dir.mkdir(parents=True, exist_ok=True)  # a --no-learn run makes it late
             prequential_state.save(self.prequential, self.run_dir / prequential_state.STATE_NAME)
 
     def _labels(self, frame: Frame, pose: np.ndarray | None) -> list[LabeledFrame]:

@@ -312,12 +312,13 @@ def _toy_run(root: Path, name: str, **model) -> tuple[float, float]:
 
 
 def test_flow_beats_the_mlp_ablation(tmp_path):
-    """The paper's ablation 'MLP instead of flow': without the flow's volume term the head
-    maps every pixel close to C_p, so its scores barely separate ground from obstacles."""
+    """The paper's ablation 'MLP instead of flow', on the paper's objective: without the
+    flow's volume term the head maps every pixel close to C_p, so its scores barely separate
+    ground from obstacles (the default's within-row ranking would separate them anyway)."""
     toy_labelset(tmp_path / "train", count=8, seed=0)
     toy_labelset(tmp_path / "test", count=4, seed=1)
-    flow_auroc, flow_contrast = _toy_run(tmp_path, "flow")
-    mlp_auroc, mlp_contrast = _toy_run(tmp_path, "mlp", flow="mlp")
+    flow_auroc, flow_contrast = _toy_run(tmp_path, "flow", row_rank_weight=0.0)
+    mlp_auroc, mlp_contrast = _toy_run(tmp_path, "mlp", flow="mlp", row_rank_weight=0.0)
     figures = (
         f"flow {flow_auroc:.3f} / {flow_contrast:.3f}, mlp {mlp_auroc:.3f} / {mlp_contrast:.3f}"
     )
