@@ -527,7 +527,7 @@ online:
   eval_window_bins: 1000  # score bins of per-frame histograms
   eval_window_row_bins: 50  # score bins per row of the per-frame histograms behind the running and tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with 1000 bins got 0.651 with 50)
   eval_tail: 100  # last frames of a segment reported apart
-  eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz, 15 MB a condition, 70 ms), so that a killed run resumes its figures; fewer than labeling.horizon loses none (a resume scores again from its last stored label); 0: at the end only
+  eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz, 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than labeling.horizon loses none (a resume scores again from its last stored label); 0: at the end only
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
   recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin
   seed: 0  # seed of initialisation and augmentation

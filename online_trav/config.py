@@ -913,7 +913,7 @@ class OnlineConfig(Section):
         50,
         ge=0,
         description="frames between two saves of the prequential counts (RUN/prequential.npz,"
-        " 15 MB a condition, 70 ms), so that a killed run resumes its figures; fewer than"
+        " 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than"
         " labeling.horizon loses none (a resume scores again from its last stored label);"
         " 0: at the end only",
     )

@@ -4,8 +4,10 @@ time to the end, against the same stream run once without a stop.
 Checks that the replay memory holds every labeled frame once, that summary.json's
 prequential figures cover every frame of the run, and how far the final tail figures
 (last ``online.eval_tail`` frames) lie from the uninterrupted run's (goal: within 0.02).
-Kill moments are drawn uniformly over the wall time an uninterrupted run took, so some fall
-before the first checkpoint, some during replay inserts and checkpoint writes.
+Kill moments are drawn uniformly over 5 to 90 % of the wall time an uninterrupted run took,
+scaled by the share of frames not yet stored, so that resumed sessions, which are shorter,
+are killed too; some fall before the first checkpoint, some during replay inserts and
+checkpoint writes.
 
 Usage: python tools/kill_test.py [--source synthetic:unpaved] [--frames 300] [--kills 5]
        [--seed 0] [--set key=value ...] [--work DIR] [--out bench_results/kill.json]
@@ -36,6 +38,13 @@ def stream(args: argparse.Namespace, run: Path, resume: bool) -> list[str]:
         sys.executable, "-m", "online_trav.cli", "stream", args.source, "--stop",
         str(args.frames), "--lockstep", str(args.lockstep), *where, *sets,
     ]
+
+
+def stored_frames(run: Path) -> int:
+    if not (run / "replay.db").is_file():
+        return 0
+    with ReplayMemory(run / "replay.db") as memory:
+        return len(memory)
 
 
 def tails(summary: dict) -> dict[str, dict]:
@@ -73,7 +82,9 @@ def main() -> None:
             if proc.wait() != 0:
                 sys.exit(f"error: the last resume exited {proc.returncode}")
             break
-        at = rng.uniform(0.05, 0.9) * whole_s
+        # over what is left of the run: a resumed session streams from its last stored label
+        left = 1.0 - stored_frames(run) / args.frames
+        at = rng.uniform(0.05, 0.9) * whole_s * max(left, 0.2)
         try:
             proc.wait(timeout=at)
             kills.append({"after_s": round(at, 1), "killed": False})  # it ended first
