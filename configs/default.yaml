@@ -509,7 +509,7 @@ online:
   average_decay: 0.95  # the predictor scores with this moving average of the weights (0: off)
   snapshot_every_steps: 5  # publish weights every N head steps (full: encoder steps)
   snapshot_every_s: 5.0  # or at least every T seconds
-  checkpoint_every_s: 60.0  # write a checkpoint this often
+  checkpoint_every_s: 10.0  # write a checkpoint this often: a kill loses the steps since the last one (tools/kill_test.py, five kills in 300 frames: tail AUROC 0.12 below an uninterrupted run at 60 s, since most sessions died before their first checkpoint)
   max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
   max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate

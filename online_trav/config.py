@@ -825,7 +825,13 @@ class OnlineConfig(Section):
         5, gt=0, description="publish weights every N head steps (full: encoder steps)"
     )
     snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
-    checkpoint_every_s: float = Field(60.0, gt=0, description="write a checkpoint this often")
+    checkpoint_every_s: float = Field(
+        10.0,
+        gt=0,
+        description="write a checkpoint this often: a kill loses the steps since the last one"
+        " (tools/kill_test.py, five kills in 300 frames: tail AUROC 0.12 below an"
+        " uninterrupted run at 60 s, since most sessions died before their first checkpoint)",
+    )
     max_nonfinite_steps: int = Field(
         5,
         ge=1,

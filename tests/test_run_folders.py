@@ -205,7 +205,8 @@ def test_a_stream_killed_before_its_first_checkpoint_resumes_to_every_frame_once
     from test_online import _cli, _wait_for_replay
 
     run, stop = tmp_path / "run", 24  # the whole of SOURCE
-    args = ["--stop", str(stop), "--lockstep", "1", *SETS, "--set", "online.eval_save_every=2"]
+    args = ["--stop", str(stop), "--lockstep", "1", *SETS, "--set", "online.eval_save_every=2",
+            "--set", "online.checkpoint_every_s=600"]
     first = subprocess.Popen(
         _cli("stream", SOURCE, "--out", str(run), *args), stderr=subprocess.DEVNULL
     )
