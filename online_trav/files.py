@@ -1,5 +1,5 @@
 """Text and JSON files (calibration, presets, run folders, label sets, reports): read with
-errors that name the file, JSON written atomically.
+errors that name the file; JSON (and, through ``replaced``, any file) written atomically.
 
 A truncated ``plan.json`` or ``summary.json`` used to end in ``Unterminated string``, a
 binary calibration file in ``'utf-8' codec can't decode``, with no file named; and a
@@ -8,8 +8,10 @@ process killed while writing a JSON file left a truncated one behind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,13 +42,21 @@ def read_json(path: Path, kind: type = dict) -> Any:
 _JSON_NAMES = {dict: "object", list: "list", str: "string", int: "number", float: "number"}
 
 
-def write_json(path: Path, value: Any, indent: int | None = 2, **dump: Any) -> None:
-    """Write through a temporary file and a rename: a kill at any moment leaves the old
-    file or the new one, never a part; a failed write removes the temporary file."""
+@contextlib.contextmanager
+def replaced(path: Path, tmp_suffix: str = ".tmp") -> Iterator[Path]:
+    """Write ``path`` through a temporary file (the name yielded) and a rename: a kill at
+    any moment leaves the old file or the new one, never a part; a failed write removes the
+    temporary file. ``tmp_suffix`` for writers that insist on an extension (numpy's .npz)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(path.name + tmp_suffix)
     try:
-        tmp.write_text(json.dumps(value, indent=indent, **dump) + "\n")
+        yield tmp
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_json(path: Path, value: Any, indent: int | None = 2, **dump: Any) -> None:
+    """``value`` as JSON in ``path``, written atomically (``replaced``)."""
+    with replaced(path) as tmp:
+        tmp.write_text(json.dumps(value, indent=indent, **dump) + "\n")

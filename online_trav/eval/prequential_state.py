@@ -10,7 +10,6 @@ the killed process scored after the last save is scored again and counted once.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from online_trav.config import Config
 from online_trav.eval.metrics import ScoreHistogram
 from online_trav.eval.prequential import Prequential
+from online_trav.files import replaced
 
 STATE_NAME = "prequential.npz"
 VERSION = 1
@@ -59,13 +59,8 @@ def save(prequential: Prequential, path: Path) -> None:
         "series": prequential.series,
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    try:
+    with replaced(path, ".tmp.npz") as tmp:  # numpy adds .npz to a name without it
         np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def load(config: Config, path: Path) -> Prequential:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import logging
-import os
 import pickle
 import re
 import zipfile
@@ -14,7 +13,7 @@ from pathlib import Path
 import torch
 
 from online_trav.config import Config
-from online_trav.files import read_json
+from online_trav.files import read_json, replaced
 from online_trav.model import TravModel
 
 FORMAT = 1
@@ -44,14 +43,11 @@ def save_checkpoint(
         "model": weights,
         **state,
     }
-    tmp = path.with_suffix(path.suffix + ".tmp")
     try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        with replaced(path) as tmp:
+            torch.save(payload, tmp)
     except RuntimeError as exc:  # torch's words for a full disk: "unexpected pos 704 vs 598"
         raise OSError(f"{path}: could not write the checkpoint (a full disk?): {exc}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _load_failure(exc: Exception) -> str:
