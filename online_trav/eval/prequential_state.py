@@ -36,7 +36,6 @@ def save(prequential: Prequential, path: Path) -> None:
                 "frames": seg.frames,
                 "best_tail_auroc": seg.best_tail_auroc,
                 "best_tail_within_row_auroc": seg.best_tail_within_row_auroc,
-                "rows": seg.rows.rows,
             }
         )
         for name, hist in (("model", seg.model), ("prior", seg.prior)):
@@ -49,7 +48,7 @@ def save(prequential: Prequential, path: Path) -> None:
         # the longer window's frames hold the shorter one's: the coarse counts are kept once
         longer = max((seg.row_window, seg.row_tail), key=lambda w: w.frames)
         arrays[f"{i}/coarse"] = np.array(list(longer.queue), dtype=np.int32).reshape(
-            len(longer.queue), 2, seg.rows.rows or 0, prequential.window_row_bins
+            len(longer.queue), 2, prequential.rows, prequential.window_row_bins
         )
     arrays["overall"] = np.stack([np.stack([h.pos, h.neg]) for h in prequential.overall])
     meta = {
@@ -100,7 +99,7 @@ def load(config: Config, path: Path) -> Prequential:
         seg.best_tail_within_row_auroc = info["best_tail_within_row_auroc"]
         seg.model.add_counts(*arrays[f"{i}/model"])
         seg.prior.add_counts(*arrays[f"{i}/prior"])
-        if info["rows"]:
+        if arrays[f"{i}/rows"].size:
             seg.rows.add_counts(*arrays[f"{i}/rows"])
         seg.recent.extend(tuple(_hist(c) for c in pair) for pair in arrays[f"{i}/recent"])
         for counts in arrays[f"{i}/coarse"]:  # each window keeps its own last frames
