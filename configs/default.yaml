@@ -113,6 +113,7 @@ labeling:
   max_seconds: null  # also stop the future after this
   max_metres: null  # also stop after this path length
   flush_min_future: 10  # at the end of a stream, frames with fewer future poses get no label
+  provisional_horizon: 20  # future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional label of a frame, made the same way from that shorter future; the full-horizon label replaces it in the replay memory once `horizon` frames exist. 0 or null: off (labels only after `horizon`), as is any value not below `horizon`; `label` writes final labels only
   axles: [front, rear]  # axles whose wheel contacts are drawn
   near_m: 0.5  # camera near plane the strip is clipped at (m)
   ignore_top: 0.0  # image fraction outside the valid area
@@ -527,7 +528,7 @@ online:
   eval_window_bins: 1000  # score bins of per-frame histograms
   eval_window_row_bins: 50  # score bins per row of the per-frame histograms behind the running and tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with 1000 bins got 0.651 with 50)
   eval_tail: 100  # last frames of a segment reported apart
-  eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz, 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than labeling.horizon loses none (a resume scores again from its last stored label); 0: at the end only
+  eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz, 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than labeling.horizon loses none (a resume scores again from its last final label); 0: at the end only
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
   recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin
   seed: 0  # seed of initialisation and augmentation

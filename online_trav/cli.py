@@ -298,7 +298,9 @@ def _stream_source(
             )
         pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
         interrupted = None
-        stored_up_to = None  # --resume: frames of this source the replay memory already holds
+        # --resume: frames of this source the replay memory holds with their final labels
+        # (those after, provisional ones included, are streamed again to get theirs)
+        stored_up_to = None
         already_stored = 0
         stopped = None  # why online learning stopped, once it has
         try:
@@ -309,11 +311,14 @@ def _stream_source(
             for frame in bar:
                 if resume and session.replay is not None:
                     if stored_up_to is None:
-                        stored_up_to = session.replay.last_frame_index(frame.sequence)
+                        stored_up_to = session.replay.last_frame_index(
+                            frame.sequence, final_only=True
+                        )
                         stored_up_to = -1 if stored_up_to is None else stored_up_to
                         if stored_up_to >= 0:
                             log.warning(
-                                "--resume: frames up to %d are stored; going on after it",
+                                "--resume: frames up to %d have their final labels; going on"
+                                " after it",
                                 stored_up_to,
                             )
                     if frame.index <= stored_up_to:

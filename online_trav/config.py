@@ -411,6 +411,15 @@ class LabelingConfig(Section):
     flush_min_future: int = Field(
         10, ge=1, description="at the end of a stream, frames with fewer future poses get no label"
     )
+    provisional_horizon: int | None = Field(
+        20,
+        ge=0,
+        description="future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional"
+        " label of a frame, made the same way from that shorter future; the full-horizon label"
+        " replaces it in the replay memory once `horizon` frames exist. 0 or null: off (labels"
+        " only after `horizon`), as is any value not below `horizon`; `label` writes final"
+        " labels only",
+    )
     axles: list[Literal["front", "rear"]] = Field(
         ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"
     )
@@ -422,6 +431,13 @@ class LabelingConfig(Section):
     denoise: DenoiseConfig = DenoiseConfig()
     occlusion: OcclusionConfig = OcclusionConfig()
     segments: SegmentsConfig = SegmentsConfig()
+
+    @property
+    def provisional_frames(self) -> int:
+        """The provisional horizon in effect: 0 when off (unset, 0, or not below
+        ``horizon``)."""
+        frames = self.provisional_horizon or 0
+        return frames if frames < self.horizon else 0
 
 
 class SynthMaterialConfig(Section):
@@ -920,7 +936,7 @@ class OnlineConfig(Section):
         ge=0,
         description="frames between two saves of the prequential counts (RUN/prequential.npz,"
         " 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than"
-        " labeling.horizon loses none (a resume scores again from its last stored label);"
+        " labeling.horizon loses none (a resume scores again from its last final label);"
         " 0: at the end only",
     )
     recovery_auroc: float = Field(

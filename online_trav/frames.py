@@ -145,9 +145,12 @@ class LabeledFrame:
 
     ``pose`` is the ``T_world_lidar`` the labeler used; ``info`` carries per-frame counts
     (positive fraction, filtered and denoised points, the reason of an empty label).
+    ``provisional``: made from the shorter ``labeling.provisional_horizon`` future; the
+    full-horizon label of the same frame (final) follows.
     """
 
     frame: Frame
     pu_mask: np.ndarray
     pose: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    provisional: bool = False

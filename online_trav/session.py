@@ -25,7 +25,7 @@ from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights, resume_config, resume_model_file
 from online_trav.learning.device import resolve_device
-from online_trav.learning.features import feature_record
+from online_trav.learning.features import feature_record, relabel
 from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
@@ -60,6 +60,9 @@ class SessionStats:
     frames: int = 0
     posed: int = 0
     labeled: int = 0
+    """Final labels (the full horizon, or what the end of the stream left)."""
+    provisional_labels: int = 0
+    """Provisional labels (``labeling.provisional_horizon``), each replaced by a final one."""
     unscored: list[int] = field(default_factory=list)
     """Indices of the frames not scored (stale in real time), for diagnosis."""
     replay_frames: int = 0
@@ -134,7 +137,9 @@ class Session:
         # on the odometry thread, KISS-ICP (which keeps the GIL) registers in a process
         nice = config.online.background_nice
         self.odometry = Odometry(config.odometry, child_process=background, nice=nice)
-        self.labeler = Labeler(config, detail=viewer is not None and viewer.enabled)
+        shown = viewer is not None and viewer.enabled
+        # provisional labels are for the replay memory (and the viewer): not for --no-learn
+        self.labeler = Labeler(config, detail=shown, provisional=learn or shown)
         self.prequential = Prequential(config)
         # --resume: the figures of the sessions before, and the last frame they counted
         self._counted_up_to: int | None = None
@@ -151,6 +156,8 @@ class Session:
         # features of scored frames, kept until their label exists (fast path only)
         self._cache_features = learn and config.online.adapt != "full"
         self._pending: dict[int, Scored] = {}
+        # frames offered to the replay memory with a provisional label, until their final one
+        self._provisional: set[int] = set()
         self.training_start: int | None = None  # the frame after which the trainer stepped
         self._odometer: OrderedWorker | None = None
         self._bookkeeper: OrderedWorker | None = None
@@ -171,6 +178,7 @@ class Session:
                 rc.recent_ratio,
                 rc.recent_window,
                 rc.seed,
+                rederive=relabel,  # a final label keeps the provisional one's features
             )
             if not (self.run_dir / MODEL_NAME).exists():
                 write_json(self.run_dir / MODEL_NAME, config.model.model_dump(mode="json"))
@@ -279,13 +287,13 @@ class Session:
             mark = stats.lap("lockstep", mark)
         if self.training_start is None and self.trainer is not None and self.trainer.steps:
             self.training_start = frame.index
-        self._count(frame, pose, latency, len(labeled))
+        self._count(frame, pose, latency, labeled)
         score = scored.score if scored is not None else None
         self._show(frame, pose, score, labeled, latency, scored.info if scored else None)
         end = stats.lap("viewer", mark)
         stats.record("bookkeeping", odometry_ms + (end - began) * 1e3)  # work, not waits
         stats.settle_ms.append((end - start) * 1e3)
-        return len(labeled)
+        return sum(not item.provisional for item in labeled)
 
     def _uncounted(self, index: int) -> bool:
         """Whether frame ``index`` is new to the figures (a resumed run scores again the
@@ -306,7 +314,9 @@ class Session:
         return [corridor.label_frame(frame, self.config.corridor)]
 
     def _remember(self, labeled: list[LabeledFrame]) -> None:
-        """Labeled frames into the replay memory, at the model's working size."""
+        """Labeled frames into the replay memory, at the model's working size. A frame's
+        cached features go in with its first label (provisional when there is one); its
+        final label replaces the provisional one and keeps them, with its own cells."""
         if self.replay is None:
             return
         model = self.config.model
@@ -329,19 +339,32 @@ class Session:
                     condition=frame.condition,
                     frame_index=frame.index,
                     derived=derived,
-                )
+                    provisional=item.provisional,
+                ),
+                # offered once already: what the memory did with it then stands
+                replace_only=not item.provisional and frame.index in self._provisional,
             )
+            if item.provisional:
+                self._provisional.add(frame.index)
+            else:
+                self._provisional.discard(frame.index)
         if labeled:  # frames the labeler passed over never get a label
             newest = labeled[-1].frame.index
             for index in [i for i in self._pending if i < newest]:
                 del self._pending[index]
 
     def _count(
-        self, frame: Frame, pose: np.ndarray | None, latency: float | None, labeled: int
+        self,
+        frame: Frame,
+        pose: np.ndarray | None,
+        latency: float | None,
+        labeled: list[LabeledFrame],
     ) -> None:
         stats = self.stats
         stats.frames += 1
-        stats.labeled += labeled
+        provisional = sum(item.provisional for item in labeled)
+        stats.labeled += len(labeled) - provisional
+        stats.provisional_labels += provisional
         stats.first_time = frame.time if stats.first_time is None else stats.first_time
         stats.last_time = frame.time
         if latency is not None:  # frames not scored (stale in real time) have no latency
@@ -457,6 +480,7 @@ class Session:
             "frames": stats.frames,
             "posed": stats.posed,
             "labeled": stats.labeled,
+            "provisional_labels": stats.provisional_labels,
             "skipped_predictions": stats.skipped_predictions,
             "skipped_prediction_frames": index_runs(stats.unscored),
             "distance_m": round(stats.distance_m, 3),

@@ -266,15 +266,17 @@ CONTACT_KEPT, CONTACT_OCCLUDED, NOISE = (0, 220, 0), (230, 30, 30), (255, 0, 255
 
 def log_label(viewer: Viewer, labeled: LabeledFrame) -> None:
     """A label at its frame's time: the PU mask over the image and, when the labeler kept its
-    detail, the contact points (kept green, occluded red) and the returns removed as noise."""
+    detail, the contact points (kept green, occluded red) and the returns removed as noise.
+    A provisional label shows its mask alone, under ``provisional_label``."""
     if not viewer.enabled:
         return
     viewer.set_frame(labeled.frame)
     path = viewer.image_path(labeled.frame.calibration is not None).rsplit("/", 1)[0]
-    viewer.rec.log(f"{path}/label", rr.AnnotationContext(LABEL_CLASSES), static=True)
-    viewer.rec.log(f"{path}/label", rr.SegmentationImage(labeled.pu_mask))
+    entity = f"{path}/provisional_label" if labeled.provisional else f"{path}/label"
+    viewer.rec.log(entity, rr.AnnotationContext(LABEL_CLASSES), static=True)
+    viewer.rec.log(entity, rr.SegmentationImage(labeled.pu_mask))
     detail = labeled.info.get("detail")
-    if detail is None:
+    if detail is None or labeled.provisional:
         return
     points, visible = detail.contacts.reshape(-1, 3), detail.visible.reshape(-1)
     for name, keep, color in (

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +36,10 @@ CREATE TABLE IF NOT EXISTS frames (
     frame_index INTEGER NOT NULL,
     image BLOB NOT NULL,
     mask BLOB NOT NULL,
-    nbytes INTEGER NOT NULL
+    nbytes INTEGER NOT NULL,
+    provisional INTEGER NOT NULL DEFAULT 0
 );
+CREATE INDEX IF NOT EXISTS frames_by_index ON frames (sequence, frame_index);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS derived (
     frame_id INTEGER PRIMARY KEY,
@@ -47,6 +50,8 @@ CREATE TABLE IF NOT EXISTS derived (
 # ``derived`` is its own table, so that reading a frame's derived arrays never walks the
 # overflow pages of its image blob; a memory written before the table existed gains it on
 # opening, with every frame's derived arrays missing (online learning then recomputes them).
+# ``provisional`` marks a label from a shorter future that the full label is to replace; a
+# memory written before the column existed gains it on opening, every frame final.
 
 
 class ReplayMemory:
@@ -67,6 +72,7 @@ class ReplayMemory:
         recent_ratio: float = 0.5,
         recent_window: int = 50,
         seed: int = 0,
+        rederive: Callable[[Derived, np.ndarray], Derived] | None = None,
     ) -> None:
         if policy not in POLICIES:
             raise ValueError(f"replay policy {policy!r}: expected one of {', '.join(POLICIES)}")
@@ -81,6 +87,9 @@ class ReplayMemory:
         self.recent_ratio = recent_ratio
         self.recent_window = max(1, recent_window)
         self.rng = np.random.default_rng(seed)
+        # derived arrays made anew for a frame's current mask (they hold cells computed from
+        # the label): a relabelled frame keeps its features; None: they are dropped
+        self.rederive = rederive
         self._lock = threading.RLock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -88,6 +97,11 @@ class ReplayMemory:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")  # durable against process crashes
             self._db.executescript(SCHEMA)
+            columns = {r[1] for r in self._db.execute("PRAGMA table_info(frames)")}
+            if "provisional" not in columns:  # written before provisional labels
+                self._db.execute(
+                    "ALTER TABLE frames ADD COLUMN provisional INTEGER NOT NULL DEFAULT 0"
+                )
         except sqlite3.Error as exc:  # a read-only or full disk, a file that is no database
             raise OSError(f"replay memory {self.path}: {exc}") from None
 
@@ -116,21 +130,38 @@ class ReplayMemory:
         with self._lock:
             return self._meta("seen")
 
-    def last_frame_index(self, sequence: str) -> int | None:
-        """The highest frame index stored for a sequence (None: none of its frames)."""
+    def last_frame_index(self, sequence: str, final_only: bool = False) -> int | None:
+        """The highest frame index stored for a sequence (None: none of its frames);
+        ``final_only``: among the frames with a final label (where a resumed stream goes on,
+        so that the frames after it, provisional ones included, get their final labels)."""
+        final = " AND provisional = 0" if final_only else ""
         with self._lock:
             row = self._db.execute(
-                "SELECT MAX(frame_index) FROM frames WHERE sequence = ?", (sequence,)
+                f"SELECT MAX(frame_index) FROM frames WHERE sequence = ?{final}", (sequence,)
             ).fetchone()
         return row[0]
+
+    def provisional_count(self) -> int:
+        """Frames whose stored label is provisional."""
+        with self._lock:
+            return self._db.execute(
+                "SELECT COUNT(*) FROM frames WHERE provisional = 1"
+            ).fetchone()[0]
 
     def ids(self) -> list[int]:
         with self._lock:
             return [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
 
     # -- insertion ---------------------------------------------------------------------
-    def insert(self, item: ReplayItem) -> int | None:
-        """Store a frame; returns its id, or None when the reservoir declined it."""
+    def insert(self, item: ReplayItem, replace_only: bool = False) -> int | None:
+        """Store a frame; returns its id, or None when the reservoir declined it.
+
+        A frame (sequence and frame index) stored with a provisional label is not a new
+        frame: the item replaces that row in place (same id, so the same place in FIFO
+        order and in the recent window; ``seen`` unchanged), and keeps the row's derived
+        arrays, made anew for the new mask by ``rederive``, unless the item brings its own.
+        ``replace_only``: the frame was offered before (its provisional label), so when no
+        provisional row is left (declined or evicted since) nothing is stored (None)."""
         image = encode_png(item.image, "image")
         mask = encode_png(item.mask, "mask")
         nbytes = len(image) + len(mask)
@@ -139,6 +170,10 @@ class ReplayMemory:
         with self._lock:
             self._db.execute("BEGIN IMMEDIATE")
             try:
+                replaced = self._replace(item, image, mask, nbytes)
+                if replaced is not None or replace_only:
+                    self._db.execute("COMMIT")
+                    return replaced
                 seen = self._meta("seen") + 1
                 self._set_meta("seen", seen)
                 count = self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
@@ -151,7 +186,7 @@ class ReplayMemory:
                     return None
                 row = self._db.execute(
                     "INSERT INTO frames (time, pose, sequence, condition, frame_index, image,"
-                    " mask, nbytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    " mask, nbytes, provisional) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         float(item.time),
                         encode_pose(item.pose),
@@ -161,6 +196,7 @@ class ReplayMemory:
                         image,
                         mask,
                         nbytes,
+                        int(item.provisional),
                     ),
                 )
                 new_id = row.lastrowid
@@ -175,6 +211,51 @@ class ReplayMemory:
                 self._db.execute("ROLLBACK")
                 raise
         return new_id
+
+    def _replace(self, item: ReplayItem, image: bytes, mask: bytes, nbytes: int) -> int | None:
+        """Inside an insert: overwrite the frame's provisional row with ``item``; its id, or
+        None when the frame has no provisional row."""
+        rows = self._db.execute(
+            "SELECT id FROM frames WHERE sequence = ? AND frame_index = ? AND provisional = 1"
+            " ORDER BY id",
+            (item.sequence, int(item.frame_index)),
+        ).fetchall()
+        if not rows:
+            return None
+        frame_id = rows[0][0]
+        derived = item.derived if item.derived is not None else self._rederived(frame_id, item.mask)
+        self._db.execute(
+            "UPDATE frames SET time = ?, pose = ?, condition = ?, image = ?, mask = ?,"
+            " nbytes = ?, provisional = ? WHERE id = ?",
+            (
+                float(item.time),
+                encode_pose(item.pose),
+                item.condition,
+                image,
+                mask,
+                nbytes,
+                int(item.provisional),
+                frame_id,
+            ),
+        )
+        if derived is not None:
+            self._put_derived(frame_id, derived)
+        else:  # cells of the old label must not outlive it
+            self._db.execute("DELETE FROM derived WHERE frame_id = ?", (frame_id,))
+        self._evict(keep=frame_id)  # the new label's PNG may be larger
+        return frame_id
+
+    def _rederived(self, frame_id: int, mask: np.ndarray) -> Derived | None:
+        """The frame's stored derived arrays made anew for ``mask`` (None: none stored, or no
+        ``rederive``)."""
+        if self.rederive is None:
+            return None
+        row = self._db.execute(
+            "SELECT version, arrays FROM derived WHERE frame_id = ?", (frame_id,)
+        ).fetchone()
+        if row is None:
+            return None
+        return self.rederive(Derived(decode_arrays(row[1]), row[0], frame_id=frame_id), mask)
 
     def _evict(self, keep: int) -> None:
         """Remove frames until both capacities hold: oldest first (FIFO) or at random."""
@@ -206,10 +287,15 @@ class ReplayMemory:
         )
 
     def put_derived(self, frame_id: int, derived: Derived) -> bool:
-        """Store (or replace) a frame's derived arrays; False when the frame is gone."""
+        """Store (or replace) a frame's derived arrays; False when the frame is gone. With
+        ``rederive`` they are made for the frame's mask as stored now: a label that
+        replaced the one they were computed from in the meantime wins."""
         with self._lock:
-            if not self._db.execute("SELECT 1 FROM frames WHERE id = ?", (frame_id,)).fetchone():
+            row = self._db.execute("SELECT mask FROM frames WHERE id = ?", (frame_id,)).fetchone()
+            if not row:
                 return False
+            if self.rederive is not None:
+                derived = self.rederive(derived, decode_png(row[0], color=False))
             self._put_derived(frame_id, derived)
             return True
 
@@ -275,7 +361,7 @@ class ReplayMemory:
     def _rows(self, ids: list[int]) -> dict[int, ReplayItem]:
         marks = ",".join("?" * len(set(ids)))
         rows = self._db.execute(
-            "SELECT id, time, pose, sequence, condition, frame_index, image, mask"
+            "SELECT id, time, pose, sequence, condition, frame_index, image, mask, provisional"
             f" FROM frames WHERE id IN ({marks})",
             sorted(set(ids)),
         ).fetchall()
@@ -289,6 +375,7 @@ class ReplayMemory:
                 frame_index=r[5],
                 image=decode_png(r[6], color=True),
                 mask=decode_png(r[7], color=False),
+                provisional=bool(r[8]),
             )
             for r in rows
         }

@@ -11,7 +11,9 @@ import numpy as np
 
 @dataclass
 class ReplayItem:
-    """One labeled frame: image (H x W x 3 uint8 RGB), mask (H x W uint8) and metadata."""
+    """One labeled frame: image (H x W x 3 uint8 RGB), mask (H x W uint8) and metadata.
+    ``provisional``: the label came from a shorter future than the full one, which is to
+    replace it (``ReplayMemory.insert``)."""
 
     image: np.ndarray
     mask: np.ndarray
@@ -22,6 +24,7 @@ class ReplayItem:
     frame_index: int = -1
     id: int | None = None
     derived: Derived | None = None
+    provisional: bool = False
 
 
 @dataclass

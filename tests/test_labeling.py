@@ -373,6 +373,80 @@ def test_labeler_streams_in_order_and_reports_partial_labels_at_the_end():
     assert "fewer than 3" in out[13].info["reason"]
 
 
+# --- provisional labels (issue 25, point 2) -------------------------------------------
+
+
+def test_buffer_emits_a_provisional_after_the_short_horizon_and_the_final_after_the_full():
+    buf = TrajectoryBuffer(config("labeling.horizon=5").labeling, provisional=2)
+    emitted = []
+    for frame in _frames(8):
+        out = buf.push(frame, pose(frame.index))
+        emitted.append([(r.frame.index, r.provisional, len(r.future)) for r in out])
+    # finals before provisionals, each in frame order; the provisional future is 2 poses
+    assert emitted == [[], [], [(0, True, 2)], [(1, True, 2)], [(2, True, 2)],
+                       [(0, False, 5), (3, True, 2)], [(1, False, 5), (4, True, 2)],
+                       [(2, False, 5), (5, True, 2)]]
+    rest = buf.flush()  # every frame waiting gets its final, provisional or not
+    assert [(r.frame.index, r.provisional) for r in rest] == [(i, False) for i in range(3, 8)]
+    for off in (0, 5, 9):  # off, and not below the horizon: today's emissions
+        plain = TrajectoryBuffer(config("labeling.horizon=5").labeling, provisional=off)
+        out = [r for f in _frames(8) for r in plain.push(f, pose(f.index))]
+        assert [(r.frame.index, r.provisional) for r in out] == [(i, False) for i in range(3)]
+
+
+def test_provisional_labels_are_label_frame_of_the_short_future_then_the_final_ones():
+    cfg = config("labeling.horizon=10", "labeling.provisional_horizon=4")
+    assert cfg.labeling.provisional_frames == 4
+    assert config("labeling.provisional_horizon=30").labeling.provisional_frames == 0
+    assert config("labeling.provisional_horizon=null").labeling.provisional_frames == 0
+    with pytest.raises(ValueError, match="provisional_horizon"):
+        config("labeling.provisional_horizon=-1")
+    early, today, offline = Labeler(cfg, provisional=True), Labeler(cfg), Labeler(cfg)
+    scan = toy_scan()
+    frames = [toy_frame(i, scan=scan) for i in range(16)]
+    mixed, finals, first_seen = [], [], {}
+    for i, frame in enumerate(frames):
+        out = early.push(frame, pose(float(i)))
+        for lf in out:
+            first_seen.setdefault((lf.frame.index, lf.provisional), i)
+        mixed += out
+        finals += today.push(frame, pose(float(i)))
+        assert not any(lf.provisional for lf in offline.push(frame, pose(float(i))))
+    mixed += early.flush()
+    finals += today.flush()
+    provisional = [lf for lf in mixed if lf.provisional]
+    final = [lf for lf in mixed if not lf.provisional]
+    assert [lf.frame.index for lf in provisional] == list(range(12))  # 4 later frames exist
+    assert all(first_seen[(lf.frame.index, True)] == lf.frame.index + 4 for lf in provisional)
+    assert all(first_seen.get((i, False), 16) == i + 10 for i in range(6))  # final: 10 later
+    # the final labels are today's, and each provisional one is label_frame's of 4 poses
+    assert [lf.frame.index for lf in final] == [lf.frame.index for lf in finals] == list(range(16))
+    for a, b in zip(final, finals, strict=True):
+        np.testing.assert_array_equal(a.pu_mask, b.pu_mask)
+    short = label_frame(frames[3], pose(3.0), np.array([pose(x) for x in (4.0, 5, 6, 7)]), cfg)
+    np.testing.assert_array_equal(provisional[3].pu_mask, short.pu_mask)
+    assert provisional[3].info["future_poses"] == 4 and provisional[3].info["reason"] is None
+    assert 0 < provisional[3].info["positive_pixels"] < final[3].info["positive_pixels"]
+
+
+def test_a_jump_after_a_provisional_label_leaves_the_final_one_empty_and_none_after_it():
+    cfg = load_config(None, ["labeling.horizon=5", "labeling.provisional_horizon=2"])
+    labeler = Labeler(cfg, provisional=True)
+    scan = toy_scan()
+    out = []
+    for i in range(20):  # 10 m/s along x, and a jump of 100 m at frame 8
+        out += labeler.push(toy_frame(i, scan=scan), pose(i + (100.0 if i >= 8 else 0.0)))
+    out += labeler.flush()
+    final = [lf for lf in out if not lf.provisional]
+    assert [lf.frame.index for lf in final] == list(range(20))
+    broken = [lf.frame.index for lf in final if "odometry jump" in (lf.info["reason"] or "")]
+    assert broken == [3, 4, 5, 6, 7, 8] and labeler.unlabeled_around_jumps == 6
+    # frames 3..5 were labelled from 2 poses before the jump came; 6..8 waited for it
+    provisional = {lf.frame.index: lf for lf in out if lf.provisional}
+    assert sorted(provisional) == [i for i in range(18) if i not in (6, 7, 8)]
+    assert all(provisional[i].info["positive_pixels"] > 0 for i in (3, 4, 5))
+
+
 # --- KITTI -----------------------------------------------------------------------------
 
 

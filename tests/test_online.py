@@ -497,3 +497,94 @@ def test_resume_goes_on_after_the_frames_already_stored(tmp_path):
     kept = json.loads((run / "summary.json").read_text())
     assert [s["frames"] for s in kept["sessions"]] == [14, 19 - stored, 0]
     assert kept["frames"] == 19 - stored and kept["prequential"] == summary["prequential"]
+
+
+# --- provisional labels (issue 25, point 2) ---------------------------------------------
+
+EARLY = ["online.lockstep=1", "online.lockstep_encoder=0", "labeling.horizon=14",
+         "labeling.provisional_horizon=9"]
+
+
+def _stored(run: Path) -> list:
+    """(frame index, provisional, derived version, features, cells, mask) of every row."""
+    from replay.record import decode_arrays
+
+    with ReplayMemory(run / "replay.db") as memory:
+        rows = []
+        for frame_id in memory.ids():
+            item = memory.get(frame_id)
+            derived = memory._db.execute(
+                "SELECT version, arrays FROM derived WHERE frame_id = ?", (frame_id,)
+            ).fetchone()
+            arrays = decode_arrays(derived[1]) if derived else {}
+            rows.append((item.frame_index, item.provisional, derived and derived[0],
+                         arrays.get("features"), arrays.get("cells"), item.mask))
+    return rows
+
+
+def test_provisional_labels_come_after_the_short_horizon_and_the_final_ones_replace_them(
+    tmp_path,
+):
+    from online_trav.model.loss import cell_labels
+
+    run = tmp_path / "run"
+    session = Session(tiny(*EARLY), run)
+    frames = list(open_source(SOURCE, session.config, stop=24))
+    for frame in frames[:10]:
+        session.push(frame)
+    rows = _stored(run)  # frame 0 has 9 later frames: its provisional label, with features
+    assert [(r[0], r[1]) for r in rows] == [(0, True)] and rows[0][3] is not None
+    early = rows[0]
+    for frame in frames[10:18]:
+        session.push(frame)
+    rows = _stored(run)  # frames 0..3 final (14 later frames), 4..8 provisional
+    assert [(r[0], r[1]) for r in rows] == [(i, i > 3) for i in range(9)]
+    final = rows[0]
+    assert final[2] == early[2] and np.array_equal(final[3], early[3])  # features kept
+    assert (final[5] == 1).sum() > (early[5] == 1).sum() > 0  # the full horizon labels more
+    for frame in frames[18:]:
+        session.push(frame)
+    summary = session.close()
+    rows = _stored(run)
+    assert [r[0] for r in rows] == list(range(24)) and not any(r[1] for r in rows)
+    for index, _, _, features, cells, mask in rows:  # every frame's cells are its label's
+        grid = tuple(features.shape[-2:])
+        expected = cell_labels(torch.from_numpy(mask)[None], grid)[0].numpy()
+        np.testing.assert_array_equal(cells, expected, err_msg=f"frame {index}")
+    assert summary["labeled"] == 24 and summary["provisional_labels"] == 15
+    assert summary["replay_frames"] == 24
+    with ReplayMemory(run / "replay.db") as memory:
+        assert memory.seen == 24  # a replacement is not a new frame
+    # off: the labels of before, final only (the default horizon, 20, is not below 8)
+    off = Session(tiny("online.lockstep=1"), tmp_path / "off")
+    counts = [off.push(f).labeled for f in frames[:12]]
+    assert counts == [0] * 8 + [1] * 4 and off.stats.provisional_labels == 0
+    assert off.close()["provisional_labels"] == 0
+    assert [(r[0], r[1]) for r in _stored(tmp_path / "off")] == [(i, False) for i in range(12)]
+
+
+def test_resume_gives_frames_that_had_only_provisional_labels_their_final_ones(tmp_path):
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+
+    run = tmp_path / "run"
+    session = Session(tiny(*EARLY), run)
+    for frame in open_source(SOURCE, session.config, stop=20):
+        session.push(frame)
+    # killed: no flush, no checkpoint; frames 0..5 final, 6..10 provisional only
+    session.replay.close()
+    session.odometry.close()
+    assert [(r[0], r[1]) for r in _stored(run)] == [(i, i > 5) for i in range(11)]
+    sets = [a for s in [*TINY, *EARLY[2:]] for a in ("--set", s)]
+    resumed = CliRunner().invoke(
+        app, ["stream", SOURCE, "--resume", str(run), "--lockstep", "1", *sets]
+    )
+    assert resumed.exit_code == 0, resumed.output
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["already_stored"] == 6 and summary["frames"] == 18  # from frame 6 on
+    rows = _stored(run)
+    assert [r[0] for r in rows] == list(range(24))  # every frame once, in its own place
+    assert not any(r[1] for r in rows) and all(r[3] is not None for r in rows)
+    with ReplayMemory(run / "replay.db") as memory:
+        assert memory.seen == 24 and memory.provisional_count() == 0

@@ -142,3 +142,94 @@ def test_sigkill_loses_nothing_committed(tmp_path):
         indices = [memory.get(i).frame_index for i in memory.ids()]
     assert len(indices) >= committed + 1  # every printed (committed) frame is there
     assert indices == list(range(len(indices)))
+
+
+# --- provisional labels (issue 25, point 2) ---------------------------------------------
+
+
+def _labeled(i: int, provisional: bool, features: bool = False) -> ReplayItem:
+    from online_trav.learning.features import feature_record
+
+    item = _item(i, size=(16, 16))
+    item.provisional = provisional
+    if not provisional:  # the full horizon labels more of the frame
+        item.mask = np.maximum(item.mask, np.eye(16, dtype=np.uint8))
+    if features:
+        rng = np.random.default_rng(100 + i)
+        item.derived = feature_record(rng.standard_normal((4, 4, 4)), item.mask, 7)
+    return item
+
+
+def _derived(memory: ReplayMemory, frame_id: int):
+    from replay.record import decode_arrays
+
+    row = memory._db.execute(
+        "SELECT version, arrays FROM derived WHERE frame_id = ?", (frame_id,)
+    ).fetchone()
+    return None if row is None else (row[0], decode_arrays(row[1]))
+
+
+def test_a_final_label_replaces_the_provisional_one_and_keeps_its_features(tmp_path):
+    import torch
+
+    from online_trav.learning.features import CELLS, FEATURES, relabel
+    from online_trav.model.loss import cell_labels
+
+    memory = ReplayMemory(tmp_path / "r.db", capacity_frames=4, rederive=relabel)
+    ids = [memory.insert(_labeled(i, provisional=True, features=True)) for i in range(3)]
+    before = _derived(memory, ids[0])
+    assert memory.provisional_count() == 3 and memory.last_frame_index("seq", True) is None
+    assert memory.insert(_labeled(0, provisional=False)) == ids[0]  # in place: same id
+    assert memory.ids() == ids and memory.seen == 3 and len(memory) == 3
+    stored = memory.get(ids[0])
+    assert not stored.provisional and stored.frame_index == 0
+    np.testing.assert_array_equal(stored.mask, _labeled(0, False).mask)
+    version, arrays = _derived(memory, ids[0])
+    assert version == before[0] == 7  # the features and their encoder version stay
+    np.testing.assert_array_equal(arrays[FEATURES], before[1][FEATURES])
+    cells = cell_labels(torch.from_numpy(stored.mask)[None], (4, 4))[0].numpy()
+    np.testing.assert_array_equal(arrays[CELLS], cells)  # the cells are the new mask's
+    assert not np.array_equal(arrays[CELLS], before[1][CELLS])
+    # a refresh that read the provisional mask before the replacement stores the new cells
+    memory.insert(_labeled(1, provisional=False))
+    stale = relabel(_labeled(1, True, True).derived, _labeled(1, True).mask)
+    memory.put_derived(ids[1], stale)
+    cells = cell_labels(torch.from_numpy(memory.get(ids[1]).mask)[None], (4, 4))[0].numpy()
+    np.testing.assert_array_equal(_derived(memory, ids[1])[1][CELLS], cells)
+    # capacity counts frames, not labels: one more frame fits, the next evicts the oldest
+    memory.insert(_labeled(3, provisional=True))
+    memory.insert(_labeled(2, provisional=False))
+    assert len(memory) == 4 and memory.seen == 4
+    memory.insert(_labeled(4, provisional=True))
+    assert [memory.get(i).frame_index for i in memory.ids()] == [1, 2, 3, 4]
+    assert _derived(memory, ids[0]) is None  # went with its frame
+    keys = [memory.get(i).frame_index for i in memory.ids()]
+    assert len(keys) == len(set(keys)) and memory.last_frame_index("seq", True) == 2
+    assert memory.last_frame_index("seq") == 4 and memory.provisional_count() == 2
+    # a frame offered before but no longer stored (evicted, or declined) is not offered again
+    assert memory.insert(_labeled(0, provisional=False), replace_only=True) is None
+    assert memory.seen == 5 and len(memory) == 4
+    # without rederive a replacement drops the features (their cells would be the old label's)
+    plain = ReplayMemory(tmp_path / "p.db")
+    first = plain.insert(_labeled(0, provisional=True, features=True))
+    plain.insert(_labeled(0, provisional=False))
+    assert _derived(plain, first) is None and len(plain) == 1
+
+
+def test_a_replay_memory_from_before_provisional_labels_opens_with_every_frame_final(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "old.db"
+    with ReplayMemory(path) as memory:
+        memory.insert(_item(5))
+    db = sqlite3.connect(path)  # the frames table as it was before the column
+    db.executescript(
+        "CREATE TABLE f2 AS SELECT id, time, pose, sequence, condition, frame_index, image,"
+        " mask, nbytes FROM frames; DROP TABLE frames; ALTER TABLE f2 RENAME TO frames;"
+    )
+    db.close()
+    with ReplayMemory(path) as memory:
+        assert not memory.get(memory.ids()[0]).provisional
+        assert memory.last_frame_index("seq", final_only=True) == 5
+        memory.insert(_labeled(6, provisional=True))
+        assert memory.provisional_count() == 1 and len(memory) == 2

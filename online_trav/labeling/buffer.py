@@ -1,7 +1,9 @@
 """Trajectory buffer: holds each frame until the future it is labelled from has been driven.
 
 Only frames still waiting for their horizon are kept (with their poses), so memory is
-bounded by the horizon, whatever the length of the stream.
+bounded by the horizon, whatever the length of the stream. With a provisional horizon,
+each frame is also emitted once that shorter future exists (``Ready.provisional``), and
+again, final, once its full horizon does.
 """
 
 from __future__ import annotations
@@ -25,27 +27,37 @@ class Pending:
     pose: np.ndarray | None
     odometer: float
     broken: str | None = None
+    provisional_done: bool = False  # emitted (or passed over) at the provisional horizon
 
 
 @dataclass
 class Ready:
-    """A frame whose future is known: ``future`` holds the poses after it (F x 4 x 4)."""
+    """A frame whose future is known: ``future`` holds the poses after it (F x 4 x 4);
+    ``complete``: the horizon it was emitted for was driven (False: flushed at the end of
+    the stream); ``provisional``: that horizon is the provisional one, a final emission of
+    the frame follows."""
 
     frame: Frame
     pose: np.ndarray | None
     future: np.ndarray
     complete: bool
     broken: str | None = None
+    provisional: bool = False
 
 
 class TrajectoryBuffer:
     """Emits frames in order once ``horizon`` later frames (or the time or distance cap) exist.
 
     Frames without a pose pass through in order; they contribute no future pose to others.
+    With ``provisional`` > 0 (fewer than the horizon), every frame is emitted first once
+    that many later frames exist (``Ready.provisional``, its future cut there), unless its
+    future is broken by then or the caps complete it first. Each push returns the final
+    emissions before the provisional ones, each kind oldest first (so in frame order).
     """
 
-    def __init__(self, config: LabelingConfig) -> None:
+    def __init__(self, config: LabelingConfig, provisional: int = 0) -> None:
         self.config = config
+        self.provisional = provisional if 0 < provisional < config.horizon else 0
         self._pending: deque[Pending] = deque()
         self._odometer = 0.0
         self._last_position: np.ndarray | None = None
@@ -73,6 +85,8 @@ class TrajectoryBuffer:
         ready = []
         while self._pending and self._head_complete():
             ready.append(self._emit(complete=True))
+        if self.provisional:
+            ready += self._provisionals()
         return ready
 
     def flush(self) -> list[Ready]:
@@ -93,13 +107,35 @@ class TrajectoryBuffer:
         head, newest = self._pending[0], self._pending[-1]
         return len(self._pending) > self.config.horizon or self._beyond_caps(head, newest)
 
-    def _emit(self, complete: bool) -> Ready:
-        head = self._pending.popleft()
-        future = []
-        for later in islice(self._pending, self.config.horizon):
-            if self._beyond_caps(head, later):
+    def _future(self, at: int, count: int) -> np.ndarray:
+        """The poses of up to ``count`` frames after the waiting frame ``at`` (F x 4 x 4),
+        within the caps."""
+        waiting, future = self._pending[at], []
+        for later in islice(self._pending, at + 1, at + 1 + count):
+            if self._beyond_caps(waiting, later):
                 break
             if later.pose is not None:
                 future.append(later.pose)
-        poses = np.array(future).reshape(-1, 4, 4)
+        return np.array(future).reshape(-1, 4, 4)
+
+    def _emit(self, complete: bool) -> Ready:
+        poses = self._future(0, self.config.horizon)
+        head = self._pending.popleft()
         return Ready(head.frame, head.pose, poses, complete, head.broken)
+
+    def _provisionals(self) -> list[Ready]:
+        """The frames that now have ``provisional`` later frames, oldest first (one a push:
+        the frame that many before the newest). A frame whose future is broken by then
+        gets none: its final label is empty anyway."""
+        ready = []
+        for at in range(len(self._pending) - self.provisional):
+            waiting = self._pending[at]
+            if waiting.provisional_done:
+                continue
+            waiting.provisional_done = True
+            if waiting.broken is None:
+                future = self._future(at, self.provisional)
+                ready.append(
+                    Ready(waiting.frame, waiting.pose, future, True, None, provisional=True)
+                )
+        return ready

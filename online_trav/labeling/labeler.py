@@ -172,15 +172,23 @@ class Labeler:
     """Streaming labeler: push frames with their poses, get labels once their horizon is
     driven (in order); ``flush`` at the end labels the rest from the future they have.
 
+    With ``provisional`` (the online stream; offline label sets keep final labels only) and
+    ``labeling.provisional_horizon`` in effect, a frame is also labelled, by ``label_frame``
+    from the shorter future, once that many later frames exist: a ``provisional`` label,
+    followed by its final one. A push returns the final labels before the provisional
+    ones, each kind in frame order.
+
     A pose the odometry jumped to (``implausible_step``) would put wrong contacts into every
     label whose future holds it: that frame and the frames waiting for it get an empty
-    label instead, counted in ``unlabeled_around_jumps``.
+    label instead, counted in ``unlabeled_around_jumps`` (a provisional label made before
+    the jump came is followed by that empty final one; none is made after it).
     """
 
-    def __init__(self, config: Config, detail: bool = False) -> None:
+    def __init__(self, config: Config, detail: bool = False, provisional: bool = False) -> None:
         self.config = config
         self.detail = detail
-        self.buffer = TrajectoryBuffer(config.labeling)
+        self.provisional_horizon = config.labeling.provisional_frames if provisional else 0
+        self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
         self.unlabeled_around_jumps = 0
         self._last_posed: tuple[float, np.ndarray] | None = None
         if config.labeling.denoise.enabled:
@@ -218,6 +226,7 @@ class Labeler:
         labeled = label_frame(
             ready.frame, ready.pose, ready.future, self.config, min_future, self.detail
         )
+        labeled.provisional = ready.provisional
         if not ready.complete and labeled.info["reason"] is None:
             labeled.info["reason"] = (
                 f"partial: end of stream, {len(ready.future)} of {horizon} future poses"

@@ -103,7 +103,7 @@ def label_source(
         frames = tqdm(source, total=len(source), desc="label", unit="frame")
         if source.has_lidar:
             odometry = Odometry(config.odometry)
-            labeler = Labeler(config, detail=show)
+            labeler = Labeler(config, detail=show, provisional=False)  # final labels only
             for frame in frames:
                 pose = odometry.update(frame)
                 if show:

@@ -25,6 +25,14 @@ def feature_record(features: np.ndarray, mask: np.ndarray, encoder_steps: int) -
     return Derived({FEATURES: features.astype(np.float16), CELLS: cells}, encoder_steps)
 
 
+def relabel(record: Derived, mask: np.ndarray) -> Derived:
+    """The same features (and encoder version) with the cell labels of a new PU mask: a
+    frame whose provisional label the full one replaced keeps its cached features."""
+    grid = tuple(record.arrays[FEATURES].shape[-2:])
+    cells = cell_labels(torch.from_numpy(mask)[None], grid)[0].numpy().astype(np.uint8)
+    return Derived({**record.arrays, CELLS: cells}, record.version, frame_id=record.frame_id)
+
+
 def feature_batch(records: list[Derived]) -> tuple[torch.Tensor, torch.Tensor]:
     """(B x d x h x w float32 features, B x h x w cell labels) of the records that share the
     first record's grid (frames of one source all do)."""
