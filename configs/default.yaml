@@ -513,6 +513,8 @@ online:
   checkpoint_every_s: 10.0  # write a checkpoint this often: a kill loses the steps since the last one (tools/kill_test.py, five kills in 300 frames: tail AUROC 0.12 below an uninterrupted run at 60 s, since most sessions died before their first checkpoint)
   max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
   max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
+  guard_frames: 8  # the publishing guard: the newest N labeled frames are held out of training, and an update is published only if it scores them no worse than the weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes every update
+  guard_tolerance: 0.0  # the guard rejects a candidate whose PU figure on the held-out frames is more than this below the published weights'
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
   trainer_nice: auto  # Linux: the trainer thread runs this much nicer (0 to 19) than the rest, so it takes only the time the predictor and the bookkeeping leave; auto: 19 with --realtime, where a frame must not wait for a step, else 0 (19 starves the trainer in a stream that runs as fast as it can)
@@ -531,6 +533,7 @@ online:
   eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz, 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than labeling.horizon loses none (a resume scores again from its last final label); 0: at the end only
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change
   recovery_margin: 0.01  # recovery_to_tail_frames: the running AUROC counts as back at its segment's tail level within this margin
+  recovery_window: 20  # frames of the short running within-row AUROC behind recovery_within_row_frames (the eval_window of 50 cannot show a recovery sooner than 50 frames after a change)
   seed: 0  # seed of initialisation and augmentation
 ros2:
   distro: jazzy  # ROS 2 distribution of the system: its message definitions and type hashes (Jazzy, Kilted and Rolling share them; Humble has none)

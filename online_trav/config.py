@@ -860,6 +860,20 @@ class OnlineConfig(Section):
         description="a step that moves a weight tensor by more than this many times its norm"
         " (plus 1) diverged: it is skipped like a non-finite one",
     )
+    guard_frames: int = Field(
+        8,
+        ge=0,
+        description="the publishing guard: the newest N labeled frames are held out of"
+        " training, and an update is published only if it scores them no worse than the"
+        " weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes"
+        " every update",
+    )
+    guard_tolerance: float = Field(
+        0.0,
+        ge=0,
+        description="the guard rejects a candidate whose PU figure on the held-out frames is"
+        " more than this below the published weights'",
+    )
     lockstep: float | None = Field(
         None,
         ge=0,
@@ -947,6 +961,13 @@ class OnlineConfig(Section):
         ge=0,
         description="recovery_to_tail_frames: the running AUROC counts as back at its"
         " segment's tail level within this margin",
+    )
+    recovery_window: int = Field(
+        20,
+        gt=1,
+        description="frames of the short running within-row AUROC behind"
+        " recovery_within_row_frames (the eval_window of 50 cannot show a recovery sooner"
+        " than 50 frames after a change)",
     )
     seed: int = Field(0, description="seed of initialisation and augmentation")
 

@@ -25,7 +25,7 @@ from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights, resume_config, resume_model_file
 from online_trav.learning.device import resolve_device
-from online_trav.learning.features import feature_record, relabel
+from online_trav.learning.features import CELLS, feature_record, grid_cells, relabel
 from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
@@ -213,6 +213,8 @@ class Session:
         score = version = None
         if self.trainer is not None:
             self.trainer.raise_if_failed()
+            if self.trainer.holdout is not None:  # where the guard's verdicts fall
+                self.trainer.holdout.frame_index = frame.index
         scored = None
         if self.predictor is not None and frame.image is not None:
             if predict:
@@ -329,7 +331,7 @@ class Session:
             derived = None
             if scored is not None:
                 derived = feature_record(scored.features, mask, scored.info.encoder_steps)
-            self.replay.insert(
+            frame_id = self.replay.insert(
                 ReplayItem(
                     image=image,
                     mask=mask,
@@ -348,10 +350,21 @@ class Session:
                 self._provisional.add(frame.index)
             else:
                 self._provisional.discard(frame.index)
+            self._remember_truth(frame_id, frame, derived)
         if labeled:  # frames the labeler passed over never get a label
             newest = labeled[-1].frame.index
             for index in [i for i in self._pending if i < newest]:
                 del self._pending[index]
+
+    def _remember_truth(self, frame_id: int | None, frame: Frame, derived) -> None:
+        """A stored frame's ground truth at the feature grid, for the guard to measure how
+        its verdicts track the true figures (sources with ground truth only)."""
+        guard = self.trainer.holdout if self.trainer is not None else None
+        if guard is None or frame_id is None or frame.gt_mask is None or derived is None:
+            return
+        model = self.config.model
+        _, gt = to_working_size(frame.image, frame.gt_mask, model.image_height, model.output_stride)
+        guard.remember_truth(frame_id, grid_cells(gt, derived.arrays[CELLS].shape))
 
     def _count(
         self,
@@ -505,6 +518,7 @@ class Session:
                 "encoder_steps": trainer.encoder_steps,
                 "refreshed_features": trainer.refreshed,
                 "nonfinite_steps": trainer.guard.skipped,
+                "rejected_updates": trainer.holdout.rejected() if trainer.holdout else 0,
                 "learning_stopped": trainer.stopped,
                 "model_version": trainer.version,
                 "replay_frames": stats.replay_frames,
@@ -520,10 +534,15 @@ class Session:
             # the old single figure: the rate of whichever step dominates the schedule
             fast = "encoder" if online.adapt == "full" else "head"
             out["trainer_steps_per_s"] = out[f"{fast}_steps_per_s"]
+            if trainer.holdout is not None:
+                out["guard"] = trainer.holdout.summary()
         if self.prequential.segments:
             out["prequential"] = self.prequential.summary()
             if self.run_dir is not None:
-                self.prequential.plot(self.run_dir / PLOT_NAME, training_start=self.training_start)
+                rejected = out.get("guard", {}).get("rejected_frames")
+                self.prequential.plot(
+                    self.run_dir / PLOT_NAME, training_start=self.training_start, rejected=rejected
+                )
                 out["prequential_plot"] = str(self.run_dir / PLOT_NAME)
         return out
 

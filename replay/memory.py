@@ -90,6 +90,7 @@ class ReplayMemory:
         # derived arrays made anew for a frame's current mask (they hold cells computed from
         # the label): a relabelled frame keeps its features; None: they are dropped
         self.rederive = rederive
+        self.held_back = 0  # the newest frames no draw takes (the publishing guard's slice)
         self._lock = threading.RLock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -349,7 +350,11 @@ class ReplayMemory:
         return [rows[i] for i in picks]
 
     def _draw(self, ids: list[int], n: int) -> list[int]:
-        """``recent_ratio`` of n ids from the newest ``recent_window``, the rest from all."""
+        """``recent_ratio`` of n ids from the newest ``recent_window``, the rest from all;
+        never one of the ``held_back`` newest frames of the memory."""
+        if self.held_back:
+            held = set(self.newest(self.held_back))
+            ids = [i for i in ids if i not in held]
         if not ids or n < 1:
             return []
         n_recent = int(round(n * self.recent_ratio))
@@ -379,6 +384,31 @@ class ReplayMemory:
             )
             for r in rows
         }
+
+    def newest(self, n: int) -> list[int]:
+        """Ids of the ``n`` newest frames, oldest first."""
+        with self._lock:
+            rows = self._db.execute("SELECT id FROM frames ORDER BY id DESC LIMIT ?", (n,))
+            return [r[0] for r in rows][::-1]
+
+    def derived_of(self, ids: list[int]) -> dict[int, Derived]:
+        """The derived arrays of those frames that have them."""
+        if not ids:
+            return {}
+        marks = ",".join("?" * len(ids))
+        with self._lock:
+            rows = self._db.execute(
+                f"SELECT frame_id, version, arrays FROM derived WHERE frame_id IN ({marks})",
+                list(ids),
+            ).fetchall()
+        return {r[0]: Derived(decode_arrays(r[2]), r[1], frame_id=r[0]) for r in rows}
+
+    def items(self, ids: list[int]) -> dict[int, ReplayItem]:
+        """The frames of those ids still stored."""
+        if not ids:
+            return {}
+        with self._lock:
+            return self._rows(list(ids))
 
     def get(self, item_id: int) -> ReplayItem:
         with self._lock:

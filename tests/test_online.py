@@ -39,6 +39,7 @@ TINY = [
     "online.batch_size=2",
     "online.min_frames=2",
     "online.snapshot_every_steps=1",
+    "online.guard_frames=0",  # the guard's own tests turn it on
     "labeling.horizon=8",
     "synthetic.camera.height=48",
     "synthetic.camera.width=128",

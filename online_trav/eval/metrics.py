@@ -254,3 +254,43 @@ def row_prior_within_row(hist: RowHistogram) -> float | None:
     """The row prior's within-row AUROC on the pixels ``hist`` counted, wherever they hold a
     pair (no second histogram of the prior)."""
     return ROW_ONLY_WITHIN_ROW if hist.pairs else None
+
+
+def _rank_u(positive: np.ndarray, negative: np.ndarray) -> float:
+    """Mann-Whitney U of positives over negatives (ties count half), from joint ranks."""
+    joint = np.concatenate([positive, negative])
+    order = np.argsort(joint, kind="mergesort")
+    ranks = np.empty(len(joint))
+    ranks[order] = np.arange(1, len(joint) + 1)
+    sorted_scores = joint[order]  # ties share the mean of their ranks
+    starts = np.r_[0, np.flatnonzero(np.diff(sorted_scores)) + 1]
+    ends = np.r_[starts[1:], len(joint)]
+    mean_rank = (starts + ends + 1) / 2.0
+    ranks[order] = np.repeat(mean_rank, ends - starts)
+    return float(ranks[: len(positive)].sum() - len(positive) * (len(positive) + 1) / 2.0)
+
+
+def pair_auroc(
+    scores: np.ndarray, labels: np.ndarray, positive: int = 1, negative: int = 0
+) -> dict[str, float | None]:
+    """Exact AUROC of cells coded ``positive`` against those coded ``negative`` (other codes
+    ignored) on B x h x w arrays: pooled, and within rows (pairs of one row of one frame,
+    pooled over rows, as ``RowHistogram``). None where a figure has no pair. With PU codes
+    (labeled positive against unlabeled) it is the PU AUROC, which, for labels drawn at
+    random among the traversable cells, rises and falls with the true AUROC."""
+    scores, labels = np.asarray(scores, np.float64), np.asarray(labels)
+    is_pos, is_neg = labels == positive, labels == negative
+    pooled = None
+    if is_pos.any() and is_neg.any():
+        pooled = _rank_u(scores[is_pos], scores[is_neg]) / float(is_pos.sum() * is_neg.sum())
+    u = pairs = 0.0
+    for s, p, n in zip(
+        scores.reshape(-1, scores.shape[-1]),
+        is_pos.reshape(-1, scores.shape[-1]),
+        is_neg.reshape(-1, scores.shape[-1]),
+        strict=True,
+    ):
+        if p.any() and n.any():
+            u += _rank_u(s[p], s[n])
+            pairs += float(p.sum()) * float(n.sum())
+    return {"auroc": pooled, "within_row_auroc": u / pairs if pairs else None}

@@ -18,10 +18,14 @@ FEATURES = "features"
 CELLS = "cells"
 
 
+def grid_cells(mask: np.ndarray, grid: tuple[int, int]) -> np.ndarray:
+    """A mask at the working size (PU or ground-truth codes) as one code per feature cell."""
+    return cell_labels(torch.from_numpy(mask)[None], tuple(grid))[0].numpy().astype(np.uint8)
+
+
 def feature_record(features: np.ndarray, mask: np.ndarray, encoder_steps: int) -> Derived:
     """features: d x h x w (any float dtype); mask: the frame's PU mask at the working size."""
-    grid = tuple(features.shape[-2:])
-    cells = cell_labels(torch.from_numpy(mask)[None], grid)[0].numpy().astype(np.uint8)
+    cells = grid_cells(mask, features.shape[-2:])
     return Derived({FEATURES: features.astype(np.float16), CELLS: cells}, encoder_steps)
 
 

@@ -20,8 +20,13 @@ Kept = list[tuple[torch.Tensor, torch.Tensor]]  # (tensor, its copy before the s
 
 
 def _all_finite(tensors: Iterable[torch.Tensor]) -> bool:
-    flags = [torch.isfinite(t).all() for t in tensors]
-    return bool(torch.stack(flags).all()) if flags else True
+    """Whether every element is finite, from one norm per tensor (a NaN or an infinity makes
+    the norm so; so do finite values past about 1e19, which no sane step has): a tenth of
+    the time of an elementwise test, which took 8 ms of a 160 ms head step."""
+    tensors = [t.detach() for t in tensors]
+    if not tensors:
+        return True
+    return bool(torch.isfinite(torch.stack(torch._foreach_norm(tensors))).all())
 
 
 class FiniteSteps:
@@ -56,8 +61,9 @@ class FiniteSteps:
         if not pairs:
             return True
         with torch.no_grad():
-            moved = torch.stack([(t - b).norm() for t, b in pairs])
-            scale = torch.stack([b.norm() for _, b in pairs]) + 1.0
+            after, before = [t.detach() for t, _ in pairs], [b for _, b in pairs]
+            moved = torch.stack(torch._foreach_norm(torch._foreach_sub(after, before)))
+            scale = torch.stack(torch._foreach_norm(before)) + 1.0
             return bool((moved <= self.max_ratio * scale).all())
 
     def step(self, loss: torch.Tensor, optimizers: list[torch.optim.Optimizer], kept: Kept) -> bool:

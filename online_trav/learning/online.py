@@ -39,6 +39,7 @@ from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.device import resolve_device
 from online_trav.learning.features import feature_batch, feature_record
 from online_trav.learning.guard import FiniteSteps
+from online_trav.learning.holdout import PublishGuard
 from online_trav.learning.offline import LOSS_TERMS, train_step
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel, total_loss
@@ -51,6 +52,15 @@ CHECKPOINT_NAME = "online_checkpoint.pt"
 IDLE_WAIT_S = 0.05
 KINDS = ("head", "encoder")
 TIMED_STEPS = 1000  # recent step times kept per kind for the median rate
+
+
+def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    """Adam, fused where this torch has it: on the CPU since torch 2.4, a step of the heads'
+    1M parameters took 1.2 ms against 4.2."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except RuntimeError:
+        return torch.optim.Adam(params, lr=lr)
 
 
 class TrainerError(RuntimeError):
@@ -103,12 +113,10 @@ class OnlineTrainer:
         self.warm_start = bool(state.get("warm_start", False)) if resumed else init is not None
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
         head_lr = online.lr if self.adapt == "full" else online.head_lr
-        self.head_optimizer = torch.optim.Adam(self.model.head_parameters(), lr=head_lr * scale)
+        self.head_optimizer = adam(self.model.head_parameters(), head_lr * scale)
         self.encoder_optimizer = None
         if self.adapt != "heads":
-            self.encoder_optimizer = torch.optim.Adam(
-                self.model.encoder_parameters(), lr=online.lr * scale
-            )
+            self.encoder_optimizer = adam(self.model.encoder_parameters(), online.lr * scale)
         self.gen = torch.Generator().manual_seed(online.seed + 1)
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
         self.losses: dict[str, float] = {}
@@ -131,8 +139,12 @@ class OnlineTrainer:
         self.average = WeightAverage(self.model, decay) if decay > 0 else None
         if self.average is not None and "average" in state:
             self.average.load_state_dict(state["average"])
+        self.holdout = None
+        if online.guard_frames:
+            self.holdout = PublishGuard(replay, online.guard_frames, online.guard_tolerance)
         self.board = SnapshotBoard()
         self._publish()
+        self._good = {part: self._kept(part) for part in KINDS}
         self._last_checkpoint = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -190,7 +202,8 @@ class OnlineTrainer:
 
     @property
     def ready(self) -> bool:
-        return len(self.replay) >= self.config.online.min_frames
+        """The memory holds ``online.min_frames`` beside the frames the guard holds out."""
+        return len(self.replay) - self.replay.held_back >= self.config.online.min_frames
 
     # -- the two kinds of step -----------------------------------------------------------
     def head_step(self) -> dict[str, float] | None:
@@ -264,11 +277,11 @@ class OnlineTrainer:
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
         self.last_kind = kind
         if kind == "encoder" and self.adapt == "two_speed":
-            self.version += 1  # a new encoder: cached features are measured against it
-            self._publish()
-            self._refresh(self.config.online.refresh_per_encoder_step)
+            # a new encoder: cached features are measured against it
+            if self._offer("encoder"):
+                self._refresh(self.config.online.refresh_per_encoder_step)
         else:
-            self._publish_if_due()
+            self._publish_if_due("encoder" if self.adapt == "full" else "head")
         seconds = time.perf_counter() - start
         self.step_seconds[kind].append(seconds)
         self.spent_s[kind] += seconds
@@ -325,17 +338,58 @@ class OnlineTrainer:
         self._last_snapshot = time.monotonic()
         self._steps_at_snapshot = self.steps
 
-    def _publish_if_due(self) -> None:
+    def _publish_if_due(self, kind: str) -> None:
         online = self.config.online
         now = time.monotonic()
         lockstep = online.lockstep is not None  # snapshots by step count only: reproducible
         if self.steps - self._steps_at_snapshot >= online.snapshot_every_steps or (
             not lockstep and now - self._last_snapshot >= online.snapshot_every_s
         ):
-            self.version += 1
-            self._publish()
+            self._offer(kind)
         if now - self._last_checkpoint >= online.checkpoint_every_s:
             self.save()
+
+    def _offer(self, kind: str) -> bool:
+        """Publish the trainer's weights if the guard passes them (``kind``: what changed
+        since the last publish, the heads or the whole network); else go back to the
+        weights of the last publish. Returns whether they were published."""
+        if self.holdout is not None:
+            info, published = self.board.newest(-1)
+            if not self.holdout.judge(
+                kind, self.scoring_model, published, info.version, info.encoder_steps
+            ):
+                self._restore(kind)
+                self._last_snapshot, self._steps_at_snapshot = time.monotonic(), self.steps
+                return False
+        self.version += 1
+        self._publish()
+        self._good["head"] = self._kept("head")
+        if kind == "encoder":
+            self._good["encoder"] = self._kept("encoder")
+        return True
+
+    def _kept(self, part: str) -> dict[str, dict[str, torch.Tensor]]:
+        """Copies of the trainer's and the average's weights: the heads, or the whole
+        network (``encoder``), to go back to when the guard rejects what follows."""
+        if self.holdout is None:
+            return {}
+        models = {"trainer": self.model, "average": self.scoring_model}
+        return {
+            name: {
+                k: v.detach().clone()
+                for k, v in model.state_dict().items()
+                if part == "encoder" or self.model.is_head(k)
+            }
+            for name, model in models.items()
+        }
+
+    def _restore(self, kind: str) -> None:
+        """The weights of the last publish: the heads, and after an encoder step the
+        encoder too (the heads kept at the last publish, whichever kind it was)."""
+        for part in ("encoder", "head") if kind == "encoder" else ("head",):
+            kept = self._good[part]
+            self.model.load_state_dict(kept["trainer"], strict=False)
+            self.scoring_model.load_state_dict(kept["average"], strict=False)
 
     def save(self) -> None:
         """Only what resuming needs: the scoring average whole, the trainer's heads and

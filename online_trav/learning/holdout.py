@@ -1,0 +1,198 @@
+"""The publishing guard: an update reaches the predictor only if it scores the newest
+held-back frames no worse than the weights that score now.
+
+After a warm start, encoder steps on a replay of 110 to 190 frames took a good model's tail
+AUROC from 0.857 to 0.771. So the newest ``online.guard_frames`` labeled frames are held out
+of training (they join it as newer frames push them out of the slice), and every candidate
+(the weights a publish would post: an encoder step, or the head steps since the last
+publish) is scored on them beside the published weights. The measure is PU-valid: the mean
+of the AUROC of labeled positive cells against unlabeled cells over the slice and within
+image rows; under labels drawn at random among traversable cells it rises and falls with
+the true figures. A candidate below the published weights' figure (less
+``online.guard_tolerance``) is rejected: the trainer goes back to the weights it had at the
+last publish. Where frames carry ground truth (the synthetic world) each verdict also
+records the true change, so a run shows how well the measure tracks it; ground truth never
+decides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from online_trav.eval.metrics import pair_auroc
+from online_trav.learning.features import CELLS, FEATURES, grid_cells
+from online_trav.model.torch_model import TravModel
+from replay import ReplayMemory
+
+KINDS = ("head", "encoder")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One candidate judged: its figure and the published weights', on the same slice."""
+
+    frame: int | None  # the newest frame pushed when it was judged
+    kind: str  # "head" (heads changed) or "encoder" (the whole network)
+    candidate: float | None
+    published: float | None
+    accepted: bool
+    true_change: float | None  # candidate minus published on ground truth, where known
+
+
+def measure(scores: np.ndarray, cells: np.ndarray, positive: int, negative: int) -> float | None:
+    """Mean of the pooled and within-row AUROC of ``positive`` against ``negative`` cells."""
+    figures = [f for f in pair_auroc(scores, cells, positive, negative).values() if f is not None]
+    return float(np.mean(figures)) if figures else None
+
+
+@torch.no_grad()
+def cell_scores(model: TravModel, features: torch.Tensor) -> np.ndarray:
+    """The model's readout (B x h x w) of encoder features."""
+    was_training = model.training
+    model.eval()
+    p = model.readout(model.flow(features)[0])
+    model.train(was_training)
+    return p.cpu().numpy()
+
+
+@torch.no_grad()
+def encoded(model: TravModel, images: list[np.ndarray]) -> torch.Tensor:
+    """Encoder features of stored frames (already at the working size)."""
+    was_training = model.training
+    model.eval()
+    features = model.encode(model.prepare(images))
+    model.train(was_training)
+    return features
+
+
+class PublishGuard:
+    """Holds back the slice, judges candidates, keeps the verdicts."""
+
+    def __init__(self, replay: ReplayMemory, frames: int, tolerance: float) -> None:
+        self.replay = replay
+        self.frames = frames
+        self.tolerance = tolerance
+        replay.held_back = frames
+        self.truth: dict[int, np.ndarray] = {}  # frame id -> ground-truth cells (diagnosis)
+        self.verdicts: list[Verdict] = []
+        self.frame_index: int | None = None  # set by the session as frames come
+        self._published: tuple[int, dict[int, np.ndarray]] = (-1, {})  # version, id -> scores
+
+    def remember_truth(self, frame_id: int, cells: np.ndarray) -> None:
+        """Ground-truth cells of a stored frame, to measure the guard by (never to decide)."""
+        self.truth[frame_id] = cells
+        if len(self.truth) > 4 * self.frames:  # the slice moves on; older ids never return
+            for old in sorted(self.truth)[: len(self.truth) - 2 * self.frames]:
+                del self.truth[old]
+
+    def judge(
+        self,
+        kind: str,
+        candidate: TravModel,
+        published: TravModel,
+        published_version: int,
+        published_encoder: int,
+    ) -> bool:
+        """Whether ``candidate`` may replace ``published`` (version ``published_version``,
+        whose encoder made the features cached at ``published_encoder``). A slice without
+        both labeled and unlabeled cells cannot judge: the candidate passes."""
+        ids = self.replay.newest(self.frames)
+        derived = self.replay.derived_of(ids)
+        missing = [
+            i for i in ids if i not in derived or derived[i].version != published_encoder
+        ]
+        images = self.replay.items(missing if kind == "head" else ids)
+        ids = [i for i in ids if i in derived or i in images]
+        if not ids:
+            return self._record(kind, None, None, None)
+        features = {i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
+                    for i in ids if i not in missing}
+        if missing:
+            fresh = encoded(published, [images[i].image for i in missing if i in images])
+            features |= dict(zip([i for i in missing if i in images], fresh[:, None], strict=True))
+        grid = next(iter(features.values())).shape[-2:]
+        cells = np.stack([self._cells(i, derived, images, grid) for i in ids])
+        pub = self._published_scores(published, published_version, ids, features)
+        if kind == "encoder":
+            cand = cell_scores(candidate, encoded(candidate, [images[i].image for i in ids]))
+        else:
+            cand = cell_scores(candidate, torch.cat([features[i] for i in ids]))
+        truth = [self.truth.get(i) for i in ids]
+        change = None
+        if all(t is not None for t in truth) and all(t.shape == grid for t in truth):
+            gt = np.stack(truth)
+            true_c, true_p = measure(cand, gt, 1, 0), measure(pub, gt, 1, 0)
+            change = None if true_c is None or true_p is None else true_c - true_p
+        return self._record(kind, measure(cand, cells, 1, 0), measure(pub, cells, 1, 0), change)
+
+    def _cells(self, frame_id: int, derived: dict, images: dict, grid) -> np.ndarray:
+        record = derived.get(frame_id)
+        if record is not None and record.arrays[CELLS].shape == tuple(grid):
+            return record.arrays[CELLS]
+        return grid_cells(images[frame_id].mask, grid)
+
+    def _published_scores(
+        self, model: TravModel, version: int, ids: list[int], features: dict
+    ) -> np.ndarray:
+        """The published weights' scores of the slice; a frame's are computed once a version."""
+        if self._published[0] != version:
+            self._published = (version, {})
+        known = self._published[1]
+        new = [i for i in ids if i not in known]
+        if new:
+            scores = cell_scores(model, torch.cat([features[i] for i in new]))
+            known.update(zip(new, scores, strict=True))
+        for old in [i for i in known if i not in ids]:
+            del known[old]
+        return np.stack([known[i] for i in ids])
+
+    def _record(
+        self, kind: str, candidate: float | None, published: float | None, change: float | None
+    ) -> bool:
+        accepted = (
+            candidate is None or published is None or candidate >= published - self.tolerance
+        )
+        self.verdicts.append(
+            Verdict(self.frame_index, kind, candidate, published, accepted, change)
+        )
+        return accepted
+
+    def rejected(self, kind: str | None = None) -> int:
+        return sum(not v.accepted and (kind is None or v.kind == kind) for v in self.verdicts)
+
+    def summary(self) -> dict:
+        """Counts by kind, the frames of rejections, and how the PU measure tracked the true
+        change where ground truth was known: the share of verdicts whose sign agreed, their
+        correlation, and the mean true change of accepted and rejected candidates."""
+        out: dict = {"frames": self.frames, "tolerance": self.tolerance}
+        for kind in KINDS:
+            judged = [v for v in self.verdicts if v.kind == kind]
+            out[kind] = {"judged": len(judged), "rejected": self.rejected(kind)}
+        out["rejected_frames"] = [v.frame for v in self.verdicts if not v.accepted]
+        known = [
+            v for v in self.verdicts
+            if v.true_change is not None and v.candidate is not None and v.published is not None
+        ]
+        pu = np.array([v.candidate - v.published for v in known])
+        true = np.array([v.true_change for v in known])
+        tracked: dict = {"verdicts": len(known)}
+        if len(known) >= 2:
+            moved = (pu != 0) & (true != 0)
+            tracked["sign_agreement"] = (
+                round(float(np.mean(np.sign(pu[moved]) == np.sign(true[moved]))), 3)
+                if moved.any() else None
+            )
+            both_vary = pu.std() > 0 and true.std() > 0
+            tracked["correlation"] = (
+                round(float(np.corrcoef(pu, true)[0, 1]), 3) if both_vary else None
+            )
+            for name, flag in (("accepted", True), ("rejected", False)):
+                chosen = [v.true_change for v in known if v.accepted is flag]
+                tracked[f"true_change_{name}"] = (
+                    round(float(np.mean(chosen)), 4) if chosen else None
+                )
+        out["tracking"] = tracked
+        return out

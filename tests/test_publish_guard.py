@@ -1,0 +1,112 @@
+"""The publishing guard: the newest frames are held out of training, and an update that
+scores them worse than the published weights never reaches the predictor."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_online import SOURCE, tiny  # noqa: E402
+
+from online_trav.learning.features import CELLS, FEATURES  # noqa: E402
+from online_trav.learning.online import OnlineTrainer  # noqa: E402
+from online_trav.model.preprocess import working_size  # noqa: E402
+from online_trav.session import Session  # noqa: E402
+from online_trav.sources import open_source  # noqa: E402
+from replay import Derived, ReplayItem, ReplayMemory  # noqa: E402
+
+GUARDED = ("model.readout=centre", "online.average_decay=0", "online.guard_frames=4",
+           "online.min_frames=1")
+
+
+def _separable_memory(path: Path, config, frames: int = 8) -> tuple[ReplayMemory, np.ndarray]:
+    """Frames whose cached features point along +v in the labeled cells, -v elsewhere; the
+    direction v. An identity flow and a centre at v rank every labeled cell first."""
+    model = config.model
+    h, w = working_size(48, 128, model.image_height, model.output_stride)
+    grid = (h // model.output_stride, w // model.output_stride)
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=model.feature_dim).astype(np.float32)
+    v /= np.linalg.norm(v)
+    memory = ReplayMemory(path, capacity_frames=100)
+    for index in range(frames):
+        cells = (rng.random(grid) < 0.3).astype(np.uint8)
+        sign = np.where(cells == 1, 1.0, -1.0)[None]
+        noise = rng.normal(scale=0.05, size=(model.feature_dim, *grid))
+        features = (sign * v[:, None, None] + noise).astype(np.float16)
+        image = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
+        memory.insert(
+            ReplayItem(
+                image=image,
+                mask=np.zeros((h, w), np.uint8),
+                frame_index=index,
+                derived=Derived({FEATURES: features, CELLS: cells}, 0),
+            )
+        )
+    return memory, v
+
+
+def _set_centre(trainer: OnlineTrainer, direction: np.ndarray) -> np.ndarray:
+    """The centre at where the flow takes features along ``direction``; returns it."""
+    with torch.no_grad():
+        z = trainer.model.flow(torch.from_numpy(direction)[None, :, None, None])[0]
+        trainer.model.centre.centre.copy_(z[0, :, 0, 0])
+    return z[0, :, 0, 0].numpy()
+
+
+def test_the_newest_frames_are_held_out_of_every_draw(tmp_path):
+    memory, _ = _separable_memory(tmp_path / "r.db", tiny(*GUARDED))
+    trainer = OnlineTrainer(tiny(*GUARDED), memory, tmp_path)
+    held = set(memory.newest(4))
+    drawn = {r.frame_id for _ in range(50) for r in memory.sample_derived(8, 0)}
+    drawn |= {it.id for _ in range(20) for it in memory.sample(4)}
+    assert len(held) == 4 and drawn and not drawn & held
+    assert trainer.ready  # 8 frames, 4 held out, min_frames 1
+
+
+def test_a_harmful_update_is_rejected_and_undone_a_good_one_published(tmp_path):
+    config = tiny(*GUARDED)
+    memory, v = _separable_memory(tmp_path / "r.db", config)
+    trainer = OnlineTrainer(config, memory, tmp_path)
+    centre = _set_centre(trainer, v)  # a good update: every labeled cell ranked first
+    assert trainer._offer("head")
+    good_version = trainer.board.version
+    _, published = trainer.board.newest(-1)
+    np.testing.assert_allclose(published.centre.centre.numpy(), centre, atol=1e-6)
+
+    _set_centre(trainer, -v)  # a deliberately harmful one: the ranking turned over
+    assert not trainer._offer("head")
+    assert trainer.board.version == good_version  # never published
+    np.testing.assert_allclose(trainer.model.centre.centre.detach().numpy(), centre, atol=1e-6)
+
+    with torch.no_grad():  # a harmful encoder: every cell's features alike
+        for p in trainer.model.encoder_parameters():
+            p.zero_()
+    assert not trainer._offer("encoder")  # judged on the slice's images, encoded anew
+    assert trainer.board.version == good_version
+    assert any(p.abs().sum() > 0 for p in trainer.model.encoder_parameters())  # undone
+    verdicts = trainer.holdout.summary()
+    assert verdicts["head"] == {"judged": 2, "rejected": 1}
+    assert verdicts["encoder"] == {"judged": 1, "rejected": 1}
+    memory.close()
+
+
+def test_a_guarded_stream_counts_and_plots_its_verdicts(tmp_path):
+    config = tiny("online.lockstep=1", "online.guard_frames=3")
+    session = Session(config, tmp_path / "run")
+    for frame in open_source(SOURCE, config, stop=24):
+        session.push(frame)
+    verdicts = list(session.trainer.holdout.verdicts)
+    summary = session.close()
+    guard = summary["guard"]
+    assert guard["head"]["judged"] > 0 and summary["head_steps"] > 0
+    assert summary["rejected_updates"] == guard["head"]["rejected"] + guard["encoder"]["rejected"]
+    assert len(guard["rejected_frames"]) == summary["rejected_updates"]
+    # the synthetic world has ground truth: each verdict knows the true change it made
+    assert [v.frame for v in verdicts] == sorted(v.frame for v in verdicts)
+    assert any(v.true_change is not None for v in verdicts)
+    assert (tmp_path / "run" / "prequential.png").is_file()
