@@ -127,6 +127,26 @@ def test_recovery_needs_a_full_window_of_the_new_condition():
     assert rec["b"] == 9  # the window 15..19 is the first full one above target
 
 
+def test_within_row_recovery_is_measured_on_the_short_window():
+    """After a change, recovery in rows counts from the first full ``recovery_window``."""
+    config = load_config(
+        None, ["online.eval_window=5", "online.eval_tail=5", "online.recovery_window=3"]
+    )
+    pq = Prequential(config)
+    gt = np.zeros((4, 6), np.uint8)
+    gt[:, 2:4] = 1  # traversable in the middle of every row: only within-row skill finds it
+    right = gt.astype(np.float32)
+    wrong = 1.0 - right
+    for i in range(8):
+        pq.add(i, "a", right, gt, 0)
+    for i in range(8, 20):  # wrong for four frames, then right
+        pq.add(i, "b", wrong if i < 12 else right, gt, 0)
+    segments = {s["condition"]: s for s in pq.summary()["segments"]}
+    assert segments["a"]["recovery_within_row_frames"] == 2  # frames 0..2: full and right
+    assert segments["b"]["recovery_within_row_frames"] == 6  # frames 12..14, from 8
+    assert pq.series[1]["recent_within_row_auroc"] is None  # not yet a full window
+
+
 @pytest.mark.parametrize("window_bins", [1000, 999])  # coarsened from the fine bins, or not
 def test_prequential_histograms_equal_binning_each_one_alone(window_bins):
     config = load_config(None, [f"online.eval_window_bins={window_bins}"])

@@ -69,6 +69,7 @@ def _segments(summary: dict) -> list[dict]:
                 "best_tail_within_row_auroc": seg.get("best_tail_within_row_auroc"),
                 "recovery_frames": seg.get("recovery_frames"),
                 "recovery_to_tail_frames": seg.get("recovery_to_tail_frames"),
+                "recovery_within_row_frames": seg.get("recovery_within_row_frames"),
             }
         )
     return rows
@@ -131,8 +132,11 @@ def format_table(result: dict) -> str:
     """The per-segment prequential table, then the final weights per condition."""
     lines = []
     if result["prequential_segments"]:
-        lines.append("prequential, last frames of each segment (tail); recovery to the tail level")
-        header = (*HEADERS.values(), "best100", "in-row100", "recover", "prior")
+        lines.append(
+            "prequential, last frames of each segment (tail); frames to recover to the tail"
+            " level (AUROC, and within rows over the short window)"
+        )
+        header = (*HEADERS.values(), "best100", "in-row100", "recover", "rec-row", "prior")
         lines.append(f"{'segment':<16}{'run':<18}" + "".join(f"{h:>9}" for h in header))
         by_segment: dict[str, list[tuple[str, dict]]] = {}
         for name, rows in result["prequential_segments"].items():
@@ -143,6 +147,7 @@ def format_table(result: dict) -> str:
                 values = [row[k] for k in TABLE_KEYS]
                 values += [row["best_tail_auroc"], row["best_tail_within_row_auroc"]]
                 values.append(row["recovery_to_tail_frames"])
+                values.append(row["recovery_within_row_frames"])
                 values.append(row["reference"]["auroc"])
                 lines.append(f"{segment:<16}{name:<18}" + "".join(_cell(v) for v in values))
     if "conditions" in result:

@@ -91,6 +91,7 @@ class Segment:
     rows: RowHistogram
     row_window: RowWindow
     row_tail: RowWindow
+    row_recent: RowWindow  # the short window that recovery is measured on
     end: int = 0
     frames: int = 0
     best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
@@ -101,8 +102,12 @@ class Segment:
         frame's fit) for the running window and the tail, which share them."""
         self.rows.add_cells(cells)
         coarse = coarse.astype(np.int32)
-        self.row_window.push(coarse)
-        self.row_tail.push(coarse)
+        for window in self.row_windows:
+            window.push(coarse)
+
+    @property
+    def row_windows(self) -> tuple[RowWindow, ...]:
+        return self.row_window, self.row_tail, self.row_recent
 
 
 class Prequential:
@@ -116,6 +121,7 @@ class Prequential:
         self.tail = online.eval_tail
         self.recovery_auroc = online.recovery_auroc
         self.recovery_margin = online.recovery_margin
+        self.recovery_window = online.recovery_window
         self.segments: list[Segment] = []
         self.overall = (ScoreHistogram(self.bins), ScoreHistogram(self.bins))
         self.rows = 0  # image rows of the within-row counts: the first frame's
@@ -131,6 +137,7 @@ class Prequential:
             rows=RowHistogram(self.row_bins, self.rows),
             row_window=RowWindow(self.window, self.window_row_bins),
             row_tail=RowWindow(self.tail, self.window_row_bins),
+            row_recent=RowWindow(self.recovery_window, self.window_row_bins),
         )
 
     def add(
@@ -187,6 +194,9 @@ class Prequential:
                 "version": version,
                 "auroc": run and run["auroc"],
                 "within_row_auroc": _rounded(seg.row_window.total.auroc()),
+                "recent_within_row_auroc": _rounded(seg.row_recent.total.auroc())
+                if len(seg.row_recent.queue) >= self.recovery_window
+                else None,
                 "reference_auroc": run_prior and run_prior["auroc"],
                 "window_frames": len(window),
             }
@@ -199,18 +209,22 @@ class Prequential:
             return self.series[-1]
         return None
 
-    def _recovery(self, seg: Segment, target: float | None) -> int | None:
-        """Frames from the segment's start until the running AUROC over a full window of
-        the new condition first reaches ``target`` (a part-filled window lets a few lucky
-        frames decide it), or None if it never does."""
+    def _recovery(
+        self, seg: Segment, target: float | None, figure: str = "auroc"
+    ) -> int | None:
+        """Frames from the segment's start until the running ``figure`` over a full window
+        of the new condition first reaches ``target`` (a part-filled window lets a few lucky
+        frames decide it), or None if it never does. ``recent_within_row_auroc`` is full
+        once it has a value."""
         if target is None:
             return None
         for row in self.series:
+            full = figure != "auroc" or row["window_frames"] >= self.window
             if (
                 row["condition"] == seg.condition
                 and seg.start <= row["frame"] <= seg.end
-                and row["window_frames"] >= self.window
-                and (row["auroc"] or 0) >= target
+                and full
+                and (row.get(figure) or 0) >= target
             ):
                 return row["frame"] - seg.start
         return None
@@ -224,6 +238,9 @@ class Prequential:
             tail_level = tail_metrics.get("auroc")
             if tail_level is not None:
                 tail_level -= self.recovery_margin
+            tail_within = tail_metrics.get("within_row_auroc")
+            if tail_within is not None:
+                tail_within -= self.recovery_margin
             segments.append(
                 {
                     "condition": seg.condition,
@@ -244,6 +261,11 @@ class Prequential:
                     "best_tail_within_row_auroc": _rounded(seg.best_tail_within_row_auroc),
                     "recovery_frames": self._recovery(seg, self.recovery_auroc),
                     "recovery_to_tail_frames": self._recovery(seg, tail_level),
+                    # the within-row AUROC of the last recovery_window frames back at the
+                    # tail's, less the margin
+                    "recovery_within_row_frames": self._recovery(
+                        seg, tail_within, "recent_within_row_auroc"
+                    ),
                 }
             )
         rows = RowHistogram(self.row_bins)  # the segments' sum: one addition less a frame
@@ -259,22 +281,33 @@ class Prequential:
         }
 
     def plot(
-        self, path: Path, title: str = "prequential AUROC", training_start: int | None = None
+        self,
+        path: Path,
+        title: str = "prequential AUROC",
+        training_start: int | None = None,
+        rejected: list[int] | None = None,
     ) -> None:
         """Write ``figure`` as a PNG."""
         import matplotlib.pyplot as plt
 
-        fig = self.figure(title, training_start)
+        fig = self.figure(title, training_start, rejected)
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=100)
         plt.close(fig)
 
-    def figure(self, title: str = "prequential AUROC", training_start: int | None = None):
+    def figure(
+        self,
+        title: str = "prequential AUROC",
+        training_start: int | None = None,
+        rejected: list[int] | None = None,
+    ):
         """Running AUROC over frames, its within-row AUROC dotted, the row prior dashed (its
         within-row AUROC is 0.5, a thin line), the recovery target and where training starts
-        labelled, condition changes marked. ``training_start`` is the first frame the trainer
-        stepped on; without it the plot marks the first frame scored with trained weights (a
-        model version above the first frame's), which is where training starts to show."""
+        labelled, condition changes marked, and a tick at the foot for each update the
+        publishing guard rejected (``rejected``: the frames at which it did).
+        ``training_start`` is the first frame the trainer stepped on; without it the plot
+        marks the first frame scored with trained weights (a model version above the first
+        frame's), which is where training starts to show."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -311,6 +344,15 @@ class Prequential:
             start, what = self._first_trained_frame(), "first trained weights"
         if start is not None:
             ax.axvline(start, color="tab:green", lw=1.2, ls="--", label=f"{what} (frame {start})")
+        if rejected:
+            ax.plot(
+                rejected,
+                [0.31] * len(rejected),
+                "|",
+                color="tab:red",
+                ms=8,
+                label=f"updates rejected by the guard ({len(rejected)})",
+            )
         for seg in self.segments:
             ax.axvline(seg.start, color="k", lw=0.8)
             ax.text(seg.start, 1.0, f" {seg.condition}", va="top", fontsize=9)

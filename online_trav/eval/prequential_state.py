@@ -46,7 +46,7 @@ def save(prequential: Prequential, path: Path) -> None:
             [[[h.pos, h.neg] for h in pair] for pair in recent], dtype=np.int64
         ).reshape(len(recent), 2, 2, prequential.window_bins)
         # the longer window's frames hold the shorter one's: the coarse counts are kept once
-        longer = max((seg.row_window, seg.row_tail), key=lambda w: w.frames)
+        longer = max(seg.row_windows, key=lambda w: w.frames)
         arrays[f"{i}/coarse"] = np.array(list(longer.queue), dtype=np.int32).reshape(
             len(longer.queue), 2, prequential.rows, prequential.window_row_bins
         )
@@ -103,8 +103,8 @@ def load(config: Config, path: Path) -> Prequential:
             seg.rows.add_counts(*arrays[f"{i}/rows"])
         seg.recent.extend(tuple(_hist(c) for c in pair) for pair in arrays[f"{i}/recent"])
         for counts in arrays[f"{i}/coarse"]:  # each window keeps its own last frames
-            seg.row_tail.push(counts)
-            seg.row_window.push(counts)
+            for window in seg.row_windows:
+                window.push(counts)
         prequential.segments.append(seg)
     return prequential
 
