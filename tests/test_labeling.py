@@ -429,6 +429,25 @@ def test_provisional_labels_are_label_frame_of_the_short_future_then_the_final_o
     assert 0 < provisional[3].info["positive_pixels"] < final[3].info["positive_pixels"]
 
 
+def test_a_frame_is_segmented_once_for_its_provisional_and_final_labels(monkeypatch):
+    import online_trav.labeling.labeler as labeler_module
+
+    calls = []
+    segment = labeler_module.segment_labels
+    monkeypatch.setattr(
+        labeler_module, "segment_labels", lambda image, cfg: calls.append(1) or segment(image, cfg)
+    )
+    cfg = config("labeling.horizon=10", "labeling.provisional_horizon=4")
+    labeler = Labeler(cfg, provisional=True)
+    scan = toy_scan()
+    labels = [lf for i in range(16) for lf in labeler.push(toy_frame(i, scan=scan), pose(float(i)))]
+    labels += labeler.flush()
+    grown = {lf.frame.index for lf in labels if "segments" in lf.info["timing_ms"]}
+    assert len(labels) == 28 and grown  # 12 provisional, 16 final
+    assert len(calls) == len(grown)  # one segmentation a frame, not one a label
+    assert labeler._segments == {}  # nothing kept once every final label is made
+
+
 def test_a_jump_after_a_provisional_label_leaves_the_final_one_empty_and_none_after_it():
     cfg = load_config(None, ["labeling.horizon=5", "labeling.provisional_horizon=2"])
     labeler = Labeler(cfg, provisional=True)

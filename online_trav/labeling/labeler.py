@@ -21,7 +21,7 @@ from online_trav.labeling.contacts import wheel_contacts
 from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
-from online_trav.labeling.segments import grow_to_segments, lidar_pixels
+from online_trav.labeling.segments import grow_to_segments, lidar_pixels, segment_labels
 from online_trav.odometry import implausible_step
 
 
@@ -102,6 +102,7 @@ def label_frame(
     config: Config,
     min_future: int = 1,
     detail: bool = False,
+    segment_cache: dict[int, np.ndarray] | None = None,
 ) -> LabeledFrame:
     """Label ``frame`` from its own scan and the poses after it (F x 4 x 4, ``T_world_lidar``).
 
@@ -111,7 +112,9 @@ def label_frame(
     gained from their image segments (``grown_pixels``), the positive pixels
     (``positive_pixels``, ``positive_fraction`` of the valid area), stage times in
     ``timing_ms``, and ``reason`` (None for a full label). With ``detail``,
-    ``info["detail"]`` holds a ``LabelDetail`` for the viewer.
+    ``info["detail"]`` holds a ``LabelDetail`` for the viewer. ``segment_cache`` (frame
+    index -> segment ids) keeps a frame's image segments for its next label: the segments
+    depend on the image alone, and they were 26 of the 31 ms of a label.
     """
     lab = config.labeling
     future = np.asarray(future, dtype=np.float64).reshape(-1, 4, 4)
@@ -150,7 +153,12 @@ def label_frame(
         start = time.perf_counter()
         kept = contacts.reshape(-1, 3)[visible & in_view]
         lidar = lidar_pixels(frame.scan[:, :3], calib, kept, lab.segments.max_height_m)
-        info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar)
+        cache = {} if segment_cache is None else segment_cache
+        if frame.index not in cache:
+            cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
+        info["grown_pixels"] = grow_to_segments(
+            frame.image, mask, lab.segments, lidar, cache[frame.index]
+        )
         positives += info["grown_pixels"]
         info["timing_ms"]["segments"] = _ms(start)
     valid = int((mask != IGNORE).sum())
@@ -190,6 +198,7 @@ class Labeler:
         self.provisional_horizon = config.labeling.provisional_frames if provisional else 0
         self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
         self.unlabeled_around_jumps = 0
+        self._segments: dict[int, np.ndarray] = {}  # of frames whose final label is to come
         self._last_posed: tuple[float, np.ndarray] | None = None
         if config.labeling.denoise.enabled:
             # now, not at the first label: the import takes 1.4 s and holds the GIL, which
@@ -216,6 +225,12 @@ class Labeler:
         return [self._label(ready) for ready in self.buffer.flush()]
 
     def _label(self, ready: Ready) -> LabeledFrame:
+        labeled = self._labeled(ready)
+        if not ready.provisional:  # the frame's last label: its segments are not kept
+            self._segments.pop(ready.frame.index, None)
+        return labeled
+
+    def _labeled(self, ready: Ready) -> LabeledFrame:
         if ready.broken is not None:
             self.unlabeled_around_jumps += 1
             return empty_label(
@@ -224,7 +239,8 @@ class Labeler:
         horizon = self.config.labeling.horizon
         min_future = 1 if ready.complete else self.config.labeling.flush_min_future
         labeled = label_frame(
-            ready.frame, ready.pose, ready.future, self.config, min_future, self.detail
+            ready.frame, ready.pose, ready.future, self.config, min_future, self.detail,
+            self._segments,
         )
         labeled.provisional = ready.provisional
         if not ready.complete and labeled.info["reason"] is None:

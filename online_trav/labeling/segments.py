@@ -60,12 +60,13 @@ def grow_to_segments(
     mask: np.ndarray,
     cfg: SegmentsConfig,
     lidar: tuple[np.ndarray, np.ndarray] | None = None,
+    ids: np.ndarray | None = None,
 ) -> int:
     """Mark positive, in place, the unlabeled pixels of every segment whose valid pixels are
     at least ``cfg.min_positive_fraction`` positive and, given ``lidar`` (``lidar_pixels``),
     whose LiDAR-hit pixels are at most ``cfg.max_raised_share`` raised; returns how many
-    pixels were added."""
-    ids = segment_labels(image, cfg).ravel()
+    pixels were added. ``ids``: the image's ``segment_labels``, where already made."""
+    ids = (segment_labels(image, cfg) if ids is None else ids).ravel()
     flat = mask.ravel()
     count = int(ids.max()) + 1
     positive = np.bincount(ids, weights=flat == 1, minlength=count)
