@@ -28,6 +28,7 @@ import contextlib
 import logging
 import threading
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 
@@ -118,6 +119,7 @@ class OnlineTrainer:
         if self.adapt != "heads":
             self.encoder_optimizer = adam(self.model.encoder_parameters(), online.lr * scale)
         self.gen = torch.Generator().manual_seed(online.seed + 1)
+        self._flows: dict[tuple[int, ...], torch.jit.ScriptModule] = {}  # by batch shape
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
         self.losses: dict[str, float] = {}
         self.last_kind: str | None = None  # "head" or "encoder": the step behind ``losses``
@@ -219,7 +221,7 @@ class OnlineTrainer:
             return None
         features, cells = (t.to(self.device) for t in feature_batch(records))
         kept = self.guard.keep(self.model, self.model.is_head)
-        out = self.model.heads(features, cluster_into_flow=self.cluster_into_flow)
+        out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -231,6 +233,19 @@ class OnlineTrainer:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
         return self._finish("head", losses, start)
+
+    def _traced_flow(self, features: torch.Tensor) -> torch.jit.ScriptModule:
+        """The flow traced for this batch's shape, sharing its weights: it takes the GIL
+        once a call where the eager flow takes it back after every operator. Beside two
+        busy Python threads an eager flow step (forward and backward) took 4.7 s and a
+        traced one 0.36 s; alone both 0.105 s."""
+        shape = tuple(features.shape)
+        if shape not in self._flows:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                warnings.simplefilter("ignore", DeprecationWarning)  # as the predictor's
+                self._flows[shape] = torch.jit.trace(self.model.flow, features, check_trace=False)
+        return self._flows[shape]
 
     def encoder_step(self) -> dict[str, float] | None:
         """One whole-network step on a replay batch of images (None while the memory is too
@@ -366,6 +381,8 @@ class OnlineTrainer:
         self._good["head"] = self._kept("head")
         if kind == "encoder":
             self._good["encoder"] = self._kept("encoder")
+            if self.holdout is not None:
+                self.refreshed += self.holdout.adopt(self.encoder_steps)
         return True
 
     def _kept(self, part: str) -> dict[str, dict[str, torch.Tensor]]:

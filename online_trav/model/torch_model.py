@@ -97,13 +97,17 @@ class TravModel(nn.Module):
         return self.encoder(self.backbone(x))
 
     def heads(
-        self, features: torch.Tensor, cluster_into_flow: bool = True
+        self,
+        features: torch.Tensor,
+        cluster_into_flow: bool = True,
+        flow: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> dict[str, torch.Tensor]:
         """What the losses need from encoder features: flow z, logdet, p, prototype
         similarities; the fast path of online learning calls it on cached features.
         ``cluster_into_flow=False`` keeps the clustering loss's gradient out of the flow
-        (it then trains the prototypes alone)."""
-        z, logdet = self.flow(features)
+        (it then trains the prototypes alone). ``flow``: a traced copy of ``self.flow``
+        sharing its weights, to run in its place."""
+        z, logdet = (flow or self.flow)(features)
         clustered = z if self.cfg.cluster_on == "flow" else features
         return {
             "features": features,
