@@ -32,8 +32,7 @@ def feature_record(features: np.ndarray, mask: np.ndarray, encoder_steps: int) -
 def relabel(record: Derived, mask: np.ndarray) -> Derived:
     """The same features (and encoder version) with the cell labels of a new PU mask: a
     frame whose provisional label the full one replaced keeps its cached features."""
-    grid = tuple(record.arrays[FEATURES].shape[-2:])
-    cells = cell_labels(torch.from_numpy(mask)[None], grid)[0].numpy().astype(np.uint8)
+    cells = grid_cells(mask, record.arrays[FEATURES].shape[-2:])
     return Derived({**record.arrays, CELLS: cells}, record.version, frame_id=record.frame_id)
 
 

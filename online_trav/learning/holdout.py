@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from online_trav.eval.metrics import pair_auroc
-from online_trav.learning.features import CELLS, FEATURES, grid_cells
+from online_trav.learning.features import CELLS, FEATURES, feature_record, grid_cells
 from online_trav.model.torch_model import TravModel
 from replay import ReplayMemory
 
@@ -80,6 +80,8 @@ class PublishGuard:
         self.verdicts: list[Verdict] = []
         self.frame_index: int | None = None  # set by the session as frames come
         self._published: tuple[int, dict[int, np.ndarray]] = (-1, {})  # version, id -> scores
+        # the last encoder candidate's features of the slice, with the frames' masks
+        self._encoded: tuple[list[int], torch.Tensor, list[np.ndarray]] | None = None
 
     def remember_truth(self, frame_id: int, cells: np.ndarray) -> None:
         """Ground-truth cells of a stored frame, to measure the guard by (never to decide)."""
@@ -99,25 +101,36 @@ class PublishGuard:
         """Whether ``candidate`` may replace ``published`` (version ``published_version``,
         whose encoder made the features cached at ``published_encoder``). A slice without
         both labeled and unlabeled cells cannot judge: the candidate passes."""
+        self._encoded = None
         ids = self.replay.newest(self.frames)
         derived = self.replay.derived_of(ids)
         missing = [
             i for i in ids if i not in derived or derived[i].version != published_encoder
         ]
         images = self.replay.items(missing if kind == "head" else ids)
-        ids = [i for i in ids if i in derived or i in images]
+        features = {
+            i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
+            for i in ids
+            if i not in missing
+        }
+        missing = [i for i in missing if i in images]  # evicted since: left out
+        if missing:  # cached by an older encoder: encoded by the published one, and kept
+            fresh = encoded(published, [images[i].image for i in missing])
+            features |= dict(zip(missing, fresh[:, None], strict=True))
+            for i, f in zip(missing, fresh, strict=True):
+                self.replay.put_derived(
+                    i, feature_record(f.cpu().numpy(), images[i].mask, published_encoder)
+                )
+        ids = [i for i in ids if i in features and (kind == "head" or i in images)]
         if not ids:
             return self._record(kind, None, None, None)
-        features = {i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
-                    for i in ids if i not in missing}
-        if missing:
-            fresh = encoded(published, [images[i].image for i in missing if i in images])
-            features |= dict(zip([i for i in missing if i in images], fresh[:, None], strict=True))
-        grid = next(iter(features.values())).shape[-2:]
+        grid = features[ids[0]].shape[-2:]
         cells = np.stack([self._cells(i, derived, images, grid) for i in ids])
         pub = self._published_scores(published, published_version, ids, features)
         if kind == "encoder":
-            cand = cell_scores(candidate, encoded(candidate, [images[i].image for i in ids]))
+            fresh = encoded(candidate, [images[i].image for i in ids])
+            self._encoded = (ids, fresh, [images[i].mask for i in ids])
+            cand = cell_scores(candidate, fresh)
         else:
             cand = cell_scores(candidate, torch.cat([features[i] for i in ids]))
         truth = [self.truth.get(i) for i in ids]
@@ -127,6 +140,21 @@ class PublishGuard:
             true_c, true_p = measure(cand, gt, 1, 0), measure(pub, gt, 1, 0)
             change = None if true_c is None or true_p is None else true_c - true_p
         return self._record(kind, measure(cand, cells, 1, 0), measure(pub, cells, 1, 0), change)
+
+    def adopt(self, encoder_version: int) -> int:
+        """Store the features the last encoder candidate made of the slice as its frames'
+        cached features: it was just published as encoder ``encoder_version``, so they are
+        the published encoder's (the next head verdict would otherwise encode the slice
+        anew, 0.3 s on 2 cores). Returns how many were stored."""
+        if self._encoded is None:
+            return 0
+        ids, features, masks = self._encoded
+        self._encoded = None
+        records = (
+            feature_record(f.cpu().numpy(), mask, encoder_version)
+            for f, mask in zip(features, masks, strict=True)
+        )
+        return sum(self.replay.put_derived(i, r) for i, r in zip(ids, records, strict=True))
 
     def _cells(self, frame_id: int, derived: dict, images: dict, grid) -> np.ndarray:
         record = derived.get(frame_id)
