@@ -162,19 +162,22 @@ class ReplayMemory:
         order and in the recent window; ``seen`` unchanged), and keeps the row's derived
         arrays, made anew for the new mask by ``rederive``, unless the item brings its own.
         ``replace_only``: the frame was offered before (its provisional label), so when no
-        provisional row is left (declined or evicted since) nothing is stored (None)."""
-        image = encode_png(item.image, "image")
+        provisional row is left (declined or evicted since) nothing is stored (None). A
+        replacement keeps the stored image (the same frame's): only the label is encoded."""
         mask = encode_png(item.mask, "mask")
-        nbytes = len(image) + len(mask)
-        if nbytes > self.capacity_bytes:
-            raise ValueError(f"frame {item.frame_index} ({nbytes} B) exceeds the replay capacity")
         with self._lock:
             self._db.execute("BEGIN IMMEDIATE")
             try:
-                replaced = self._replace(item, image, mask, nbytes)
+                replaced = self._replace(item, mask)
                 if replaced is not None or replace_only:
                     self._db.execute("COMMIT")
                     return replaced
+                image = encode_png(item.image, "image")
+                nbytes = len(image) + len(mask)
+                if nbytes > self.capacity_bytes:
+                    raise ValueError(
+                        f"frame {item.frame_index} ({nbytes} B) exceeds the replay capacity"
+                    )
                 seen = self._meta("seen") + 1
                 self._set_meta("seen", seen)
                 count = self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
@@ -213,9 +216,9 @@ class ReplayMemory:
                 raise
         return new_id
 
-    def _replace(self, item: ReplayItem, image: bytes, mask: bytes, nbytes: int) -> int | None:
-        """Inside an insert: overwrite the frame's provisional row with ``item``; its id, or
-        None when the frame has no provisional row."""
+    def _replace(self, item: ReplayItem, mask: bytes) -> int | None:
+        """Inside an insert: overwrite the frame's provisional row with ``item`` (its image
+        stays); its id, or None when the frame has no provisional row."""
         rows = self._db.execute(
             "SELECT id FROM frames WHERE sequence = ? AND frame_index = ? AND provisional = 1"
             " ORDER BY id",
@@ -226,15 +229,14 @@ class ReplayMemory:
         frame_id = rows[0][0]
         derived = item.derived if item.derived is not None else self._rederived(frame_id, item.mask)
         self._db.execute(
-            "UPDATE frames SET time = ?, pose = ?, condition = ?, image = ?, mask = ?,"
-            " nbytes = ?, provisional = ? WHERE id = ?",
+            "UPDATE frames SET time = ?, pose = ?, condition = ?, mask = ?,"
+            " nbytes = LENGTH(image) + ?, provisional = ? WHERE id = ?",
             (
                 float(item.time),
                 encode_pose(item.pose),
                 item.condition,
-                image,
                 mask,
-                nbytes,
+                len(mask),
                 int(item.provisional),
                 frame_id,
             ),
