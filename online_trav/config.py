@@ -420,6 +420,13 @@ class LabelingConfig(Section):
         " only after `horizon`), as is any value not below `horizon`; `label` writes final"
         " labels only",
     )
+    stride: int = Field(
+        1,
+        ge=1,
+        description="label every N-th frame (by frame index); the frames between still give"
+        " their poses to the labels' futures. Consecutive frames at 10 Hz are near"
+        " duplicates, and each label costs the stream labeling and a replay insert",
+    )
     axles: list[Literal["front", "rear"]] = Field(
         ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"
     )

@@ -207,7 +207,12 @@ class Labeler:
 
     def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
         broken = self._jump(frame, T_world_lidar)
-        return [self._label(ready) for ready in self.buffer.push(frame, T_world_lidar, broken)]
+        return self._labels(self.buffer.push(frame, T_world_lidar, broken))
+
+    def _labels(self, ready: list[Ready]) -> list[LabeledFrame]:
+        """Labels of the ready frames that ``labeling.stride`` selects."""
+        stride = self.config.labeling.stride
+        return [self._label(r) for r in ready if r.frame.index % stride == 0]
 
     def _jump(self, frame: Frame, pose: np.ndarray | None) -> str | None:
         """Why the step from the previous pose to this one cannot be trusted, or None."""
@@ -222,7 +227,7 @@ class Labeler:
         return None if step is None else f"odometry jump at frame {frame.index}: {step}"
 
     def flush(self) -> list[LabeledFrame]:
-        return [self._label(ready) for ready in self.buffer.flush()]
+        return self._labels(self.buffer.flush())
 
     def _label(self, ready: Ready) -> LabeledFrame:
         labeled = self._labeled(ready)
