@@ -114,7 +114,7 @@ labeling:
   max_metres: null  # also stop after this path length
   flush_min_future: 10  # at the end of a stream, frames with fewer future poses get no label
   provisional_horizon: 20  # future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional label of a frame, made the same way from that shorter future; the full-horizon label replaces it in the replay memory once `horizon` frames exist. 0 or null: off (labels only after `horizon`), as is any value not below `horizon`; `label` writes final labels only
-  stride: 1  # label every N-th frame (by frame index); the frames between still give their poses to the labels' futures. Consecutive frames at 10 Hz are near duplicates, and each label costs the stream labeling and a replay insert
+  stride: 2  # `stream` labels every N-th frame it takes in; the frames between still give their poses to the labels' futures. Consecutive frames at 10 Hz are near duplicates, and each label costs the stream's foreground labeling and a replay insert (`label` labels every frame)
   axles: [front, rear]  # axles whose wheel contacts are drawn
   near_m: 0.5  # camera near plane the strip is clipped at (m)
   ignore_top: 0.0  # image fraction outside the valid area
@@ -504,7 +504,7 @@ online:
   head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init. From scratch it is what shapes z (heads on a random encoder: seed-1 AUROC 0.92 after 100 steps, 0.84 without); on a trained flow it re-fits z to the prototypes (0.917 to 0.882 in 400 steps, 0.929 without)
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound); unbounded, it grew without end and the heads drifted (caps 1.0 to 2.5 measured alike)
   freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are, since every re-estimate from a few images moved the features the cached ones were made with (from scratch, last-100 AUROC 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854). full keeps training them: frozen there, the warm start's segment tails fell from 0.894/0.864/0.879 to 0.843/0.816/0.748
-  encoder_share: 0.5  # two_speed, background trainer: share of its time spent on encoder steps
+  encoder_share: 0.25  # two_speed, background trainer: share of its time spent on encoder steps
   lockstep_encoder: 0.05  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
   feature_max_age: 10  # cached features more than this many encoder steps behind the scoring model are not trained on until refreshed
   refresh_per_encoder_step: 2  # stale or missing cached features re-encoded after each encoder step
@@ -515,7 +515,7 @@ online:
   max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
   max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
   guard_frames: 8  # the publishing guard: the newest N labeled frames are held out of training, and an update is published only if it scores them no worse than the weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes every update
-  guard_tolerance: 0.0  # the guard rejects a candidate whose PU figure on the held-out frames is more than this below the published weights'
+  guard_tolerance: 0.01  # the guard rejects a candidate whose PU figure on the held-out frames is more than this below the published weights' (0 also rejects the many candidates that only noise puts below, and slows learning)
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate
   trainer_threads: 1  # torch threads of the trainer
   trainer_nice: auto  # Linux: the trainer thread runs this much nicer (0 to 19) than the rest, so it takes only the time the predictor and the bookkeeping leave; auto: 19 with --realtime, where a frame must not wait for a step, else 0 (19 starves the trainer in a stream that runs as fast as it can)

@@ -421,11 +421,12 @@ class LabelingConfig(Section):
         " labels only",
     )
     stride: int = Field(
-        1,
+        2,
         ge=1,
-        description="label every N-th frame (by frame index); the frames between still give"
-        " their poses to the labels' futures. Consecutive frames at 10 Hz are near"
-        " duplicates, and each label costs the stream labeling and a replay insert",
+        description="`stream` labels every N-th frame it takes in; the frames between still"
+        " give their poses to the labels' futures. Consecutive frames at 10 Hz are near"
+        " duplicates, and each label costs the stream's foreground labeling and a replay"
+        " insert (`label` labels every frame)",
     )
     axles: list[Literal["front", "rear"]] = Field(
         ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"
@@ -818,7 +819,7 @@ class OnlineConfig(Section):
         " 0.843/0.816/0.748",
     )
     encoder_share: float = Field(
-        0.5,
+        0.25,
         ge=0,
         le=1,
         description="two_speed, background trainer: share of its time spent on encoder steps",
@@ -876,10 +877,11 @@ class OnlineConfig(Section):
         " every update",
     )
     guard_tolerance: float = Field(
-        0.0,
+        0.01,
         ge=0,
         description="the guard rejects a candidate whose PU figure on the held-out frames is"
-        " more than this below the published weights'",
+        " more than this below the published weights' (0 also rejects the many candidates"
+        " that only noise puts below, and slows learning)",
     )
     lockstep: float | None = Field(
         None,

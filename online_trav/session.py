@@ -139,7 +139,9 @@ class Session:
         self.odometry = Odometry(config.odometry, child_process=background, nice=nice)
         shown = viewer is not None and viewer.enabled
         # provisional labels are for the replay memory (and the viewer): not for --no-learn
-        self.labeler = Labeler(config, detail=shown, provisional=learn or shown)
+        self.labeler = Labeler(
+            config, detail=shown, provisional=learn or shown, stride=config.labeling.stride
+        )
         self.prequential = Prequential(config)
         # --resume: the figures of the sessions before, and the last frame they counted
         self._counted_up_to: int | None = None

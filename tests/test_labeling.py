@@ -448,8 +448,25 @@ def test_a_frame_is_segmented_once_for_its_provisional_and_final_labels(monkeypa
     assert labeler._segments == {}  # nothing kept once every final label is made
 
 
+def test_a_stride_labels_every_nth_frame_from_the_futures_of_all():
+    every, second = (Labeler(config("labeling.horizon=6"), stride=n) for n in (1, 2))
+    scan = toy_scan()
+    labels = {1: [], 2: []}
+    for i in range(14):
+        frame = toy_frame(i, scan=scan)
+        labels[1] += every.push(frame, pose(float(i)))
+        labels[2] += second.push(frame, pose(float(i)))
+    labels[1] += every.flush()
+    labels[2] += second.flush()
+    assert [lf.frame.index for lf in labels[2]] == list(range(0, 14, 2))
+    by_index = {lf.frame.index: lf for lf in labels[1]}
+    for lf in labels[2]:  # the odd frames' poses are still in the even frames' futures
+        assert lf.info["future_poses"] == by_index[lf.frame.index].info["future_poses"]
+        np.testing.assert_array_equal(lf.pu_mask, by_index[lf.frame.index].pu_mask)
+
+
 def test_a_jump_after_a_provisional_label_leaves_the_final_one_empty_and_none_after_it():
-    cfg = load_config(None, ["labeling.horizon=5", "labeling.provisional_horizon=2"])
+    cfg = config("labeling.horizon=5", "labeling.provisional_horizon=2")
     labeler = Labeler(cfg, provisional=True)
     scan = toy_scan()
     out = []

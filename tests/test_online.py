@@ -40,6 +40,7 @@ TINY = [
     "online.min_frames=2",
     "online.snapshot_every_steps=1",
     "online.guard_frames=0",  # the guard's own tests turn it on
+    "labeling.stride=1",  # every frame labeled, as the counts below expect
     "labeling.horizon=8",
     "synthetic.camera.height=48",
     "synthetic.camera.width=128",

@@ -192,13 +192,18 @@ class Labeler:
     the jump came is followed by that empty final one; none is made after it).
     """
 
-    def __init__(self, config: Config, detail: bool = False, provisional: bool = False) -> None:
+    def __init__(
+        self, config: Config, detail: bool = False, provisional: bool = False, stride: int = 1
+    ) -> None:
         self.config = config
+        self.stride = stride  # label every stride-th frame pushed (the stream's choice)
         self.detail = detail
         self.provisional_horizon = config.labeling.provisional_frames if provisional else 0
         self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
         self.unlabeled_around_jumps = 0
         self._segments: dict[int, np.ndarray] = {}  # of frames whose final label is to come
+        self._pushed = 0
+        self._chosen: set[int] = set()  # frames the stride chose, until their final label
         self._last_posed: tuple[float, np.ndarray] | None = None
         if config.labeling.denoise.enabled:
             # now, not at the first label: the import takes 1.4 s and holds the GIL, which
@@ -207,12 +212,15 @@ class Labeler:
 
     def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
         broken = self._jump(frame, T_world_lidar)
+        if self._pushed % self.stride == 0:
+            self._chosen.add(frame.index)
+        self._pushed += 1
         return self._labels(self.buffer.push(frame, T_world_lidar, broken))
 
     def _labels(self, ready: list[Ready]) -> list[LabeledFrame]:
-        """Labels of the ready frames that ``labeling.stride`` selects."""
-        stride = self.config.labeling.stride
-        return [self._label(r) for r in ready if r.frame.index % stride == 0]
+        """Labels of the ready frames that ``stride`` chose (every N-th pushed, so a
+        source that already skips frames is not thinned by its indices)."""
+        return [self._label(r) for r in ready if r.frame.index in self._chosen]
 
     def _jump(self, frame: Frame, pose: np.ndarray | None) -> str | None:
         """Why the step from the previous pose to this one cannot be trusted, or None."""
@@ -231,8 +239,9 @@ class Labeler:
 
     def _label(self, ready: Ready) -> LabeledFrame:
         labeled = self._labeled(ready)
-        if not ready.provisional:  # the frame's last label: its segments are not kept
+        if not ready.provisional:  # the frame's last label: nothing of it is kept
             self._segments.pop(ready.frame.index, None)
+            self._chosen.discard(ready.frame.index)
         return labeled
 
     def _labeled(self, ready: Ready) -> LabeledFrame:
