@@ -423,10 +423,10 @@ class LabelingConfig(Section):
     stride: int = Field(
         2,
         ge=1,
-        description="`stream` labels every N-th frame it takes in; the frames between still"
-        " give their poses to the labels' futures. Consecutive frames at 10 Hz are near"
-        " duplicates, and each label costs the stream's foreground labeling and a replay"
-        " insert (`label` labels every frame)",
+        description="`stream` labels the frames whose index is a multiple of N; the frames"
+        " between still give their poses to the labels' futures. Consecutive frames at 10"
+        " Hz are near duplicates, and each label costs the stream's foreground labeling and"
+        " a replay insert (`label` labels every frame)",
     )
     axles: list[Literal["front", "rear"]] = Field(
         ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"

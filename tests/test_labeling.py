@@ -459,6 +459,9 @@ def test_a_stride_labels_every_nth_frame_from_the_futures_of_all():
     labels[1] += every.flush()
     labels[2] += second.flush()
     assert [lf.frame.index for lf in labels[2]] == list(range(0, 14, 2))
+    resumed = Labeler(config("labeling.horizon=6"), stride=2)  # a stream resumed at frame 5
+    again = [lf for i in range(5, 14) for lf in resumed.push(toy_frame(i, scan=scan), pose(i))]
+    assert [lf.frame.index for lf in again + resumed.flush()] == [6, 8, 10, 12]
     by_index = {lf.frame.index: lf for lf in labels[1]}
     for lf in labels[2]:  # the odd frames' poses are still in the even frames' futures
         assert lf.info["future_poses"] == by_index[lf.frame.index].info["future_poses"]

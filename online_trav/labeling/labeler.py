@@ -202,8 +202,6 @@ class Labeler:
         self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
         self.unlabeled_around_jumps = 0
         self._segments: dict[int, np.ndarray] = {}  # of frames whose final label is to come
-        self._pushed = 0
-        self._chosen: set[int] = set()  # frames the stride chose, until their final label
         self._last_posed: tuple[float, np.ndarray] | None = None
         if config.labeling.denoise.enabled:
             # now, not at the first label: the import takes 1.4 s and holds the GIL, which
@@ -212,15 +210,12 @@ class Labeler:
 
     def push(self, frame: Frame, T_world_lidar: np.ndarray | None) -> list[LabeledFrame]:
         broken = self._jump(frame, T_world_lidar)
-        if self._pushed % self.stride == 0:
-            self._chosen.add(frame.index)
-        self._pushed += 1
         return self._labels(self.buffer.push(frame, T_world_lidar, broken))
 
     def _labels(self, ready: list[Ready]) -> list[LabeledFrame]:
-        """Labels of the ready frames that ``stride`` chose (every N-th pushed, so a
-        source that already skips frames is not thinned by its indices)."""
-        return [self._label(r) for r in ready if r.frame.index in self._chosen]
+        """Labels of the ready frames whose index is a multiple of ``stride``: by index, not
+        by count, so that a resumed stream labels the frames the first one would have."""
+        return [self._label(r) for r in ready if r.frame.index % self.stride == 0]
 
     def _jump(self, frame: Frame, pose: np.ndarray | None) -> str | None:
         """Why the step from the previous pose to this one cannot be trusted, or None."""
@@ -239,9 +234,8 @@ class Labeler:
 
     def _label(self, ready: Ready) -> LabeledFrame:
         labeled = self._labeled(ready)
-        if not ready.provisional:  # the frame's last label: nothing of it is kept
+        if not ready.provisional:  # the frame's last label: its segments are not kept
             self._segments.pop(ready.frame.index, None)
-            self._chosen.discard(ready.frame.index)
         return labeled
 
     def _labeled(self, ready: Ready) -> LabeledFrame:
