@@ -876,6 +876,12 @@ class OnlineConfig(Section):
         " weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes"
         " every update",
     )
+    guard_anchor: bool = Field(
+        True,
+        description="after a warm start (--init), a candidate must also score the held-out"
+        " frames no worse than the warm start's weights: without, a long run drifted by"
+        " updates each within the tolerance",
+    )
     guard_tolerance: float = Field(
         0.01,
         ge=0,

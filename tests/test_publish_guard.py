@@ -110,3 +110,20 @@ def test_a_guarded_stream_counts_and_plots_its_verdicts(tmp_path):
     assert [v.frame for v in verdicts] == sorted(v.frame for v in verdicts)
     assert any(v.true_change is not None for v in verdicts)
     assert (tmp_path / "run" / "prequential.png").is_file()
+
+
+def test_after_a_warm_start_a_candidate_must_also_match_the_warm_start(tmp_path):
+    config = tiny(*GUARDED)
+    memory, v = _separable_memory(tmp_path / "r.db", config)
+    cold = OnlineTrainer(config, memory, tmp_path / "cold")
+    assert cold.holdout.anchor is None  # from scratch there is nothing to hold to
+    _set_centre(cold, v)
+    warm = OnlineTrainer(config, memory, tmp_path / "warm", init=cold.model.state_dict())
+    assert warm.holdout.anchor is not None
+    guard = warm.holdout
+    # a slow drift: each step within the tolerance of the published weights, yet below
+    # the warm start's figure
+    assert guard._record("head", 0.80, 0.805, None, anchor=None)
+    assert not guard._record("head", 0.80, 0.805, None, anchor=0.90)
+    assert guard.verdicts[-1].anchor == 0.90
+    memory.close()

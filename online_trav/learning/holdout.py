@@ -40,6 +40,7 @@ class Verdict:
     published: float | None
     accepted: bool
     true_change: float | None  # candidate minus published on ground truth, where known
+    anchor: float | None = None  # the warm start's figure on the slice, where there is one
 
 
 def measure(scores: np.ndarray, cells: np.ndarray, positive: int, negative: int) -> float | None:
@@ -71,8 +72,20 @@ def encoded(model: TravModel, images: list[np.ndarray]) -> torch.Tensor:
 class PublishGuard:
     """Holds back the slice, judges candidates, keeps the verdicts."""
 
-    def __init__(self, replay: ReplayMemory, frames: int, tolerance: float) -> None:
+    def __init__(
+        self,
+        replay: ReplayMemory,
+        frames: int,
+        tolerance: float,
+        anchor: TravModel | None = None,
+    ) -> None:
+        """``anchor``: the warm start's weights. A candidate must then also be no worse
+        than they are on the slice: comparing with the published weights alone let a long
+        run drift by steps each within the tolerance (1000 unpaved frames: within-row 0.749
+        at the end against 0.890 in its best 100-frame window)."""
         self.replay = replay
+        self.anchor = anchor
+        self._anchored: dict[int, np.ndarray] = {}  # frame id -> the anchor's scores
         self.frames = frames
         self.tolerance = tolerance
         replay.held_back = frames
@@ -133,13 +146,34 @@ class PublishGuard:
             cand = cell_scores(candidate, fresh)
         else:
             cand = cell_scores(candidate, torch.cat([features[i] for i in ids]))
+        floor = None
+        anchored = self._anchor_scores(ids) if self.anchor is not None else None
+        if anchored is not None:
+            floor = measure(anchored, cells, 1, 0)
         truth = [self.truth.get(i) for i in ids]
         change = None
         if all(t is not None for t in truth) and all(t.shape == grid for t in truth):
             gt = np.stack(truth)
             true_c, true_p = measure(cand, gt, 1, 0), measure(pub, gt, 1, 0)
             change = None if true_c is None or true_p is None else true_c - true_p
-        return self._record(kind, measure(cand, cells, 1, 0), measure(pub, cells, 1, 0), change)
+        return self._record(
+            kind, measure(cand, cells, 1, 0), measure(pub, cells, 1, 0), change, floor
+        )
+
+    def _anchor_scores(self, ids: list[int]) -> np.ndarray | None:
+        """The anchor's scores of the slice, each frame encoded once by it (None when a
+        frame is gone since)."""
+        new = [i for i in ids if i not in self._anchored]
+        images = self.replay.items(new)
+        new = [i for i in new if i in images]
+        if new:
+            features = encoded(self.anchor, [images[i].image for i in new])
+            self._anchored.update(zip(new, cell_scores(self.anchor, features), strict=True))
+        for old in [i for i in self._anchored if i not in ids]:
+            del self._anchored[old]
+        if any(i not in self._anchored for i in ids):
+            return None
+        return np.stack([self._anchored[i] for i in ids])
 
     def adopt(self, encoder_version: int) -> int:
         """Store the features the last encoder candidate made of the slice as its frames'
@@ -178,13 +212,19 @@ class PublishGuard:
         return np.stack([known[i] for i in ids])
 
     def _record(
-        self, kind: str, candidate: float | None, published: float | None, change: float | None
+        self,
+        kind: str,
+        candidate: float | None,
+        published: float | None,
+        change: float | None,
+        anchor: float | None = None,
     ) -> bool:
-        accepted = (
-            candidate is None or published is None or candidate >= published - self.tolerance
-        )
+        """A candidate passes unless it lies more than the tolerance below the published
+        weights, or below the anchor's figure where there is one."""
+        floors = [f for f in (published, anchor) if f is not None]
+        accepted = candidate is None or not floors or candidate >= max(floors) - self.tolerance
         self.verdicts.append(
-            Verdict(self.frame_index, kind, candidate, published, accepted, change)
+            Verdict(self.frame_index, kind, candidate, published, accepted, change, anchor)
         )
         return accepted
 

@@ -25,6 +25,7 @@ machine is.
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import threading
 import time
@@ -143,7 +144,13 @@ class OnlineTrainer:
             self.average.load_state_dict(state["average"])
         self.holdout = None
         if online.guard_frames:
-            self.holdout = PublishGuard(replay, online.guard_frames, online.guard_tolerance)
+            # a warm start's weights (a resumed one's: those it resumed with) are a floor
+            anchor = None
+            if online.guard_anchor and self.warm_start:
+                anchor = copy.deepcopy(self.scoring_model).eval().requires_grad_(False)
+            self.holdout = PublishGuard(
+                replay, online.guard_frames, online.guard_tolerance, anchor
+            )
         self.board = SnapshotBoard()
         self._publish()
         self._good = {part: self._kept(part) for part in KINDS}
