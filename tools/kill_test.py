@@ -9,8 +9,13 @@ scaled by the share of frames not yet stored, so that resumed sessions, which ar
 are killed too; some fall before the first checkpoint, some during replay inserts and
 checkpoint writes.
 
+``--noise-seeds N`` also streams the uninterrupted run with ``online.seed`` 1..N and
+reports how far their tails lie from the reference (``seed_spread``): the learner's own
+run-to-run spread, against which a gap is read (the pass rule stays the 0.02 goal).
+
 Usage: python tools/kill_test.py [--source synthetic:unpaved] [--frames 300] [--kills 5]
-       [--seed 0] [--set key=value ...] [--work DIR] [--out bench_results/kill.json]
+       [--seed 0] [--noise-seeds 0] [--set key=value ...] [--work DIR]
+       [--out bench_results/kill.json]
 """
 
 from __future__ import annotations
@@ -54,6 +59,31 @@ def tails(summary: dict) -> dict[str, dict]:
     }
 
 
+def tail_gaps(ours: dict, theirs: dict) -> dict[str, dict]:
+    """Per condition and figure, how far one run's tail lies from another's."""
+    return {
+        c: {k: round(abs(ours[c][k] - theirs[c][k]), 4) for k in FIGURES if ours[c][k] is not None}
+        for c in theirs
+        if c in ours
+    }
+
+
+def seed_spread(args: argparse.Namespace, expected: dict) -> dict[str, dict]:
+    """The largest tail gap, per figure, of uninterrupted runs with other online seeds."""
+    spread: dict[str, dict] = {}
+    for seed in tqdm(range(1, args.noise_seeds + 1), desc="seed spread", unit="run"):
+        run = args.work / f"seed{seed}"
+        seeded = argparse.Namespace(**{**vars(args), "overrides": [*args.overrides,
+                                                                  f"online.seed={seed}"]})
+        subprocess.run(stream(seeded, run, False), check=True, capture_output=True)
+        gaps = tail_gaps(tails(json.loads((run / "summary.json").read_text())), tails(expected))
+        for condition, figures in gaps.items():
+            worst = spread.setdefault(condition, {})
+            for k, v in figures.items():
+                worst[k] = max(worst.get(k, 0.0), v)
+    return spread
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default="synthetic:unpaved")
@@ -61,6 +91,7 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=5)
     parser.add_argument("--lockstep", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--noise-seeds", type=int, default=0)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--work", type=Path, default=Path("runs/kill-test"))
     parser.add_argument("--out", type=Path, default=Path("bench_results/kill.json"))
@@ -99,11 +130,7 @@ def main() -> None:
         reference_frames = len(memory)
     counted = sum(s["frames"] for s in summary["prequential"]["segments"])
     ours, theirs = tails(summary), tails(expected)
-    gaps = {
-        c: {k: round(abs(ours[c][k] - theirs[c][k]), 4) for k in FIGURES if ours[c][k] is not None}
-        for c in theirs
-        if c in ours
-    }
+    gaps = tail_gaps(ours, theirs)
     worst = max((g for c in gaps.values() for g in c.values()), default=None)
     result = {
         "source": args.source,
@@ -118,6 +145,7 @@ def main() -> None:
         "reference_tail": theirs,
         "tail_gap": gaps,
         "worst_tail_gap": worst,
+        "seed_spread": seed_spread(args, expected) if args.noise_seeds else None,
         "pass": len(keys) == len(set(keys)) == reference_frames
         and counted == args.frames
         and worst is not None
