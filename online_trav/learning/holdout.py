@@ -121,19 +121,7 @@ class PublishGuard:
             i for i in ids if i not in derived or derived[i].version != published_encoder
         ]
         images = self.replay.items(missing if kind == "head" else ids)
-        features = {
-            i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
-            for i in ids
-            if i not in missing
-        }
-        missing = [i for i in missing if i in images]  # evicted since: left out
-        if missing:  # cached by an older encoder: encoded by the published one, and kept
-            fresh = encoded(published, [images[i].image for i in missing])
-            features |= dict(zip(missing, fresh[:, None], strict=True))
-            for i, f in zip(missing, fresh, strict=True):
-                self.replay.put_derived(
-                    i, feature_record(f.cpu().numpy(), images[i].mask, published_encoder)
-                )
+        features = self._published_features(ids, derived, images, published, published_encoder)
         ids = [i for i in ids if i in features and (kind == "head" or i in images)]
         if not ids:
             return self._record(kind, None, None, None)
@@ -150,12 +138,7 @@ class PublishGuard:
         anchored = self._anchor_scores(ids) if self.anchor is not None else None
         if anchored is not None:
             floor = measure(anchored, cells, 1, 0)
-        truth = [self.truth.get(i) for i in ids]
-        change = None
-        if all(t is not None for t in truth) and all(t.shape == grid for t in truth):
-            gt = np.stack(truth)
-            true_c, true_p = measure(cand, gt, 1, 0), measure(pub, gt, 1, 0)
-            change = None if true_c is None or true_p is None else true_c - true_p
+        change = self._true_change(ids, cand, pub, grid)
         return self._record(
             kind, measure(cand, cells, 1, 0), measure(pub, cells, 1, 0), change, floor
         )
@@ -189,6 +172,37 @@ class PublishGuard:
             for f, mask in zip(features, masks, strict=True)
         )
         return sum(self.replay.put_derived(i, r) for i, r in zip(ids, records, strict=True))
+
+    def _published_features(
+        self, ids: list[int], derived: dict, images: dict, published: TravModel, encoder: int
+    ) -> dict[int, torch.Tensor]:
+        """The slice's features by the published encoder: cached ones of its version, the
+        others (cached by an older one) encoded by it and kept; frames gone are left out."""
+        features = {
+            i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
+            for i in ids
+            if i in derived and derived[i].version == encoder
+        }
+        stale = [i for i in ids if i not in features and i in images]
+        if stale:
+            fresh = encoded(published, [images[i].image for i in stale])
+            features |= dict(zip(stale, fresh[:, None], strict=True))
+            for i, f in zip(stale, fresh, strict=True):
+                self.replay.put_derived(
+                    i, feature_record(f.cpu().numpy(), images[i].mask, encoder)
+                )
+        return features
+
+    def _true_change(
+        self, ids: list[int], candidate: np.ndarray, published: np.ndarray, grid
+    ) -> float | None:
+        """Candidate minus published on ground truth, where every frame of the slice has it."""
+        truth = [self.truth.get(i) for i in ids]
+        if not all(t is not None and t.shape == tuple(grid) for t in truth):
+            return None
+        gt = np.stack(truth)
+        true_c, true_p = measure(candidate, gt, 1, 0), measure(published, gt, 1, 0)
+        return None if true_c is None or true_p is None else true_c - true_p
 
     def _cells(self, frame_id: int, derived: dict, images: dict, grid) -> np.ndarray:
         record = derived.get(frame_id)
