@@ -339,16 +339,7 @@ class ReplayMemory:
                 )
             ]
             picks = self._draw(ids, n)
-            if not picks:
-                return []
-            marks = ",".join("?" * len(set(picks)))
-            rows = {
-                r[0]: Derived(decode_arrays(r[2]), r[1], frame_id=r[0])
-                for r in self._db.execute(
-                    f"SELECT frame_id, version, arrays FROM derived WHERE frame_id IN ({marks})",
-                    sorted(set(picks)),
-                )
-            }
+            rows = self.derived_of(sorted(set(picks)))  # under the same (re-entrant) lock
         return [rows[i] for i in picks]
 
     def _draw(self, ids: list[int], n: int) -> list[int]:
