@@ -30,7 +30,7 @@ from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
 from online_trav.learning.predictor import Predictor, Scored
 from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
-from online_trav.model.preprocess import to_working_size
+from online_trav.model.preprocess import mask_at, to_working_size
 from online_trav.odometry import Odometry
 from online_trav.viz import Viewer, log_ground_truth, log_label, log_prediction, log_scalars
 from online_trav.worker import OrderedWorker
@@ -352,20 +352,22 @@ class Session:
                 self._provisional.add(frame.index)
             else:
                 self._provisional.discard(frame.index)
-            self._remember_truth(frame_id, frame, derived)
+            self._remember_truth(frame_id, frame, derived, mask.shape)
         if labeled:  # frames the labeler passed over never get a label
             newest = labeled[-1].frame.index
             for index in [i for i in self._pending if i < newest]:
                 del self._pending[index]
 
-    def _remember_truth(self, frame_id: int | None, frame: Frame, derived) -> None:
+    def _remember_truth(
+        self, frame_id: int | None, frame: Frame, derived, size: tuple[int, int]
+    ) -> None:
         """A stored frame's ground truth at the feature grid, for the guard to measure how
-        its verdicts track the true figures (sources with ground truth only)."""
+        its verdicts track the true figures (sources with ground truth only); ``size``: the
+        working size the frame was stored at."""
         guard = self.trainer.holdout if self.trainer is not None else None
         if guard is None or frame_id is None or frame.gt_mask is None or derived is None:
             return
-        model = self.config.model
-        _, gt = to_working_size(frame.image, frame.gt_mask, model.image_height, model.output_stride)
+        gt = mask_at(frame.gt_mask, size)
         guard.remember_truth(frame_id, grid_cells(gt, derived.arrays[CELLS].shape))
 
     def _count(

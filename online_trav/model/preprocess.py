@@ -23,10 +23,12 @@ def to_working_size(
     """An RGB image (area-averaged) and its label mask (nearest, codes kept) at the working
     size: how labeled frames are stored for training, online and offline alike."""
     h, w = working_size(*image.shape[:2], target_height, multiple)
-    return (
-        cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA),
-        cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST),
-    )
+    return cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA), mask_at(mask, (h, w))
+
+
+def mask_at(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """A label or ground-truth mask at ``size`` (h, w): nearest, so its codes are kept."""
+    return cv2.resize(mask, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
 
 
 def resize_images(
