@@ -117,11 +117,11 @@ class PublishGuard:
         self._encoded = None
         ids = self.replay.newest(self.frames)
         derived = self.replay.derived_of(ids)
-        missing = [
-            i for i in ids if i not in derived or derived[i].version != published_encoder
-        ]
-        images = self.replay.items(missing if kind == "head" else ids)
-        features = self._published_features(ids, derived, images, published, published_encoder)
+        stale = [i for i in ids if i not in derived or derived[i].version != published_encoder]
+        images = self.replay.items(stale if kind == "head" else ids)
+        features = self._published_features(
+            ids, stale, derived, images, published, published_encoder
+        )
         ids = [i for i in ids if i in features and (kind == "head" or i in images)]
         if not ids:
             return self._record(kind, None, None, None)
@@ -174,16 +174,23 @@ class PublishGuard:
         return sum(self.replay.put_derived(i, r) for i, r in zip(ids, records, strict=True))
 
     def _published_features(
-        self, ids: list[int], derived: dict, images: dict, published: TravModel, encoder: int
+        self,
+        ids: list[int],
+        stale: list[int],
+        derived: dict,
+        images: dict,
+        published: TravModel,
+        encoder: int,
     ) -> dict[int, torch.Tensor]:
         """The slice's features by the published encoder: cached ones of its version, the
-        others (cached by an older one) encoded by it and kept; frames gone are left out."""
+        ``stale`` others (none, or cached by an older one) encoded by it and kept; frames
+        gone are left out."""
         features = {
             i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None]
             for i in ids
-            if i in derived and derived[i].version == encoder
+            if i not in stale
         }
-        stale = [i for i in ids if i not in features and i in images]
+        stale = [i for i in stale if i in images]
         if stale:
             fresh = encoded(published, [images[i].image for i in stale])
             features |= dict(zip(stale, fresh[:, None], strict=True))
