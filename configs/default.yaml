@@ -114,7 +114,7 @@ labeling:
   max_metres: null  # also stop after this path length
   flush_min_future: 10  # at the end of a stream, frames with fewer future poses get no label
   provisional_horizon: 20  # future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional label of a frame, made the same way from that shorter future; the full-horizon label replaces it in the replay memory once `horizon` frames exist. 0 or null: off (labels only after `horizon`), as is any value not below `horizon`; `label` writes final labels only
-  stride: 2  # `stream` labels the frames whose index is a multiple of N; the frames between still give their poses to the labels' futures. Consecutive frames at 10 Hz are near duplicates, and each label costs the stream's foreground labeling and a replay insert (`label` labels every frame)
+  stride: 2  # `stream` LiDAR-labels the frames whose index is a multiple of N (corridor labels of image-only sources: every frame); the frames between still give their poses to the labels' futures. Consecutive frames at 10 Hz are near duplicates, and each label costs the stream's foreground labeling and a replay insert (`label` labels every frame)
   axles: [front, rear]  # axles whose wheel contacts are drawn
   near_m: 0.5  # camera near plane the strip is clipped at (m)
   ignore_top: 0.0  # image fraction outside the valid area

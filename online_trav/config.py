@@ -423,8 +423,9 @@ class LabelingConfig(Section):
     stride: int = Field(
         2,
         ge=1,
-        description="`stream` labels the frames whose index is a multiple of N; the frames"
-        " between still give their poses to the labels' futures. Consecutive frames at 10"
+        description="`stream` LiDAR-labels the frames whose index is a multiple of N (corridor"
+        " labels of image-only sources: every frame); the frames between still give their"
+        " poses to the labels' futures. Consecutive frames at 10"
         " Hz are near duplicates, and each label costs the stream's foreground labeling and"
         " a replay insert (`label` labels every frame)",
     )

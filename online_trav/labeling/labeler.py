@@ -196,7 +196,7 @@ class Labeler:
         self, config: Config, detail: bool = False, provisional: bool = False, stride: int = 1
     ) -> None:
         self.config = config
-        self.stride = stride  # label every stride-th frame pushed (the stream's choice)
+        self.stride = stride  # label the frames whose index is a multiple (the stream's)
         self.detail = detail
         self.provisional_horizon = config.labeling.provisional_frames if provisional else 0
         self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
