@@ -380,7 +380,7 @@ def compare(
 ) -> None:
     """Online runs and offline models on the same frames: per condition segment, each run's
     prequential tail and recovery, and every model's final weights; a table and a plot."""
-    from online_trav.eval.compare import compare_runs, format_table, plot_comparison
+    from online_trav.experiments.compare import compare_runs, format_table, plot_comparison
 
     cfg = load_config(config, set_ or [])
     frames = None
@@ -505,7 +505,8 @@ def report(
 ) -> None:
     """The paper's tables: methods x conditions and the ablation rows, trained and
     evaluated on the synthetic world; resumes from the cells already in --out."""
-    from online_trav.eval.report import ReportPlan, run_report, select_rows
+    from online_trav.experiments.report import run_report
+    from online_trav.experiments.report_plan import ReportPlan, select_rows
 
     if not spec.startswith("synthetic:"):
         raise ValueError(f"report: {spec!r} is not a synthetic: spec")

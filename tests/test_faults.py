@@ -173,7 +173,7 @@ def test_a_broken_report_plan_is_named(tmp_path, text, problem):
 
 
 def test_truncated_cells_and_summaries_are_named(tmp_path):
-    from online_trav.eval.report import _read
+    from online_trav.experiments.report import _read
 
     cell = tmp_path / "cells" / "ours.json"
     cell.parent.mkdir()

@@ -437,7 +437,7 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
 
 
 def test_compare_shows_a_dash_for_runs_from_before_the_within_row_auroc(tmp_path):
-    from online_trav.eval.compare import compare_runs, format_table
+    from online_trav.experiments.compare import compare_runs, format_table
 
     tail = {"frames": 5, "auroc": 0.8, "maxf": 0.7, "ap": 0.6}
     segment = {"condition": "a", "start": 0, "tail": {**tail, "reference": tail}}

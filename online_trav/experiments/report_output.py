@@ -1,0 +1,159 @@
+"""A report's outputs for people: the tables in the paper's layout, and per condition a grid
+of one frame's image, labels and every main-table row's score map."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from online_trav.experiments.report_plan import (
+    ALL,
+    HEADERS,
+    MAIN_KEYS,
+    PAPER_KEYS,
+    SHORT_KEYS,
+    ReportPlan,
+)
+from online_trav.labelset import LabelSet
+from online_trav.learning.checkpoint import load_model
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
+def markdown(report: dict) -> str:
+    """The two tables in the paper's layout, the paper's figures beside ours."""
+    budget = report["budget_minutes"]
+    lines = [
+        "# The paper's tables on the synthetic world",
+        "",
+        f"Trained on `{report['spec']}` (one model per row, every condition's labels), "
+        f"evaluated on `{report['eval']['source']}` stride {report['eval']['stride']}. "
+        f"Training budget per cell: {budget if budget is not None else 'none'} min "
+        f"(at most {report['max_epochs']} epochs).",
+        *_methods_table(report),
+        *_ablations_table(report["rows"]),
+    ]
+    if report["other_data"]:
+        lines += _real_data_table(report["rows"], report["other_data"])
+    return "\n".join(lines) + "\n"
+
+
+def _short_header() -> str:
+    return " / ".join(HEADERS[k] for k in SHORT_KEYS)
+
+
+def _methods_table(report: dict) -> list[str]:
+    conditions = report["conditions"]
+    lines = [
+        "",
+        "## Methods",
+        "",
+        "| method | " + " | ".join(f"{c} {_short_header()}" for c in conditions)
+        + " | " + " | ".join(f"all {HEADERS[k]}" if k in SHORT_KEYS else HEADERS[k]
+                             for k in MAIN_KEYS)
+        + f" | paper {' / '.join(HEADERS[k] for k in PAPER_KEYS)} |",
+        "|---|" + "---|" * (len(conditions) + len(MAIN_KEYS) + 1),
+    ]
+
+    def line(title: str, by: dict, paper: dict | None) -> str:
+        per = [" / ".join(_fmt(by[c][k]) for k in SHORT_KEYS) for c in conditions]
+        overall = [_fmt(by[ALL][k]) for k in MAIN_KEYS]
+        published = " / ".join(_fmt((paper or {}).get(k)) for k in PAPER_KEYS) if paper else "–"
+        return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
+
+    for row in report["rows"].values():
+        if row["table"] == "main":
+            lines.append(line(row["title"], row["conditions"], row["paper"]))
+    lines.append(line("Row prior (reference)", report["row_prior"], None))
+    return lines
+
+
+def _ablations_table(rows: dict) -> list[str]:
+    lines = [
+        "",
+        "## Ablations (all conditions)",
+        "",
+        "| variant | " + " | ".join(HEADERS[k] for k in SHORT_KEYS) + " | paper AUROC |",
+        "|---|" + "---|" * (len(SHORT_KEYS) + 1),
+    ]
+    for row in rows.values():
+        if row["table"] == "ablation" or row["title"] == "Ours":
+            by = row["conditions"][ALL]
+            paper = (row["paper"] or {}).get("auroc")
+            lines.append(f"| {row['title']} | " + " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
+                         + f" | {_fmt(paper)} |")
+    return lines
+
+
+def _real_data_table(rows: dict, other_data: dict) -> list[str]:
+    columns = next(iter(other_data.values()))
+    lines = [
+        "",
+        "## Real data (models trained on the synthetic world)",
+        "",
+        "| source | " + " | ".join(rows[n]["title"] if n in rows else "Row prior"
+                                    for n in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for spec, by in other_data.items():
+        lines.append(f"| `{spec}` | " + " | ".join(
+            " / ".join(_fmt(m[k]) for k in SHORT_KEYS) for m in by.values()) + " |")
+    lines += [
+        "",
+        f"Each cell: {_short_header()}. The paper on RELLIS-3D (trained there), AUROC / "
+        "MaxF / AP: Ours 0.904 / 0.862 / 0.916, Real-NVP 0.563 / 0.700 / 0.571, "
+        "AE 0.735 / 0.744 / 0.708.",
+    ]
+    return lines
+
+
+def _color(score: np.ndarray) -> np.ndarray:
+    """A score map in [0, 1] as an RGB image (turbo colour map)."""
+    gray = np.clip(score * 255, 0, 255).astype(np.uint8)
+    return cv2.applyColorMap(gray, cv2.COLORMAP_TURBO)[..., ::-1]
+
+
+def _mask_image(mask: np.ndarray) -> np.ndarray:
+    """1 white, 0 black, 255 (ignore) grey."""
+    out = np.where(mask == 1, 255, 0).astype(np.uint8)
+    out[mask == 255] = 128
+    return np.repeat(out[..., None], 3, axis=2)
+
+
+def _titled(tile: np.ndarray, title: str) -> np.ndarray:
+    """The tile with its title written in its top-left corner."""
+    tile = np.ascontiguousarray(tile)
+    scale = max(tile.shape[0] / 400, 0.3)
+    for color, width in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+        cv2.putText(tile, title, (4, int(16 * scale) + 4), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    color, width, cv2.LINE_AA)
+    return tile
+
+
+def write_grids(plan: ReportPlan, trained: dict[str, dict]) -> list[str]:
+    """Per condition, the middle labeled frame of the base label set: image, PU label,
+    ground truth, then every main-table row's score map. Returns the files written."""
+    labels = LabelSet(plan.out / "labels" / "base")
+    models = {r.title: load_model(trained[r.name]["checkpoint"])[0]
+              for r in plan.rows if r.table == "main"}
+    by_condition: dict[str, list[int]] = {}
+    for i, name in enumerate(labels.names):
+        condition = labels.entries.get(name, {}).get("condition") or ALL
+        by_condition.setdefault(condition, []).append(i)
+    written = []
+    for condition, indices in by_condition.items():
+        i = indices[len(indices) // 2]
+        frame = labels.frame(i)
+        tiles = [_titled(frame.image, f"{condition} frame {frame.index}"),
+                 _titled(_mask_image(labels.label(i)), "PU label")]
+        if frame.gt_mask is not None:
+            tiles.append(_titled(_mask_image(frame.gt_mask), "ground truth"))
+        tiles += [_titled(_color(m.score(frame.image)[0].numpy()), title)
+                  for title, m in models.items()]
+        path = plan.out / f"grid_{condition}.png"
+        cv2.imwrite(str(path), np.concatenate(tiles, axis=0)[..., ::-1])
+        written.append(str(path))
+    return written
+
