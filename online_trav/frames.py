@@ -1,7 +1,7 @@
 """Value types that cross module boundaries.
 
 Nothing downstream of a source depends on a dataset format: every reader turns its files
-into these. Conventions (DESIGN.md): poses are 4x4 float64 ``T_a_b`` mapping frame b into
+into these. Conventions (docs/design.md): poses are 4x4 float64 ``T_a_b`` mapping frame b into
 frame a; images are H x W x 3 uint8 RGB; scans are N x 4 float32 (x, y, z, intensity) in the
 LiDAR frame; masks use 1 / 0 / 255 codes.
 """

@@ -1,4 +1,4 @@
-"""Offline trainer: the model and losses of DESIGN.md fed from a finished label set.
+"""Offline trainer: the model and losses of docs/design.md fed from a finished label set.
 
 Adam with polynomial learning-rate decay; a checkpoint at the end of every epoch and when
 the wall-clock budget runs out; resume from the checkpoint in the run folder. Under
@@ -99,7 +99,7 @@ def remember_label_set(
     """Fill the readout bank from the label set's frames as they are, in a shuffled order
     (first in, first out: the bank keeps a random share of the set, not its last frames).
     Augmented training views would fill it worse: on the 5-preset report model a bank of
-    them read out at AUROC 0.777 against 0.887 from these frames (``runs/exp/bank_fifo.py``).
+    them read out at AUROC 0.777 against 0.887 from these frames (docs/design.md).
     One frame at a time, since a label set's frames need not share a size."""
     was_training = model.training
     model.eval()

@@ -5,7 +5,7 @@ label sets that single direction learns mostly "low in the image": the score map
 horizontal bands. The flow's vectors separate the ground truth better than that centre
 reads them out: on the 5-preset report model (10 minutes, half width), scoring each held-out
 cell by its 5 most similar positive training cells gave AUROC 0.887 against the centre's
-0.844 (`runs/exp/bank.py`, docs/design.md). So the bank keeps flow vectors of labelled
+0.844 (docs/design.md). So the bank keeps flow vectors of labelled
 cells of frames as they are (offline: the label set's, after training; online: each head
 step's cached features), first in first out, and reads them out non-parametrically;
 training itself is unchanged.

@@ -1,7 +1,10 @@
 """Sensor sources, chosen by a spec string ``SCHEME:TARGET[?key=value&...]``.
 
-Each scheme maps to a reader module that is imported only when used, so `info` on a KITTI
-drive does not pay for rosbags or the synthetic renderer.
+One reader module per scheme (``kitti``, ``folder``, ``rellis``, ``rosbag`` with
+``ros_messages``, ``synthetic/`` the procedural world), beside the ``Source`` interface and
+frame selection (``base``), file readers (``io``) and class-id masks to ground truth
+(``labels``). Each reader is imported only when used, so `info` on a KITTI drive does not
+pay for rosbags or the synthetic renderer.
 """
 
 from __future__ import annotations
