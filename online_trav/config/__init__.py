@@ -6,30 +6,25 @@ them out and a test keeps the two equal. Code imports from ``online_trav.config`
 modules below it split the sections by concern.
 """
 
-from online_trav.config.loading import (
-    AugmentConfig,
-    Config,
-    ConfigError,
+from online_trav.config.labeling import (
     CorridorConfig,
     DenoiseConfig,
-    FolderConfig,
     LabelingConfig,
-    ModelConfig,
     OcclusionConfig,
-    OdometryConfig,
-    RellisConfig,
-    RosbagConfig,
     SegmentsConfig,
+)
+from online_trav.config.loading import Config, ConfigError, for_labeler, load_config
+from online_trav.config.model import AugmentConfig, ModelConfig
+from online_trav.config.reporting import VizConfig
+from online_trav.config.sources import FolderConfig, RellisConfig, RosbagConfig
+from online_trav.config.synthetic import (
     SynthCameraConfig,
     SyntheticConfig,
     SynthObstacleConfig,
-    SynthPresetConfig,
     SynthTrailConfig,
-    VehicleConfig,
-    VizConfig,
-    for_labeler,
-    load_config,
 )
+from online_trav.config.synthetic_appearance import SynthPresetConfig
+from online_trav.config.vehicle import OdometryConfig, VehicleConfig
 
 __all__ = [
     "AugmentConfig",

@@ -1,0 +1,177 @@
+"""The network, its augmentations and offline training."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from online_trav.config.base import PositiveRange, Section
+
+IMAGENET_MEAN = [0.485, 0.456, 0.406]
+IMAGENET_STD = [0.229, 0.224, 0.225]
+
+
+class ModelConfig(Section):
+    """PSPNet encoder, FastFlow, heads and losses (DESIGN.md; paper values where given)."""
+
+    backbone: Literal["resnet18", "resnet34", "resnet50"] = Field(
+        "resnet18", description="ResNet trunk (paper: resnet50; resnet18 is the CPU preset)"
+    )
+    weights: str | None = Field(
+        None,
+        description="local torchvision ResNet state_dict to start from (never downloaded;"
+        " needs width 1, configs/full_width.yaml)",
+    )
+    output_stride: Literal[8, 16, 32] = Field(
+        16, description="backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)"
+    )
+    width: float = Field(
+        0.5,
+        gt=0,
+        le=4,
+        description="channel multiplier of the trunk's stages (torchvision's files need 1;"
+        " configs/full_width.yaml). 0.5 scores a 192 x 512 frame in half the time of 1 (72"
+        " against 146 ms, one thread) and trains twice as fast; unpaved seed 1 after 30"
+        " epochs: AUROC 0.844 and 0.849 (two seeds) against 0.857",
+    )
+    image_height: int = Field(
+        112,
+        gt=0,
+        description="images are resized to this height (aspect kept) to learn and score",
+    )
+    pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
+    pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")
+    feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")
+    pyramid_bins: list[int] = Field(
+        [1, 2, 3, 6],
+        description="PSPNet pooling bins (paper); [3, 6], without the context every cell"
+        " shares, scored unpaved seed 1 alike (AUROC 0.873 against 0.879, 30 epochs)",
+    )
+    pyramid_channels: int = Field(128, gt=0, description="channels of each pyramid branch")
+    flow: Literal["fastflow", "realnvp", "mlp"] = Field(
+        "fastflow",
+        description="'realnvp' (per-pixel couplings) and 'mlp' are the paper's ablations"
+        " 'Real-NVP instead of FastFlow' and 'MLP instead of flow'",
+    )
+    flow_blocks: int = Field(8, gt=0, description="coupling blocks (paper: 8)")
+    flow_hidden_ratio: float = Field(1.0, gt=0, description="subnet width / d (FastFlow: 1.0)")
+    flow_clamp: float = Field(2.0, gt=0, description="soft clamp of log-scales (FastFlow: 2.0)")
+    flow_seed: int = Field(0, description="seed of the fixed channel permutations")
+    centres: int = Field(
+        1,
+        ge=1,
+        description="traversable centres C_p; p takes the nearest (paper: 1). On a trained"
+        " unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's"
+        " 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against"
+        " 0.879 / 0.719",
+    )
+    prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
+    readout: Literal["centre", "positives", "contrast"] = Field(
+        "positives",
+        description="how a cell's flow vector z becomes its score: 'centre' (the paper: p,"
+        " the cosine to C_p, which the within-row ranking trains), 'positives' (mean cosine to"
+        " its bank_k most similar remembered positive cells: offline the label set's, online"
+        " those of recent head steps), 'contrast' (that minus the same to unlabeled cells)."
+        " Measured in docs/design.md ('What the score knows')",
+    )
+    bank_size: int = Field(
+        4096, gt=0, description="cells each readout bank remembers (first in, first out)"
+    )
+    bank_k: int = Field(5, gt=0, description="nearest remembered cells a bank readout averages")
+    cluster_on: Literal["flow", "encoder"] = Field(
+        "flow",
+        description="features the prototypes cluster: flow z (spreads unlabeled pixels"
+        " away from C_p) or encoder f",
+    )
+    prototype_temperature: float = Field(0.1, gt=0, description="softmax temperature (SwAV)")
+    sinkhorn_iterations: int = Field(3, gt=0, description="Sinkhorn-Knopp iterations (paper)")
+    sinkhorn_epsilon: float = Field(0.05, gt=0, description="Sinkhorn entropy weight (SwAV)")
+    logdet_weight: float = Field(
+        0.01, ge=0, description="weight of the per-dimension log|det J| term in L_OCC"
+    )
+    unlabeled_loss: bool = Field(True, description="False: ablation 'without unlabeled pixels'")
+    row_rank_weight: float = Field(
+        1.0,
+        ge=0.0,
+        description="weight of the within-row PU ranking loss: each positive cell's p ranked"
+        " above the unlabeled cells of the same row (0: the paper's objective,"
+        " configs/paper.yaml; off for corridor labels, see for_labeler)",
+    )
+    row_rank_temperature: float = Field(
+        0.1, gt=0.0, description="scale of the score differences in the ranking loss"
+    )
+    view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
+        "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"
+    )
+    contrastive_hidden: int = Field(128, gt=0, description="hidden width of the view MLP")
+    contrastive_dim: int = Field(128, gt=0, description="embedding size of the view head")
+    contrastive_temperature: float = Field(0.1, gt=0, description="NT-Xent temperature (paper)")
+    method: Literal["ours", "realnvp", "autoencoder"] = Field(
+        "ours",
+        description="ours: the paper's model. Baselines, offline only: realnvp (after"
+        " Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an"
+        " encoder trained by the contrastive loss alone, no labels reach it); autoencoder"
+        " (after Schmid et al. 2022: the encoder and a decoder reconstruct the image,"
+        " trained on positive pixels only; the score falls with the reconstruction error)",
+    )
+
+
+class AugmentConfig(Section):
+    """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md).
+
+    Colour is kept milder than SimCLR's: L_OCC is taken on the augmented views, so strong
+    hue, saturation and grayscale changes teach the model that dirt may be grey or beige,
+    which is what rock fields and tall grass look like (synthetic unpaved after 222 steps:
+    AUROC 0.851 with SimCLR's colour, 0.897 with these)."""
+
+    crop_size: int = Field(
+        112,
+        gt=0,
+        description="square random crop (paper: 256); 80 (crops that also move vertically)"
+        " gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route",
+    )
+    scale: PositiveRange = Field(
+        (1.0, 1.0),
+        description="each image is first resized by a factor drawn from this range, so"
+        " that crops of an enlarged image also move vertically and objects change size;"
+        " [1.0, 1.6] gave unpaved seed-1 AUROC 0.859 / AP 0.665 against 0.879 / 0.719"
+        " (30 epochs, two-material route)",
+    )
+    flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
+    brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
+    contrast: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR)")
+    saturation: float = Field(0.2, ge=0, description="colour jitter strength (SimCLR: 0.4)")
+    hue: float = Field(
+        0.02, ge=0, le=0.5, description="hue shift as a fraction of a turn (SimCLR: 0.1)"
+    )
+    jitter_p: float = Field(0.8, ge=0, le=1, description="colour jitter probability (SimCLR)")
+    grayscale_p: float = Field(0.0, ge=0, le=1, description="grayscale probability (SimCLR: 0.2)")
+    blur_p: float = Field(0.5, ge=0, le=1, description="Gaussian blur probability (SimCLR)")
+    blur_sigma: list[float] = Field([0.1, 2.0], description="blur sigma range in px (SimCLR)")
+    rotation_deg: float = Field(10.0, ge=0, description="largest rotation either way")
+    perspective_p: float = Field(0.5, ge=0, le=1, description="random perspective probability")
+    perspective_scale: float = Field(
+        0.2, ge=0, lt=1, description="corner displacement / size (torchvision default 0.5)"
+    )
+
+
+class TrainConfig(Section):
+    """Offline training (paper: 60 epochs, batch 64, Adam lr 1e-3, polynomial decay)."""
+
+    epochs: int = Field(
+        30,
+        gt=0,
+        description="passes over the label set (paper: 60); 30 x 70 frames / batch 8 = 270"
+        " steps, about 25 min on 2 shared CPU cores",
+    )
+    batch_size: int = Field(8, gt=0, description="images per step, two views each (paper: 64)")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    weight_decay: float = Field(0.0, ge=0, description="Adam weight decay")
+    poly_power: float = Field(0.9, ge=0, description="lr * (1 - step/total)^power (PSPNet: 0.9)")
+    max_minutes: float | None = Field(
+        30.0, gt=0, description="wall-clock budget; ends cleanly with a checkpoint"
+    )
+    workers: int = Field(0, ge=0, description="DataLoader worker processes")
+    threads: int | None = Field(None, gt=0, description="torch CPU threads (None: torch's)")
+    seed: int = Field(0, description="seed of initialisation, sampling and augmentation")

@@ -1,0 +1,267 @@
+"""Online learning of `online-trav stream`: the replay memory, the trainer and predictor."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from online_trav.config.base import Section
+
+
+class ReplayConfig(Section):
+    """The replay memory of online learning (a SQLite file in the run folder)."""
+
+    capacity_frames: int = Field(600, gt=0, description="frames kept at most")
+    capacity_mb: float = Field(512.0, gt=0, description="PNG bytes kept at most (MiB)")
+    policy: Literal["fifo", "reservoir"] = Field(
+        "reservoir", description="insertion: fifo keeps the newest, reservoir a uniform sample"
+    )
+    recent_ratio: float = Field(
+        0.5, ge=0, le=1, description="share of each batch drawn from the newest frames"
+    )
+    recent_window: int = Field(40, gt=0, description="how many newest frames count as recent")
+    seed: int = Field(0, description="seed of insertion and sampling draws")
+
+
+class OnlineConfig(Section):
+    """Background trainer and predictor of `online-trav stream`."""
+
+    adapt: Literal["two_speed", "heads", "full"] = Field(
+        "two_speed",
+        description="what online learning updates: two_speed (heads on cached features"
+        " often, the whole network on images seldom), heads (encoder frozen), full (every"
+        " step the whole network)",
+    )
+    min_frames: int = Field(8, gt=0, description="replay frames before training starts")
+    batch_size: int = Field(
+        4, gt=0, description="images per encoder (whole-network) step (two views each)"
+    )
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    head_batch_size: int = Field(8, gt=0, description="cached frames per head step")
+    head_lr: float = Field(
+        1e-3, gt=0, description="Adam learning rate of the heads in two_speed and heads (full: lr)"
+    )
+    warm_start_lr_scale: float = Field(
+        0.1,
+        gt=0,
+        le=1,
+        description="--init multiplies lr and head_lr by this: a trained network is fine-tuned,"
+        " not relearned (at 1e-3 the encoder steps took a warm start below its frozen self)",
+    )
+    head_cluster_into_flow: Literal["auto", "always", "never"] = Field(
+        "auto",
+        description="head steps: let L_CE's gradient reach the flow (always, as in"
+        " whole-network steps) or train only the prototypes with it (never); auto: always"
+        " from scratch, never with --init. From scratch it is what shapes z (heads on a"
+        " random encoder: seed-1 AUROC 0.92 after 100 steps, 0.84 without); on a trained"
+        " flow it re-fits z to the prototypes (0.917 to 0.882 in 400 steps, 0.929 without)",
+    )
+    head_logdet_cap: float | None = Field(
+        1.0,
+        gt=0,
+        description="head steps reward the per-dimension log|det J| of positive cells only"
+        " up to this (None: no bound); unbounded, it grew without end and the heads drifted"
+        " (caps 1.0 to 2.5 measured alike)",
+    )
+    freeze_batchnorm: bool = Field(
+        True,
+        description="two_speed: encoder steps normalise with the BatchNorm running"
+        " statistics and leave them as they are, since every re-estimate from a few images"
+        " moved the features the cached ones were made with (from scratch, last-100 AUROC"
+        " 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854). full keeps training"
+        " them: frozen there, the warm start's segment tails fell from 0.894/0.864/0.879 to"
+        " 0.843/0.816/0.748",
+    )
+    encoder_share: float = Field(
+        0.25,
+        ge=0,
+        le=1,
+        description="two_speed, background trainer: share of its time spent on encoder steps",
+    )
+    lockstep_encoder: float = Field(
+        0.05,
+        ge=0,
+        description="two_speed with --lockstep: encoder steps per frame (fractions"
+        " accumulate)",
+    )
+    feature_max_age: int = Field(
+        10,
+        ge=0,
+        description="cached features more than this many encoder steps behind the scoring"
+        " model are not trained on until refreshed",
+    )
+    refresh_per_encoder_step: int = Field(
+        2, ge=0, description="stale or missing cached features re-encoded after each encoder step"
+    )
+    average_decay: float = Field(
+        0.95,
+        ge=0,
+        lt=1,
+        description="the predictor scores with this moving average of the weights (0: off)",
+    )
+    snapshot_every_steps: int = Field(
+        5, gt=0, description="publish weights every N head steps (full: encoder steps)"
+    )
+    snapshot_every_s: float = Field(5.0, gt=0, description="or at least every T seconds")
+    checkpoint_every_s: float = Field(
+        10.0,
+        gt=0,
+        description="write a checkpoint this often: a kill loses the steps since the last one"
+        " (tools/kill_test.py, five kills in 300 frames: tail AUROC 0.12 below an"
+        " uninterrupted run at 60 s, since most sessions died before their first checkpoint)",
+    )
+    max_nonfinite_steps: int = Field(
+        5,
+        ge=1,
+        description="training steps in a row skipped for a non-finite loss, gradient or"
+        " weight before online learning stops (the stream goes on with the last good weights)",
+    )
+    max_update_ratio: float = Field(
+        100.0,
+        gt=0,
+        description="a step that moves a weight tensor by more than this many times its norm"
+        " (plus 1) diverged: it is skipped like a non-finite one",
+    )
+    guard_frames: int = Field(
+        8,
+        ge=0,
+        description="the publishing guard: the newest N labeled frames are held out of"
+        " training, and an update is published only if it scores them no worse than the"
+        " weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes"
+        " every update",
+    )
+    warm_start_pull: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="after a warm start (--init), each step moves the trained weights this"
+        " fraction of the way back to the warm start's (L2-SP in decoupled form; 0: off), so a"
+        " long run on its own labels cannot wander far from the model it began with",
+    )
+    guard_anchor: bool = Field(
+        True,
+        description="after a warm start (--init), a candidate must also score the held-out"
+        " frames no worse than the warm start's weights: without, a long run drifted by"
+        " updates each within the tolerance",
+    )
+    guard_tolerance: float = Field(
+        0.01,
+        ge=0,
+        description="the guard rejects a candidate whose PU figure on the held-out frames is"
+        " more than this below the published weights' (0 also rejects the many candidates"
+        " that only noise puts below, and slows learning)",
+    )
+    lockstep: float | None = Field(
+        None,
+        ge=0,
+        description="reproducible mode: steps per frame taken in the foreground, head steps"
+        " (two_speed, heads) or whole-network steps (full); fractions accumulate",
+    )
+    trainer_threads: int = Field(1, gt=0, description="torch threads of the trainer")
+    trainer_nice: Annotated[int, Field(ge=0, le=19)] | Literal["auto"] = Field(
+        "auto",
+        description="Linux: the trainer thread runs this much nicer (0 to 19) than the rest,"
+        " so it takes only the time the predictor and the bookkeeping leave; auto: 19 with"
+        " --realtime, where a frame must not wait for a step, else 0 (19 starves the"
+        " trainer in a stream that runs as fast as it can)",
+    )
+    background_nice: Annotated[int, Field(ge=0, le=19)] | Literal["auto"] = Field(
+        "auto",
+        description="Linux: the odometry process and the bookkeeping and reader threads run"
+        " this much nicer than the predictor; they can fall behind by a few frames, a score"
+        " cannot. auto: 10 with --realtime, else 0. Foreground p95 in real time: the shared"
+        " KITTI drive, learning from scratch, 84, 84, 89 ms at 5 against 87, 94, 100 at 0;"
+        " with a trained model (full bank) frozen, 99, 87, 89 at 10 against 146, 94, 93 at 5;"
+        " the pre-rendered unpaved drive, learning, 73, 78 at 10 against 87, 96 at 5",
+    )
+    device: str = Field(
+        "auto",
+        pattern=r"^(auto|cpu|cuda(:\d+)?)$",
+        description="predictor and trainer: auto (the GPU when torch sees one), cpu or"
+        " cuda[:N] (an error without one, never a silent fall back)",
+    )
+    foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
+    traced_predictor: bool = Field(
+        True,
+        description="the predictor runs the encoder and flow as one TorchScript graph, traced"
+        " once on the first frame (about 1 s) and reloaded at each snapshot: an eager score"
+        " takes the GIL back after each operator, and beside the threads of the trainer,"
+        " the bookkeeping and the reader it waited for it (one score beside a thread running"
+        " plain Python: 1476 ms eager, 68 ms traced; 61 and 45 alone)",
+    )
+    background_bookkeeping: bool | Literal["auto"] = Field(
+        "auto",
+        description="odometry, labeling, replay inserts and the viewer run on a thread of"
+        " their own, off the path from frame to score (lockstep runs keep them inline); auto:"
+        " on with --realtime (on the shared KITTI drive 37 of 78 frames scored in real"
+        " time, 7 inline), off otherwise, since a stream that runs as fast as it can gives"
+        " the trainer more time inline (the README's main command took 164 head steps"
+        " inline, tail AUROC 0.872, and 91, 0.821, with it and read_ahead on)",
+    )
+    read_ahead: Annotated[int, Field(ge=0)] | Literal["auto"] = Field(
+        "auto",
+        description="frames a reader thread decodes ahead of the predictor (0: inline); auto:"
+        " 4 with --realtime, where a KITTI frame takes 40 ms to read, else 0 (rendering the"
+        " synthetic world ahead took the trainer's time: main command 85 head steps, tail"
+        " AUROC 0.812, against 164 and 0.872 inline)",
+    )
+    bookkeeping_queue: int = Field(
+        20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"
+    )
+    realtime_stale_s: float = Field(
+        0.15, gt=0, description="--realtime: a frame this far behind the clock is not scored"
+    )
+    eval_window: int = Field(50, gt=1, description="frames of the running prequential metrics")
+    eval_window_bins: int = Field(1000, gt=1, description="score bins of per-frame histograms")
+    eval_window_row_bins: int = Field(
+        50,
+        gt=1,
+        description="score bins per row of the per-frame histograms behind the running and"
+        " tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2"
+        " counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with"
+        " 1000 bins got 0.651 with 50)",
+    )
+    eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
+    eval_save_every: int = Field(
+        50,
+        ge=0,
+        description="frames between two saves of the prequential counts (RUN/prequential.npz,"
+        " 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than"
+        " labeling.horizon loses none (a resume scores again from its last final label);"
+        " 0: at the end only",
+    )
+    recovery_auroc: float = Field(
+        0.9, gt=0, le=1, description="running AUROC that counts as recovered after a change"
+    )
+    recovery_margin: float = Field(
+        0.01,
+        ge=0,
+        description="recovery_to_tail_frames: the running AUROC counts as back at its"
+        " segment's tail level within this margin",
+    )
+    recovery_window: int = Field(
+        20,
+        gt=1,
+        description="frames of the short running within-row AUROC behind"
+        " recovery_within_row_frames (the eval_window of 50 cannot show a recovery sooner"
+        " than 50 frames after a change)",
+    )
+    seed: int = Field(0, description="seed of initialisation and augmentation")
+
+    def paced(self, realtime: bool) -> OnlineConfig:
+        """A copy with every ``auto`` pacing setting decided: paced to the sensor clock
+        (``--realtime``, a vehicle) the foreground must never wait, while a stream that runs
+        as fast as it can is better off giving the trainer the time."""
+        choice = REALTIME_PACING if realtime else AS_FAST_PACING
+        return self.model_copy(
+            update={key: value for key, value in choice.items() if getattr(self, key) == "auto"}
+        )
+
+
+REALTIME_PACING = {
+    "background_bookkeeping": True, "read_ahead": 4, "trainer_nice": 19, "background_nice": 10
+}
+AS_FAST_PACING = {
+    "background_bookkeeping": False, "read_ahead": 0, "trainer_nice": 0, "background_nice": 0
+}

@@ -1,0 +1,36 @@
+"""What a run shows and measures: the viewer and the streaming metrics."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from online_trav.config.base import Section
+
+
+class VizConfig(Section):
+    max_points: int = Field(
+        20000,
+        gt=0,
+        description="scan points logged per frame (subsampled; a 32 x 1024 scan is logged at"
+        " every second point)",
+    )
+    jpeg_quality: int | None = Field(
+        85,
+        ge=1,
+        le=100,
+        description="camera images and score heatmaps are logged as JPEG of this quality"
+        " (None: raw RGB, about 4 times the size)",
+    )
+    score_threshold: float = Field(
+        0.5, ge=0, le=1, description="score shown as traversable in the thresholded mask"
+    )
+
+
+class EvalConfig(Section):
+    bins: int = Field(100000, gt=1, description="score histogram bins of the streaming metrics")
+    row_bins: int = Field(
+        1000,
+        gt=1,
+        description="score bins per image row of the within-row AUROC's histograms (memory:"
+        " rows x row_bins x 2 counts)",
+    )

@@ -1,0 +1,53 @@
+"""The live ROS 2 node (`online-trav ros2`)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from online_trav.config.base import Section
+
+
+class Ros2Config(Section):
+    """The live ROS 2 node (``online-trav ros2``): rmw_zenoh's wire format over Zenoh. The
+    camera matrix, extrinsic and pairing tolerance come from ``sources.rosbag``."""
+
+    distro: Literal["humble", "jazzy", "kilted", "rolling"] = Field(
+        "jazzy",
+        description="ROS 2 distribution of the system: its message definitions and type"
+        " hashes (Jazzy, Kilted and Rolling share them; Humble has none)",
+    )
+    domain_id: int | None = Field(
+        None, ge=0, description="ROS domain id (None: $ROS_DOMAIN_ID, else 0)"
+    )
+    connect: list[str] = Field(
+        ["tcp/localhost:7447"], description="Zenoh endpoints to connect to: the rmw_zenoh router"
+    )
+    listen: list[str] = Field(
+        ["tcp/localhost:0"], description="Zenoh endpoints to listen on, for peers on this host"
+    )
+    node_name: str = Field("online_trav", description="the node's name in the ROS graph")
+    namespace: str = Field("/", description="the node's namespace")
+    score_topic: str = Field("~/score", description="score image (32FC1, 0 to 1)")
+    mask_topic: str = Field(
+        "~/mask", description="thresholded score (mono8, 255 at or above viz.score_threshold)"
+    )
+    status_topic: str = Field("~/status", description="per-frame status, JSON in std_msgs/String")
+    tf_static_topic: str = Field("/tf_static", description="static transforms (the extrinsic)")
+    image_transport: Literal["auto", "raw", "compressed"] = Field(
+        "auto",
+        description="type the image subscription announces (auto: compressed when the topic"
+        " ends in /compressed); either type is decoded",
+    )
+    sensor_qos: Literal["sensor_data", "reliable"] = Field(
+        "sensor_data",
+        description="QoS of the inputs and outputs: sensor_data (best effort, depth 5, as"
+        " camera and LiDAR drivers publish) or reliable (depth 10)",
+    )
+    pair_wait_s: float = Field(
+        0.3, gt=0, description="longest an image waits for its scan before it goes without"
+    )
+    inbox: int = Field(
+        64, gt=0, description="received messages held for the node; beyond, the oldest drop"
+    )
