@@ -1,6 +1,6 @@
 """Validated configuration: YAML presets plus ``--set dotted.key=value`` overrides.
 
-Every tunable number lives in this package (DESIGN.md), with the paper's value where it
+Every tunable number lives in this package (docs/design.md), with the paper's value where it
 gives one. The defaults of its models are the CPU preset; ``configs/default.yaml`` spells
 them out and a test keeps the two equal. Code imports from ``online_trav.config``; the
 modules below it split the sections by concern.

@@ -13,7 +13,7 @@ IMAGENET_STD = [0.229, 0.224, 0.225]
 
 
 class ModelConfig(Section):
-    """PSPNet encoder, FastFlow, heads and losses (DESIGN.md; paper values where given)."""
+    """PSPNet encoder, FastFlow, heads and losses (docs/design.md; paper values where given)."""
 
     backbone: Literal["resnet18", "resnet34", "resnet50"] = Field(
         "resnet18", description="ResNet trunk (paper: resnet50; resnet18 is the CPU preset)"
@@ -118,7 +118,7 @@ class ModelConfig(Section):
 
 
 class AugmentConfig(Section):
-    """Per-view augmentations; geometric ones move the PU mask too (DESIGN.md).
+    """Per-view augmentations; geometric ones move the PU mask too (docs/design.md).
 
     Colour is kept milder than SimCLR's: L_OCC is taken on the augmented views, so strong
     hue, saturation and grayscale changes teach the model that dirt may be grey or beige,
