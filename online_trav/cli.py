@@ -23,10 +23,10 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from online_trav.config import Config, ConfigError, for_labeler, load_config
+from online_trav.online.worker import prefetched
 from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, FrameError, SourceError, open_source
 from online_trav.sources.base import Source
-from online_trav.worker import prefetched
 
 app = typer.Typer(
     add_completion=False,
@@ -202,7 +202,7 @@ def stream(
     ] = None,
 ) -> None:
     """Stream a source (default: the synthetic world), predicting and learning as it drives."""
-    from online_trav.session import REPLAY_NAME
+    from online_trav.online.session import REPLAY_NAME
 
     if resume is not None and out is not None and resume != out:
         raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
@@ -284,8 +284,8 @@ def _stream_source(
     realtime: bool,
 ) -> dict:
     """The stream loop over an open source; returns the session's summary."""
-    from online_trav.pacing import RealtimePacer
-    from online_trav.session import Session
+    from online_trav.online.pacing import RealtimePacer
+    from online_trav.online.session import Session
     from online_trav.viz import open_viewer
 
     cfg = for_labeler(cfg, src.labeler)

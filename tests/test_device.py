@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from online_trav.cli import app
 from online_trav.config import ConfigError, load_config
 from online_trav.learning.device import resolve_device
-from online_trav.session import Session
+from online_trav.online.session import Session
 from online_trav.sources import open_source
 
 sys.path.insert(0, str(Path(__file__).parent))

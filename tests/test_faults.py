@@ -12,8 +12,8 @@ import torch
 from typer.testing import CliRunner
 
 from online_trav.cli import app
-from online_trav.learning.guard import FiniteSteps
-from online_trav.learning.online import CHECKPOINT_NAME
+from online_trav.online.step_guard import FiniteSteps
+from online_trav.online.trainer import CHECKPOINT_NAME
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_online import SOURCE, TINY  # noqa: E402
@@ -140,7 +140,7 @@ def test_a_full_disk_at_the_checkpoint_is_one_error_line_and_leaves_no_temporary
 
 
 def test_a_full_disk_on_a_background_thread_is_raised_as_it_is():
-    from online_trav.worker import OrderedWorker
+    from online_trav.online.worker import OrderedWorker
 
     def full(path: str) -> None:
         raise OSError(28, "No space left on device", path)

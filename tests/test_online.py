@@ -18,11 +18,11 @@ import torch
 
 from online_trav.config import load_config
 from online_trav.learning.checkpoint import load_model
-from online_trav.learning.online import CHECKPOINT_NAME, TrainerError
-from online_trav.learning.predictor import Predictor
-from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
-from online_trav.session import Session, index_runs
+from online_trav.online.predictor import Predictor
+from online_trav.online.session import Session, index_runs
+from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.online.trainer import CHECKPOINT_NAME, TrainerError
 from online_trav.sources import open_source
 from replay import ReplayMemory
 
@@ -289,7 +289,7 @@ def test_trainer_exception_stops_the_stream_with_that_error(tmp_path, monkeypatc
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr("online_trav.learning.online.train_step", broken)
+    monkeypatch.setattr("online_trav.online.trainer.train_step", broken)
     with pytest.raises(TrainerError, match="disk on fire"):
         for frame in open_source(SOURCE, config, stop=30):
             session.push(frame)

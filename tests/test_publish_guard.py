@@ -12,10 +12,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from test_online import SOURCE, tiny  # noqa: E402
 
-from online_trav.learning.features import CELLS, FEATURES  # noqa: E402
-from online_trav.learning.online import OnlineTrainer  # noqa: E402
 from online_trav.model.preprocess import working_size  # noqa: E402
-from online_trav.session import Session  # noqa: E402
+from online_trav.online.features import CELLS, FEATURES  # noqa: E402
+from online_trav.online.session import Session  # noqa: E402
+from online_trav.online.trainer import OnlineTrainer  # noqa: E402
 from online_trav.sources import open_source  # noqa: E402
 from replay import Derived, ReplayItem, ReplayMemory  # noqa: E402
 

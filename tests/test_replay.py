@@ -148,7 +148,7 @@ def test_sigkill_loses_nothing_committed(tmp_path):
 
 
 def _labeled(i: int, provisional: bool, features: bool = False) -> ReplayItem:
-    from online_trav.learning.features import feature_record
+    from online_trav.online.features import feature_record
 
     item = _item(i, size=(16, 16))
     item.provisional = provisional
@@ -172,8 +172,8 @@ def _derived(memory: ReplayMemory, frame_id: int):
 def test_a_final_label_replaces_the_provisional_one_and_keeps_its_features(tmp_path):
     import torch
 
-    from online_trav.learning.features import CELLS, FEATURES, relabel
     from online_trav.model.loss import cell_labels
+    from online_trav.online.features import CELLS, FEATURES, relabel
 
     memory = ReplayMemory(tmp_path / "r.db", capacity_frames=4, rederive=relabel)
     ids = [memory.insert(_labeled(i, provisional=True, features=True)) for i in range(3)]

@@ -21,6 +21,7 @@ import pytest
 from rosbags.rosbag2 import Writer
 from test_online import TINY, tiny
 
+from online_trav.online.session import Session
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
@@ -39,7 +40,6 @@ from online_trav.ros2.wire import (
     entity_gid,
     graph_keyexpr,
 )
-from online_trav.session import Session
 from online_trav.sources import open_source
 
 pytest.importorskip("zenoh")

@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from online_trav.cli import app
-from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
+from online_trav.online.trainer import CHECKPOINT_NAME, OnlineTrainer
 from online_trav.runlock import LOCK_NAME, run_lock
 from replay import ReplayMemory
 

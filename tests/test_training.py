@@ -23,7 +23,7 @@ from online_trav.learning.checkpoint import ADDED_SETTINGS, load_model, save_che
 from online_trav.learning.offline import train_offline
 from online_trav.model import TravModel
 from online_trav.model.preprocess import to_working_size
-from online_trav.session import Session
+from online_trav.online.session import Session
 
 sys.path.insert(0, str(Path(__file__).parent))
 from toy_world import TINY_MODEL, toy_frame, toy_labelset  # noqa: E402

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from online_trav.worker import OrderedWorker, prefetched
+from online_trav.online.worker import OrderedWorker, prefetched
 
 
 def test_calls_run_in_order_and_close_waits_for_them():

@@ -24,10 +24,10 @@ from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
-from online_trav.learning.features import feature_record
-from online_trav.learning.online import OnlineTrainer
 from online_trav.model import TravModel
 from online_trav.model.preprocess import to_working_size
+from online_trav.online.features import feature_record
+from online_trav.online.trainer import OnlineTrainer
 from online_trav.sources import open_source
 from replay import ReplayItem, ReplayMemory
 

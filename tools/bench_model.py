@@ -17,7 +17,7 @@ import torch
 from bench_output import emit  # tools/ is on sys.path when run as a script
 
 from online_trav.config import load_config
-from online_trav.learning.offline import train_step
+from online_trav.learning.step import train_step
 from online_trav.model import TravModel
 from online_trav.model.preprocess import working_size
 

@@ -34,8 +34,8 @@ from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
-from online_trav.pacing import RealtimePacer
-from online_trav.session import Session, stage_percentiles
+from online_trav.online.pacing import RealtimePacer
+from online_trav.online.session import Session, stage_percentiles
 from online_trav.sources import open_source
 
 

@@ -32,6 +32,7 @@ from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
+from online_trav.online.session import percentiles
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     IMAGE,
@@ -43,7 +44,6 @@ from online_trav.ros2.interfaces import (
 from online_trav.ros2.participant import Participant
 from online_trav.ros2.playback import calibration_messages, frame_messages
 from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, graph_keyexpr
-from online_trav.session import percentiles
 from online_trav.sources import open_source
 
 DOMAIN = 42

@@ -17,7 +17,7 @@ from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
-from online_trav.session import Session
+from online_trav.online.session import Session
 from online_trav.sources import open_source
 
 MB = 2**20

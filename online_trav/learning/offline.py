@@ -26,20 +26,14 @@ from tqdm import tqdm
 from online_trav.config import Config, for_labeler, load_config
 from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
-from online_trav.model import TravModel, total_loss
-from online_trav.model.augment import augment_views
+from online_trav.learning.step import LOSS_TERMS, METHOD_TERMS, SUPERVISED_TERMS, train_step
+from online_trav.model import TravModel
 from online_trav.model.loss import (
-    autoencoder_loss,
     cell_labels,
-    realnvp_loss,
-    supervised_loss,
 )
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
-LOSS_TERMS = ("occ", "ce", "rank", "view")
-SUPERVISED_TERMS = ("bce",)
-METHOD_TERMS = {"autoencoder": ("recon",), "realnvp": ("nll", "view")}
 
 
 def _as_lists(batch: list) -> tuple[list, list]:
@@ -67,31 +61,6 @@ def _any_rank(flag: bool, device: torch.device) -> bool:
     return bool(t.item())
 
 
-def train_step(
-    model: torch.nn.Module,
-    images: list[torch.Tensor],
-    masks: list[torch.Tensor],
-    config: Config,
-    gen: torch.Generator,
-    device: torch.device,
-    supervised: bool = False,
-) -> dict[str, torch.Tensor]:
-    """Two augmented views per image, one forward pass over the 2N views; returns losses:
-    the paper's on PU labels, or with ``supervised`` the cross-entropy on gt masks."""
-    x1, m1 = augment_views(images, masks, config.augment, gen)
-    x2, m2 = augment_views(images, masks, config.augment, gen)
-    x = normalise(torch.cat([x1, x2]).to(device), config.model.pixel_mean, config.model.pixel_std)
-    m = torch.cat([m1, m2]).to(device)
-    if supervised:
-        return supervised_loss(model(x)["p"], m)
-    bare = model.module if hasattr(model, "module") else model  # under DDP
-    if config.model.method == "autoencoder":
-        return autoencoder_loss(model(x)["reconstruction"], x, m, bare.error_scale)
-    if config.model.method == "realnvp":
-        return realnvp_loss(model(x), m, config.model, bare.nll_centre, bare.nll_scale)
-    return total_loss(model(x), m, x, config.model)
-
-
 @torch.no_grad()
 def remember_label_set(
     model: TravModel, data: LabelSetDataset, seed: int, device: torch.device
@@ -108,7 +77,7 @@ def remember_label_set(
         image, mask = data[i]
         x = normalise(image[None].to(device), model.cfg.pixel_mean, model.cfg.pixel_std)
         z = model.flow(model.encode(x))[0]
-        model.bank.remember(z, cell_labels(mask[None].to(device), tuple(z.shape[-2:])))
+        model.remember(z, cell_labels(mask[None].to(device), tuple(z.shape[-2:])))
     model.train(was_training)
 
 

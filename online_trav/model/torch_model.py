@@ -82,6 +82,13 @@ class TravModel(nn.Module):
         elif cfg.view_loss == "reconstruction":
             self.view_head = ReconstructionHead(d, cfg.contrastive_hidden)
 
+    def remember(self, z: torch.Tensor, cells: torch.Tensor) -> None:
+        """Show the readout bank (where the readout has one) flow vectors ``z`` of frames as
+        they are, with their cell labels: the one way the bank is filled, offline from a label
+        set and online from each head step's batch."""
+        if self.bank is not None:
+            self.bank.remember(z, cells)
+
     def is_head(self, name: str) -> bool:
         """Whether a parameter or buffer name (as in ``named_parameters``) is a head's."""
         return name.split(".", 1)[0] in HEAD_MODULES

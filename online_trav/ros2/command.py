@@ -46,8 +46,8 @@ def run_node(
     from online_trav.ros2.participant import import_zenoh
 
     import_zenoh()  # the missing extra is one error line, before anything starts
+    from online_trav.online.session import REPLAY_NAME, Session
     from online_trav.ros2.node import TraversabilityNode
-    from online_trav.session import REPLAY_NAME, Session
     from online_trav.viz import open_viewer
 
     if resume is not None and out is not None and resume != out:

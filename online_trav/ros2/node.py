@@ -22,6 +22,7 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.frames import Calibration
+from online_trav.online.session import Session, percentiles
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
@@ -35,7 +36,6 @@ from online_trav.ros2.messages import mask_image, score_image, status_message
 from online_trav.ros2.pairing import Stamped, StampPairer
 from online_trav.ros2.participant import Participant, Received
 from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, ros_type_name
-from online_trav.session import Session, percentiles
 from online_trav.sources.base import FrameError, SourceError
 from online_trav.sources.ros_messages import (
     camera_matrix,

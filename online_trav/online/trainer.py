@@ -36,15 +36,15 @@ from pathlib import Path
 import torch
 
 from online_trav.config import Config
-from online_trav.learning.averaging import WeightAverage
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.device import resolve_device
-from online_trav.learning.features import feature_batch, feature_record
-from online_trav.learning.guard import FiniteSteps
-from online_trav.learning.holdout import PublishGuard
-from online_trav.learning.offline import LOSS_TERMS, train_step
-from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.learning.step import LOSS_TERMS, train_step
 from online_trav.model import TravModel, total_loss
+from online_trav.online.averaging import WeightAverage
+from online_trav.online.features import feature_batch, feature_record
+from online_trav.online.publish_guard import PublishGuard
+from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.online.step_guard import FiniteSteps
 from online_trav.priority import lower_thread_priority
 from replay import ReplayMemory
 
@@ -258,8 +258,7 @@ class OnlineTrainer:
         if not self.guard.step(losses["total"], [self.head_optimizer], kept):
             return self._skipped("head")
         self._pull_back(("head",))
-        if self.model.bank is not None:  # cached features are of frames as they are
-            self.model.bank.remember(out["flow"], cells)
+        self.model.remember(out["flow"], cells)  # cached features are of frames as they are
         if self.average is not None:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1

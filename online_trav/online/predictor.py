@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model.inference import TracedCells
+from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 
 
 @dataclass

@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from online_trav.eval.metrics import pair_auroc
-from online_trav.learning.features import CELLS, FEATURES, feature_record, grid_cells
 from online_trav.model.torch_model import TravModel
+from online_trav.online.features import CELLS, FEATURES, feature_record, grid_cells
 from replay import ReplayMemory
 
 KINDS = ("head", "encoder")

@@ -25,15 +25,15 @@ from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights, resume_config, resume_model_file
 from online_trav.learning.device import resolve_device
-from online_trav.learning.features import CELLS, feature_record, grid_cells, relabel
-from online_trav.learning.online import CHECKPOINT_NAME, OnlineTrainer
-from online_trav.learning.predictor import Predictor, Scored
-from online_trav.learning.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.model import TravModel
 from online_trav.model.preprocess import mask_at, to_working_size
 from online_trav.odometry import Odometry
+from online_trav.online.features import CELLS, feature_record, grid_cells, relabel
+from online_trav.online.predictor import Predictor, Scored
+from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.online.trainer import CHECKPOINT_NAME, OnlineTrainer
+from online_trav.online.worker import OrderedWorker
 from online_trav.viz import Viewer, log_ground_truth, log_label, log_prediction, log_scalars
-from online_trav.worker import OrderedWorker
 from replay import ReplayItem, ReplayMemory
 
 REPLAY_NAME = "replay.db"
