@@ -112,19 +112,15 @@ class LabelingConfig(Section):
         20,
         ge=0,
         description="future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional"
-        " label of a frame, made the same way from that shorter future; the full-horizon label"
-        " replaces it in the replay memory once `horizon` frames exist. 0 or null: off (labels"
-        " only after `horizon`), as is any value not below `horizon`; `label` writes final"
-        " labels only",
+        " label, made the same way and replaced by the full-horizon one once `horizon` frames"
+        " exist (0, null or not below `horizon`: off; `label` writes final labels only)",
     )
     stride: int = Field(
         2,
         ge=1,
-        description="`stream` LiDAR-labels the frames whose index is a multiple of N (corridor"
-        " labels of image-only sources: every frame); the frames between still give their"
-        " poses to the labels' futures. Consecutive frames at 10"
-        " Hz are near duplicates, and each label costs the stream's foreground labeling and"
-        " a replay insert (`label` labels every frame)",
+        description="`stream` LiDAR-labels the frames whose index is a multiple of N (`label`,"
+        " and corridor labels of image-only sources: every frame); the frames between still"
+        " give their poses to the labels' futures",
     )
     axles: list[Literal["front", "rear"]] = Field(
         ["front", "rear"], min_length=1, description="axles whose wheel contacts are drawn"

@@ -31,9 +31,7 @@ class ModelConfig(Section):
         gt=0,
         le=4,
         description="channel multiplier of the trunk's stages (torchvision's files need 1;"
-        " configs/full_width.yaml). 0.5 scores a 192 x 512 frame in half the time of 1 (72"
-        " against 146 ms, one thread) and trains twice as fast; unpaved seed 1 after 30"
-        " epochs: AUROC 0.844 and 0.849 (two seeds) against 0.857",
+        " configs/full_width.yaml)",
     )
     image_height: int = Field(
         112,
@@ -45,8 +43,7 @@ class ModelConfig(Section):
     feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")
     pyramid_bins: list[int] = Field(
         [1, 2, 3, 6],
-        description="PSPNet pooling bins (paper); [3, 6], without the context every cell"
-        " shares, scored unpaved seed 1 alike (AUROC 0.873 against 0.879, 30 epochs)",
+        description="PSPNet pooling bins, cells per side of each pooled grid (paper)",
     )
     pyramid_channels: int = Field(128, gt=0, description="channels of each pyramid branch")
     flow: Literal["fastflow", "realnvp", "mlp"] = Field(
@@ -61,19 +58,14 @@ class ModelConfig(Section):
     centres: int = Field(
         1,
         ge=1,
-        description="traversable centres C_p; p takes the nearest (paper: 1). On a trained"
-        " unpaved encoder, heads only, 4 centres scored seed 1 at AUROC 0.871 against one's"
-        " 0.853 (16: 0.857); trained from scratch with 4, 30 epochs: 0.864 / AP 0.634 against"
-        " 0.879 / 0.719",
+        description="traversable centres C_p; p takes the nearest (paper: 1)",
     )
     prototypes: int = Field(256, gt=1, description="K prototypes for unlabeled pixels (paper)")
     readout: Literal["centre", "positives", "contrast"] = Field(
         "positives",
-        description="how a cell's flow vector z becomes its score: 'centre' (the paper: p,"
-        " the cosine to C_p, which the within-row ranking trains), 'positives' (mean cosine to"
-        " its bank_k most similar remembered positive cells: offline the label set's, online"
-        " those of recent head steps), 'contrast' (that minus the same to unlabeled cells)."
-        " Measured in docs/design.md ('What the score knows')",
+        description="how a cell's flow vector z becomes its score: 'centre' (the paper's p,"
+        " the cosine to C_p), 'positives' (mean cosine to its bank_k most similar remembered"
+        " positive cells), 'contrast' (that minus the same to unlabeled cells)",
     )
     bank_size: int = Field(
         4096, gt=0, description="cells each readout bank remembers (first in, first out)"
@@ -109,11 +101,8 @@ class ModelConfig(Section):
     contrastive_temperature: float = Field(0.1, gt=0, description="NT-Xent temperature (paper)")
     method: Literal["ours", "realnvp", "autoencoder"] = Field(
         "ours",
-        description="ours: the paper's model. Baselines, offline only: realnvp (after"
-        " Wellhausen et al. 2020: a per-pixel Real-NVP density of positive pixels on an"
-        " encoder trained by the contrastive loss alone, no labels reach it); autoencoder"
-        " (after Schmid et al. 2022: the encoder and a decoder reconstruct the image,"
-        " trained on positive pixels only; the score falls with the reconstruction error)",
+        description="ours: the paper's model; baselines, offline only: realnvp (after"
+        " Wellhausen et al. 2020), autoencoder (after Schmid et al. 2022)",
     )
 
 
@@ -122,21 +111,17 @@ class AugmentConfig(Section):
 
     Colour is kept milder than SimCLR's: L_OCC is taken on the augmented views, so strong
     hue, saturation and grayscale changes teach the model that dirt may be grey or beige,
-    which is what rock fields and tall grass look like (synthetic unpaved after 222 steps:
-    AUROC 0.851 with SimCLR's colour, 0.897 with these)."""
+    which is what rock fields and tall grass look like (docs/settings.md, augment)."""
 
     crop_size: int = Field(
         112,
         gt=0,
-        description="square random crop (paper: 256); 80 (crops that also move vertically)"
-        " gave unpaved seed-1 AUROC 0.776 against 0.879, 30 epochs on the two-material route",
+        description="side of the square random crop (px; paper: 256)",
     )
     scale: PositiveRange = Field(
         (1.0, 1.0),
         description="each image is first resized by a factor drawn from this range, so"
-        " that crops of an enlarged image also move vertically and objects change size;"
-        " [1.0, 1.6] gave unpaved seed-1 AUROC 0.859 / AP 0.665 against 0.879 / 0.719"
-        " (30 epochs, two-material route)",
+        " that crops of an enlarged image also move vertically and objects change size",
     )
     flip_p: float = Field(0.5, ge=0, le=1, description="horizontal flip probability")
     brightness: float = Field(0.4, ge=0, description="colour jitter strength (SimCLR: 0.8*0.5)")
@@ -162,8 +147,7 @@ class TrainConfig(Section):
     epochs: int = Field(
         30,
         gt=0,
-        description="passes over the label set (paper: 60); 30 x 70 frames / batch 8 = 270"
-        " steps, about 25 min on 2 shared CPU cores",
+        description="passes over the label set (paper: 60)",
     )
     batch_size: int = Field(8, gt=0, description="images per step, two views each (paper: 64)")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")

@@ -47,31 +47,24 @@ class OnlineConfig(Section):
         gt=0,
         le=1,
         description="--init multiplies lr and head_lr by this: a trained network is fine-tuned,"
-        " not relearned (at 1e-3 the encoder steps took a warm start below its frozen self)",
+        " not relearned",
     )
     head_cluster_into_flow: Literal["auto", "always", "never"] = Field(
         "auto",
         description="head steps: let L_CE's gradient reach the flow (always, as in"
         " whole-network steps) or train only the prototypes with it (never); auto: always"
-        " from scratch, never with --init. From scratch it is what shapes z (heads on a"
-        " random encoder: seed-1 AUROC 0.92 after 100 steps, 0.84 without); on a trained"
-        " flow it re-fits z to the prototypes (0.917 to 0.882 in 400 steps, 0.929 without)",
+        " from scratch, never with --init",
     )
     head_logdet_cap: float | None = Field(
         1.0,
         gt=0,
         description="head steps reward the per-dimension log|det J| of positive cells only"
-        " up to this (None: no bound); unbounded, it grew without end and the heads drifted"
-        " (caps 1.0 to 2.5 measured alike)",
+        " up to this (None: no bound)",
     )
     freeze_batchnorm: bool = Field(
         True,
         description="two_speed: encoder steps normalise with the BatchNorm running"
-        " statistics and leave them as they are, since every re-estimate from a few images"
-        " moved the features the cached ones were made with (from scratch, last-100 AUROC"
-        " 0.784 to 0.858; warm start, whole schedule 0.839 to 0.854). full keeps training"
-        " them: frozen there, the warm start's segment tails fell from 0.894/0.864/0.879 to"
-        " 0.843/0.816/0.748",
+        " statistics and leave them as they are (full keeps training them)",
     )
     encoder_share: float = Field(
         0.25,
@@ -107,9 +100,7 @@ class OnlineConfig(Section):
     checkpoint_every_s: float = Field(
         10.0,
         gt=0,
-        description="write a checkpoint this often: a kill loses the steps since the last one"
-        " (tools/kill_test.py, five kills in 300 frames: tail AUROC 0.12 below an"
-        " uninterrupted run at 60 s, since most sessions died before their first checkpoint)",
+        description="seconds between checkpoints: a kill loses the steps since the last one",
     )
     max_nonfinite_steps: int = Field(
         5,
@@ -142,15 +133,13 @@ class OnlineConfig(Section):
     guard_anchor: bool = Field(
         True,
         description="after a warm start (--init), a candidate must also score the held-out"
-        " frames no worse than the warm start's weights: without, a long run drifted by"
-        " updates each within the tolerance",
+        " frames no worse than the warm start's weights",
     )
     guard_tolerance: float = Field(
         0.01,
         ge=0,
         description="the guard rejects a candidate whose PU figure on the held-out frames is"
-        " more than this below the published weights' (0 also rejects the many candidates"
-        " that only noise puts below, and slows learning)",
+        " more than this below the published weights'",
     )
     lockstep: float | None = Field(
         None,
@@ -163,17 +152,12 @@ class OnlineConfig(Section):
         "auto",
         description="Linux: the trainer thread runs this much nicer (0 to 19) than the rest,"
         " so it takes only the time the predictor and the bookkeeping leave; auto: 19 with"
-        " --realtime, where a frame must not wait for a step, else 0 (19 starves the"
-        " trainer in a stream that runs as fast as it can)",
+        " --realtime, else 0",
     )
     background_nice: Annotated[int, Field(ge=0, le=19)] | Literal["auto"] = Field(
         "auto",
         description="Linux: the odometry process and the bookkeeping and reader threads run"
-        " this much nicer than the predictor; they can fall behind by a few frames, a score"
-        " cannot. auto: 10 with --realtime, else 0. Foreground p95 in real time: the shared"
-        " KITTI drive, learning from scratch, 84, 84, 89 ms at 5 against 87, 94, 100 at 0;"
-        " with a trained model (full bank) frozen, 99, 87, 89 at 10 against 146, 94, 93 at 5;"
-        " the pre-rendered unpaved drive, learning, 73, 78 at 10 against 87, 96 at 5",
+        " this much nicer (0 to 19) than the predictor; auto: 10 with --realtime, else 0",
     )
     device: str = Field(
         "auto",
@@ -185,26 +169,18 @@ class OnlineConfig(Section):
     traced_predictor: bool = Field(
         True,
         description="the predictor runs the encoder and flow as one TorchScript graph, traced"
-        " once on the first frame (about 1 s) and reloaded at each snapshot: an eager score"
-        " takes the GIL back after each operator, and beside the threads of the trainer,"
-        " the bookkeeping and the reader it waited for it (one score beside a thread running"
-        " plain Python: 1476 ms eager, 68 ms traced; 61 and 45 alone)",
+        " once on the first frame (about 1 s) and reloaded at each snapshot",
     )
     background_bookkeeping: bool | Literal["auto"] = Field(
         "auto",
         description="odometry, labeling, replay inserts and the viewer run on a thread of"
         " their own, off the path from frame to score (lockstep runs keep them inline); auto:"
-        " on with --realtime (on the shared KITTI drive 37 of 78 frames scored in real"
-        " time, 7 inline), off otherwise, since a stream that runs as fast as it can gives"
-        " the trainer more time inline (the README's main command took 164 head steps"
-        " inline, tail AUROC 0.872, and 91, 0.821, with it and read_ahead on)",
+        " on with --realtime, else off",
     )
     read_ahead: Annotated[int, Field(ge=0)] | Literal["auto"] = Field(
         "auto",
         description="frames a reader thread decodes ahead of the predictor (0: inline); auto:"
-        " 4 with --realtime, where a KITTI frame takes 40 ms to read, else 0 (rendering the"
-        " synthetic world ahead took the trainer's time: main command 85 head steps, tail"
-        " AUROC 0.812, against 164 and 0.872 inline)",
+        " 4 with --realtime, else 0",
     )
     bookkeeping_queue: int = Field(
         20, gt=0, description="frames the bookkeeping thread may fall behind before push waits"
@@ -218,17 +194,14 @@ class OnlineConfig(Section):
         50,
         gt=1,
         description="score bins per row of the per-frame histograms behind the running and"
-        " tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2"
-        " counts, 7.7 MB at 192 rows; pairs in one bin count half: a model at 0.657 with"
-        " 1000 bins got 0.651 with 50)",
+        " tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts)",
     )
     eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
     eval_save_every: int = Field(
         50,
         ge=0,
-        description="frames between two saves of the prequential counts (RUN/prequential.npz,"
-        " 20 MB and 70 ms a condition), so that a killed run resumes its figures; fewer than"
-        " labeling.horizon loses none (a resume scores again from its last final label);"
+        description="frames between two saves of the prequential counts (RUN/prequential.npz),"
+        " so that a killed run resumes its figures; fewer than labeling.horizon loses none;"
         " 0: at the end only",
     )
     recovery_auroc: float = Field(

@@ -19,9 +19,7 @@ class OdometryConfig(Section):
     convergence_criterion: float = Field(
         5e-3,
         gt=0,
-        description="ICP stops when a step moves less than this (KISS-ICP: 1e-4); 5e-3 against"
-        " 1e-3, one thread: a KITTI scan 31 against 58 ms (end pose 2 cm apart after 7.6 m),"
-        " the pre-rendered unpaved drive's end error 0.36 against 0.35 m after 90 m",
+        description="ICP stops when a step's pose update is smaller than this (KISS-ICP: 1e-4)",
     )
     max_num_threads: int = Field(
         0, ge=0, description="threads of KISS-ICP's registration (0: every core)"
