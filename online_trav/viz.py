@@ -26,6 +26,7 @@ import rerun as rr
 
 from online_trav.config import VizConfig
 from online_trav.frames import Frame, LabeledFrame
+from online_trav.stub_viewer import NoViewer
 
 log = logging.getLogger(__name__)
 
@@ -144,10 +145,30 @@ def height_colors(z: np.ndarray) -> np.ndarray:
     return (rgb * 255).astype(np.uint8)
 
 
+LABEL_CLASSES = [
+    rr.AnnotationInfo(0, "unlabeled", (0, 0, 0, 0)),
+    rr.AnnotationInfo(1, "positive", (0, 220, 0, 140)),
+    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 140)),
+]
+CONTACT_KEPT, CONTACT_OCCLUDED, NOISE = (0, 220, 0), (230, 30, 30), (255, 0, 255)
+
+GROUND_TRUTH_CLASSES = [
+    rr.AnnotationInfo(0, "not traversable", (220, 40, 40, 110)),
+    rr.AnnotationInfo(1, "traversable", (40, 120, 255, 110)),
+    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 110)),
+]
+
+
 class Viewer:
-    """Logs frames under ``world/``: LiDAR pose, scan, trajectory, camera pinhole and image."""
+    """Logs frames under ``world/``: LiDAR pose, scan, trajectory, camera pinhole and image;
+    labels, predictions, ground truth and time series over them. ``--viz none`` gets a
+    ``NoViewer`` instead (``open_viewer``)."""
+
+    enabled = True
 
     def __init__(self, target: VizTarget, settings: VizConfig, app_id: str = "online-trav"):
+        if target.kind == "none":
+            raise ValueError("a Viewer records or serves; for --viz none use open_viewer")
         self.target = target
         self.settings = settings
         self.server: subprocess.Popen | None = None
@@ -159,10 +180,6 @@ class Viewer:
         elif target.kind == "serve":
             self._serve(target.host, target.port)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-
-    @property
-    def enabled(self) -> bool:
-        return self.target.kind != "none"
 
     def _serve(self, host: str, port: int) -> None:
         exe = rerun_executable()
@@ -194,8 +211,6 @@ class Viewer:
 
     def log_frame(self, frame: Frame, T_world_lidar: np.ndarray | None) -> None:
         """The sensors of one frame, placed in the world by the odometry pose."""
-        if not self.enabled:
-            return
         self.set_frame(frame)
         if T_world_lidar is not None:
             self.rec.log(
@@ -244,6 +259,57 @@ class Viewer:
         """Where the camera image lives (under the pinhole when the camera is calibrated)."""
         return "world/lidar/camera/image" if has_calibration else "camera/image"
 
+    def log_label(self, labeled: LabeledFrame) -> None:
+        """A label at its frame's time: the PU mask over the image and, when the labeler kept its
+        detail, the contact points (kept green, occluded red) and the returns removed as noise.
+        A provisional label shows its mask alone, under ``provisional_label``."""
+        self.set_frame(labeled.frame)
+        path = self.image_path(labeled.frame.calibration is not None).rsplit("/", 1)[0]
+        entity = f"{path}/provisional_label" if labeled.provisional else f"{path}/label"
+        self.rec.log(entity, rr.AnnotationContext(LABEL_CLASSES), static=True)
+        self.rec.log(entity, rr.SegmentationImage(labeled.pu_mask))
+        detail = labeled.info.get("detail")
+        if detail is None or labeled.provisional:
+            return
+        points, visible = detail.contacts.reshape(-1, 3), detail.visible.reshape(-1)
+        for name, keep, color in (
+            ("kept", visible, CONTACT_KEPT),
+            ("occluded", ~visible, CONTACT_OCCLUDED),
+        ):
+            self.rec.log(
+                f"world/lidar/contacts/{name}", rr.Points3D(points[keep], colors=color, radii=0.08)
+            )
+        self.rec.log("world/lidar/noise", rr.Points3D(detail.noise, colors=NOISE, radii=0.05))
+
+    def log_prediction(self, frame: Frame, score: np.ndarray, threshold: float) -> None:
+        """The score heatmap and the thresholded traversable mask over the frame's image."""
+        self.set_frame(frame)
+        path = self.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+        heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+        self.rec.log(f"{path}/score", self.rgb(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
+        self.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
+        self.rec.log(
+            f"{path}/traversable", rr.SegmentationImage((score >= threshold).astype(np.uint8))
+        )
+
+    def log_ground_truth(self, frame: Frame) -> None:
+        """The source's ground-truth mask over the frame's image, where the source has one."""
+        if frame.gt_mask is None:
+            return
+        self.set_frame(frame)
+        path = self.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+        context = rr.AnnotationContext(GROUND_TRUTH_CLASSES)
+        self.rec.log(f"{path}/ground_truth", context, static=True)
+        self.rec.log(f"{path}/ground_truth", rr.SegmentationImage(frame.gt_mask))
+
+    def log_scalars(self, frame: Frame, values: dict[str, float | None]) -> None:
+        """Time series (losses, replay size, model version, latencies, the running prequential
+        figures) under ``metrics/``; None values are left out."""
+        self.set_frame(frame)
+        for name, value in values.items():
+            if value is not None:
+                self.rec.log(f"metrics/{name}", rr.Scalars(float(value)))
+
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
@@ -252,80 +318,7 @@ class Viewer:
             self.server = None
 
 
-def open_viewer(spec: str, settings: VizConfig) -> Viewer:
-    return Viewer(parse_viz(spec), settings)
-
-
-LABEL_CLASSES = [
-    rr.AnnotationInfo(0, "unlabeled", (0, 0, 0, 0)),
-    rr.AnnotationInfo(1, "positive", (0, 220, 0, 140)),
-    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 140)),
-]
-CONTACT_KEPT, CONTACT_OCCLUDED, NOISE = (0, 220, 0), (230, 30, 30), (255, 0, 255)
-
-
-def log_label(viewer: Viewer, labeled: LabeledFrame) -> None:
-    """A label at its frame's time: the PU mask over the image and, when the labeler kept its
-    detail, the contact points (kept green, occluded red) and the returns removed as noise.
-    A provisional label shows its mask alone, under ``provisional_label``."""
-    if not viewer.enabled:
-        return
-    viewer.set_frame(labeled.frame)
-    path = viewer.image_path(labeled.frame.calibration is not None).rsplit("/", 1)[0]
-    entity = f"{path}/provisional_label" if labeled.provisional else f"{path}/label"
-    viewer.rec.log(entity, rr.AnnotationContext(LABEL_CLASSES), static=True)
-    viewer.rec.log(entity, rr.SegmentationImage(labeled.pu_mask))
-    detail = labeled.info.get("detail")
-    if detail is None or labeled.provisional:
-        return
-    points, visible = detail.contacts.reshape(-1, 3), detail.visible.reshape(-1)
-    for name, keep, color in (
-        ("kept", visible, CONTACT_KEPT),
-        ("occluded", ~visible, CONTACT_OCCLUDED),
-    ):
-        viewer.rec.log(
-            f"world/lidar/contacts/{name}", rr.Points3D(points[keep], colors=color, radii=0.08)
-        )
-    viewer.rec.log("world/lidar/noise", rr.Points3D(detail.noise, colors=NOISE, radii=0.05))
-
-
-def log_prediction(viewer: Viewer, frame: Frame, score: np.ndarray, threshold: float) -> None:
-    """The score heatmap and the thresholded traversable mask over the frame's image."""
-    if not viewer.enabled:
-        return
-    viewer.set_frame(frame)
-    path = viewer.image_path(frame.calibration is not None).rsplit("/", 1)[0]
-    heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-    viewer.rec.log(f"{path}/score", viewer.rgb(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
-    viewer.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
-    viewer.rec.log(
-        f"{path}/traversable", rr.SegmentationImage((score >= threshold).astype(np.uint8))
-    )
-
-
-GROUND_TRUTH_CLASSES = [
-    rr.AnnotationInfo(0, "not traversable", (220, 40, 40, 110)),
-    rr.AnnotationInfo(1, "traversable", (40, 120, 255, 110)),
-    rr.AnnotationInfo(255, "ignore", (90, 90, 90, 110)),
-]
-
-
-def log_ground_truth(viewer: Viewer, frame: Frame) -> None:
-    """The source's ground-truth mask over the frame's image, where the source has one."""
-    if not viewer.enabled or frame.gt_mask is None:
-        return
-    viewer.set_frame(frame)
-    path = viewer.image_path(frame.calibration is not None).rsplit("/", 1)[0]
-    viewer.rec.log(f"{path}/ground_truth", rr.AnnotationContext(GROUND_TRUTH_CLASSES), static=True)
-    viewer.rec.log(f"{path}/ground_truth", rr.SegmentationImage(frame.gt_mask))
-
-
-def log_scalars(viewer: Viewer, frame: Frame, values: dict[str, float | None]) -> None:
-    """Time series (losses, replay size, model version, latencies, the running prequential
-    figures) under ``metrics/``; None values are left out."""
-    if not viewer.enabled:
-        return
-    viewer.set_frame(frame)
-    for name, value in values.items():
-        if value is not None:
-            viewer.rec.log(f"metrics/{name}", rr.Scalars(float(value)))
+def open_viewer(spec: str, settings: VizConfig) -> Viewer | NoViewer:
+    """The viewer a ``--viz`` value asks for: ``none`` gets the stand-in that shows nothing."""
+    target = parse_viz(spec)
+    return NoViewer() if target.kind == "none" else Viewer(target, settings)

@@ -35,7 +35,8 @@ from tqdm import tqdm
 
 from online_trav.config import load_config
 from online_trav.online.pacing import RealtimePacer
-from online_trav.online.session import Session, stage_percentiles
+from online_trav.online.session import Session
+from online_trav.online.stats import stage_percentiles
 from online_trav.sources import open_source
 
 

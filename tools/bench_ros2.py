@@ -32,7 +32,7 @@ from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
 from online_trav.config import load_config
-from online_trav.online.session import percentiles
+from online_trav.online.stats import percentiles
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     IMAGE,

@@ -27,6 +27,7 @@ from online_trav.labeling.projection import POSITIVE
 from online_trav.labelset import LabelSetWriter
 from online_trav.odometry import Odometry
 from online_trav.sources.base import Source
+from online_trav.stub_viewer import NoViewer
 
 if TYPE_CHECKING:
     from online_trav.viz import Viewer
@@ -81,21 +82,18 @@ class LabelTally:
 
 
 def label_source(
-    source: Source, config: Config, out_dir: str | Path, viz: Viewer | None = None
+    source: Source, config: Config, out_dir: str | Path, viz: Viewer | NoViewer | None = None
 ) -> dict:
     """Label every frame of ``source`` into ``out_dir`` (images/, labels/, gt/, poses.txt,
     summary.json); returns the overall figures (keys ``frames``, ``positive_fraction``,
     ``precision``, ``recall``, filtered and denoised counts, empty frames and reasons)."""
-    show = viz is not None and viz.enabled
+    viz = viz or NoViewer()
     tally = LabelTally()
     meta = {"source": source.spec, "labeling": config.labeling.model_dump()}
     with LabelSetWriter(out_dir, meta) as writer:
 
         def emit(labeled: LabeledFrame) -> None:
-            if show:
-                from online_trav.viz import log_label
-
-                log_label(viz, labeled)
+            viz.log_label(labeled)
             labeled.info.pop("detail", None)
             if tally.add(labeled):
                 writer.add(labeled)
@@ -103,11 +101,10 @@ def label_source(
         frames = tqdm(source, total=len(source), desc="label", unit="frame")
         if source.has_lidar:
             odometry = Odometry(config.odometry)
-            labeler = Labeler(config, detail=show, provisional=False)  # final labels only
+            labeler = Labeler(config, detail=viz.enabled, provisional=False)  # final labels only
             for frame in frames:
                 pose = odometry.update(frame)
-                if show:
-                    viz.log_frame(frame, pose)
+                viz.log_frame(frame, pose)
                 for labeled in labeler.push(frame, pose):
                     emit(labeled)
             for labeled in labeler.flush():

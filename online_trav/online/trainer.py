@@ -40,6 +40,7 @@ from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.device import resolve_device
 from online_trav.learning.step import LOSS_TERMS, train_step
 from online_trav.model import TravModel, total_loss
+from online_trav.online.adaptation import Adaptation
 from online_trav.online.averaging import WeightAverage
 from online_trav.online.features import feature_batch, feature_record
 from online_trav.online.publish_guard import PublishGuard
@@ -84,7 +85,7 @@ class OnlineTrainer:
         replay memory."""
         self.config = config
         online = config.online
-        self.adapt = online.adapt
+        self.adapt = Adaptation.of(online.adapt)
         self.replay = replay
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
@@ -108,16 +109,16 @@ class OnlineTrainer:
         if init is not None:
             self.model.load_state_dict(init)
         self.model.to(self.device)
-        if self.adapt == "heads":
+        if not self.adapt.encoder_steps:
             for p in self.model.encoder_parameters():
                 p.requires_grad_(False)
         # a resumed run keeps its own warm start (and learning rates), from its checkpoint
         self.warm_start = bool(state.get("warm_start", False)) if resumed else init is not None
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
-        head_lr = online.lr if self.adapt == "full" else online.head_lr
+        head_lr = online.head_lr if self.adapt.head_steps else online.lr
         self.head_optimizer = adam(self.model.head_parameters(), head_lr * scale)
         self.encoder_optimizer = None
-        if self.adapt != "heads":
+        if self.adapt.encoder_steps:
             self.encoder_optimizer = adam(self.model.encoder_parameters(), online.lr * scale)
         self._pull = self._pull_targets(online.warm_start_pull)
         self.gen = torch.Generator().manual_seed(online.seed + 1)
@@ -241,7 +242,7 @@ class OnlineTrainer:
     def head_step(self) -> dict[str, float] | None:
         """Flow, centre and prototypes on cached features (None while there are none
         recent enough)."""
-        if self.stopped or not self.ready or self.adapt == "full":
+        if self.stopped or not self.ready or not self.adapt.head_steps:
             return None
         online = self.config.online
         start = time.perf_counter()
@@ -287,7 +288,7 @@ class OnlineTrainer:
         images = [torch.from_numpy(it.image).permute(2, 0, 1).float() / 255.0 for it in items]
         masks = [torch.from_numpy(it.mask) for it in items]
         self.model.train()
-        if self.config.online.freeze_batchnorm and self.adapt == "two_speed":
+        if self.config.online.freeze_batchnorm and self.adapt.two_speed:
             for module in self.model.modules():
                 if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
                     module.eval()
@@ -322,12 +323,12 @@ class OnlineTrainer:
     def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
         self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
         self.last_kind = kind
-        if kind == "encoder" and self.adapt == "two_speed":
+        if kind == "encoder" and self.adapt.two_speed:
             # a new encoder: cached features are measured against it
             if self._offer("encoder"):
                 self._refresh(self.config.online.refresh_per_encoder_step)
         else:
-            self._publish_if_due("encoder" if self.adapt == "full" else "head")
+            self._publish_if_due(self.adapt.fast_kind)
         seconds = time.perf_counter() - start
         self.step_seconds[kind].append(seconds)
         self.spent_s[kind] += seconds
@@ -352,23 +353,23 @@ class OnlineTrainer:
         """One step of the kind the background schedule picks: in two_speed an encoder step
         while encoder steps have had less than ``online.encoder_share`` of the trainer's
         time (or when no cached features are ready), else a head step."""
-        if self.adapt == "full":
-            return self.encoder_step()
-        if self.adapt == "heads":
-            return self.head_step()
+        if not self.adapt.two_speed:
+            return self._fast_step()
         total = self.spent_s["head"] + self.spent_s["encoder"]
         if total == 0 or self.spent_s["encoder"] < self.config.online.encoder_share * total:
             return self.encoder_step() or self.head_step()
         return self.head_step() or self.encoder_step()
+
+    def _fast_step(self) -> dict[str, float] | None:
+        return self.head_step() if self.adapt.head_steps else self.encoder_step()
 
     def lockstep_frame(self) -> None:
         """The fixed steps of one frame in lockstep: ``online.lockstep`` steps of the fast
         path (whole-network steps in full) and, in two_speed, ``online.lockstep_encoder``
         encoder steps first; fractions carry over to later frames."""
         online = self.config.online
-        fast = self.encoder_step if self.adapt == "full" else self.head_step
-        plan = [("head", online.lockstep or 0.0, fast)]
-        if self.adapt == "two_speed":
+        plan = [("head", online.lockstep or 0.0, self._fast_step)]
+        if self.adapt.two_speed:
             plan.insert(0, ("encoder", online.lockstep_encoder, self.encoder_step))
         for kind, per_frame, step in plan:
             self._credit[kind] += per_frame

@@ -22,7 +22,8 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.frames import Calibration
-from online_trav.online.session import Session, percentiles
+from online_trav.online.session import Session
+from online_trav.online.stats import percentiles
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,

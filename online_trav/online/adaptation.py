@@ -1,0 +1,36 @@
+"""What ``online.adapt`` asks of online learning, as answers rather than a name to compare:
+which of the two kinds of step it takes, and which kind is the fast one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    name: str
+    head_steps: bool
+    """Steps of the heads on cached encoder features (the fast path)."""
+    encoder_steps: bool
+    """Steps of the whole network on replay images (the slow path, or the only one)."""
+
+    @staticmethod
+    def of(name: str) -> Adaptation:
+        """``two_speed``, ``heads`` or ``full`` (the values ``online.adapt`` allows)."""
+        return ADAPTATIONS[name]
+
+    @property
+    def two_speed(self) -> bool:
+        return self.head_steps and self.encoder_steps
+
+    @property
+    def fast_kind(self) -> str:
+        """The kind of step that comes often: ``head``, or ``encoder`` when it is the only one."""
+        return "head" if self.head_steps else "encoder"
+
+
+ADAPTATIONS = {
+    "two_speed": Adaptation("two_speed", head_steps=True, encoder_steps=True),
+    "heads": Adaptation("heads", head_steps=True, encoder_steps=False),
+    "full": Adaptation("full", head_steps=False, encoder_steps=True),
+}
