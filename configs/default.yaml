@@ -516,7 +516,6 @@ online:
   max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
   max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
   guard_frames: 8  # the publishing guard: the newest N labeled frames are held out of training, and an update is published only if it scores them no worse than the weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes every update
-  warm_start_pull: 0.0  # after a warm start (--init), each step moves the trained weights this fraction of the way back to the warm start's (L2-SP in decoupled form; 0: off), so a long run on its own labels cannot wander far from the model it began with
   guard_anchor: true  # after a warm start (--init), a candidate must also score the held-out frames no worse than the warm start's weights
   guard_tolerance: 0.01  # the guard rejects a candidate whose PU figure on the held-out frames is more than this below the published weights'
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate

@@ -122,14 +122,6 @@ class OnlineConfig(Section):
         " weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes"
         " every update",
     )
-    warm_start_pull: float = Field(
-        0.0,
-        ge=0,
-        lt=1,
-        description="after a warm start (--init), each step moves the trained weights this"
-        " fraction of the way back to the warm start's (L2-SP in decoupled form; 0: off), so a"
-        " long run on its own labels cannot wander far from the model it began with",
-    )
     guard_anchor: bool = Field(
         True,
         description="after a warm start (--init), a candidate must also score the held-out"

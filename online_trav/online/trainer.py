@@ -120,7 +120,6 @@ class OnlineTrainer:
         self.encoder_optimizer = None
         if self.adapt.encoder_steps:
             self.encoder_optimizer = adam(self.model.encoder_parameters(), online.lr * scale)
-        self._pull = self._pull_targets(online.warm_start_pull)
         self.gen = torch.Generator().manual_seed(online.seed + 1)
         self._flows: dict[tuple[int, ...], torch.jit.ScriptModule] = {}  # by batch shape
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
@@ -197,28 +196,6 @@ class OnlineTrainer:
             self.checkpoint_path,
         )
 
-    def _pull_targets(self, rate: float) -> dict[str, tuple[list, list]]:
-        """The trained parameters of each optimiser beside copies of their warm-start values
-        (empty without a warm start or a pull)."""
-        if not (self.warm_start and rate > 0):
-            return {}
-        named = dict(self.model.named_parameters())
-        parts = {"head": [n for n in named if self.model.is_head(n)]}
-        if self.encoder_optimizer is not None:
-            parts["encoder"] = [n for n in named if not self.model.is_head(n)]
-        return {
-            part: ([named[n] for n in names], [named[n].detach().clone() for n in names])
-            for part, names in parts.items()
-        }
-
-    def _pull_back(self, parts: tuple[str, ...]) -> None:
-        """Move the stepped parameters ``online.warm_start_pull`` of the way to the warm start."""
-        rate = self.config.online.warm_start_pull
-        with torch.no_grad():
-            for part in parts:
-                if part in self._pull:
-                    torch._foreach_lerp_(*self._pull[part], rate)
-
     @property
     def steps(self) -> int:
         return self.head_steps + self.encoder_steps
@@ -258,7 +235,6 @@ class OnlineTrainer:
         losses["total"].backward()
         if not self.guard.step(losses["total"], [self.head_optimizer], kept):
             return self._skipped("head")
-        self._pull_back(("head",))
         self.model.remember(out["flow"], cells)  # cached features are of frames as they are
         if self.average is not None:
             self.average.update(self.model, "heads", self.model.is_head)
@@ -300,7 +276,6 @@ class OnlineTrainer:
         optimizers = [self.encoder_optimizer, self.head_optimizer]
         if not self.guard.step(losses["total"], optimizers, kept):
             return self._skipped("encoder")
-        self._pull_back(KINDS)
         if self.average is not None:
             self.average.update(self.model, "encoder")
         self.encoder_steps += 1
