@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+KINDS = ("head", "encoder")  # the two kinds of step, fast and slow
+
 
 @dataclass(frozen=True)
 class Adaptation:

@@ -24,10 +24,9 @@ import torch
 
 from online_trav.eval.metrics import pair_auroc
 from online_trav.model.torch_model import TravModel
+from online_trav.online.adaptation import KINDS
 from online_trav.online.features import CELLS, FEATURES, feature_record, grid_cells
 from replay import ReplayMemory
-
-KINDS = ("head", "encoder")
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ from online_trav.config.online import OnlineConfig
 from online_trav.eval.prequential import Prequential
 from online_trav.labeling.labeler import Labeler
 from online_trav.odometry import Odometry
-from online_trav.online.adaptation import Adaptation
+from online_trav.online.adaptation import KINDS, Adaptation
 from online_trav.online.stats import SessionStats, index_runs, percentiles, stage_percentiles
-from online_trav.online.trainer import KINDS, OnlineTrainer
+from online_trav.online.trainer import OnlineTrainer
 
 PLOT_NAME = "prequential.png"
 

@@ -29,23 +29,24 @@ import copy
 import logging
 import threading
 import time
-import warnings
 from collections import deque
 from pathlib import Path
 
 import torch
 
 from online_trav.config import Config
-from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
 from online_trav.learning.device import resolve_device
 from online_trav.learning.step import LOSS_TERMS, train_step
 from online_trav.model import TravModel, total_loss
-from online_trav.online.adaptation import Adaptation
+from online_trav.online.adaptation import KINDS, Adaptation
 from online_trav.online.averaging import WeightAverage
 from online_trav.online.features import feature_batch, feature_record
 from online_trav.online.publish_guard import PublishGuard
+from online_trav.online.rollback import Rollback
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
+from online_trav.online.speedups import TracedFlow, adam
 from online_trav.online.step_guard import FiniteSteps
+from online_trav.online.trainer_checkpoint import read_state, resume_trainer, save_trainer
 from online_trav.priority import lower_thread_priority
 from replay import ReplayMemory
 
@@ -53,17 +54,7 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT_NAME = "online_checkpoint.pt"
 IDLE_WAIT_S = 0.05
-KINDS = ("head", "encoder")
 TIMED_STEPS = 1000  # recent step times kept per kind for the median rate
-
-
-def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
-    """Adam, fused where this torch has it: on the CPU since torch 2.4, a step of the heads'
-    1M parameters took 1.2 ms against 4.2."""
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except RuntimeError:
-        return torch.optim.Adam(params, lr=lr)
 
 
 class TrainerError(RuntimeError):
@@ -89,39 +80,21 @@ class OnlineTrainer:
         self.replay = replay
         self.checkpoint_path = Path(run_dir) / CHECKPOINT_NAME
         torch.manual_seed(online.seed)
-        resumed = resume and self.checkpoint_path.is_file()
-        if resume and not resumed:
-            log.warning(
-                "--resume: %s does not exist (the run stopped before its first checkpoint):"
-                " the trainer starts from %s and keeps the %d frames of the replay memory",
-                self.checkpoint_path,
-                "the --init weights" if init is not None else "scratch",
-                len(replay),
-            )
-        state = load_checkpoint(self.checkpoint_path) if resumed else {}
+        state = read_state(self.checkpoint_path, resume, init is not None, len(replay))
+        resumed = state is not None
+        state = state or {}
         if config.model.method != "ours":
             raise ValueError(
                 f"model.method={config.model.method} is an offline baseline: train it with"
                 " online-trav train and stream it frozen with --init CKPT --no-learn"
             )
         self.device = resolve_device(online.device)
-        self.model = TravModel(config.model)
-        if init is not None:
-            self.model.load_state_dict(init)
-        self.model.to(self.device)
-        if not self.adapt.encoder_steps:
-            for p in self.model.encoder_parameters():
-                p.requires_grad_(False)
+        self.model = self._open_model(init)
+        self._traced_flow = TracedFlow(self.model.flow)
         # a resumed run keeps its own warm start (and learning rates), from its checkpoint
         self.warm_start = bool(state.get("warm_start", False)) if resumed else init is not None
-        scale = online.warm_start_lr_scale if self.warm_start else 1.0
-        head_lr = online.head_lr if self.adapt.head_steps else online.lr
-        self.head_optimizer = adam(self.model.head_parameters(), head_lr * scale)
-        self.encoder_optimizer = None
-        if self.adapt.encoder_steps:
-            self.encoder_optimizer = adam(self.model.encoder_parameters(), online.lr * scale)
+        self.head_optimizer, self.encoder_optimizer = self._optimisers()
         self.gen = torch.Generator().manual_seed(online.seed + 1)
-        self._flows: dict[tuple[int, ...], torch.jit.ScriptModule] = {}  # by batch shape
         self.head_steps = self.encoder_steps = self.version = self.refreshed = 0
         self.losses: dict[str, float] = {}
         self.last_kind: str | None = None  # "head" or "encoder": the step behind ``losses``
@@ -131,7 +104,7 @@ class OnlineTrainer:
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
         if resumed:
-            self._resume(state)
+            resume_trainer(self, state)
         if resume:  # features cached by encoders newer than the weights resumed are lost
             dropped = replay.drop_derived(newer_than=self.encoder_steps)
             if dropped:
@@ -143,58 +116,47 @@ class OnlineTrainer:
         self.average = WeightAverage(self.model, decay) if decay > 0 else None
         if self.average is not None and "average" in state:
             self.average.load_state_dict(state["average"])
-        self.holdout = None
-        if online.guard_frames:
-            # a warm start's weights (a resumed one's: those it resumed with) are a floor
-            anchor = None
-            if online.guard_anchor and self.warm_start:
-                anchor = copy.deepcopy(self.scoring_model).eval().requires_grad_(False)
-            self.holdout = PublishGuard(
-                replay, online.guard_frames, online.guard_tolerance, anchor
-            )
+        self.holdout = self._publish_guard() if online.guard_frames else None
         self.board = SnapshotBoard()
         self._publish()
-        self._good = {part: self._kept(part) for part in KINDS}
+        # what a rejected candidate goes back to
+        self.rollback = Rollback(self.model, self.scoring_model) if self.holdout else None
         self._last_checkpoint = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
-    def _resume(self, state: dict) -> None:
-        """Weights, optimisers, counters and generator from the run's checkpoint.
+    def _open_model(self, init: dict[str, torch.Tensor] | None) -> TravModel:
+        """The network, from ``init`` where given, its encoder frozen without encoder steps."""
+        model = TravModel(self.config.model)
+        if init is not None:
+            model.load_state_dict(init)
+        model.to(self.device)
+        if not self.adapt.encoder_steps:
+            for p in model.encoder_parameters():
+                p.requires_grad_(False)
+        return model
 
-        The checkpoint keeps the scoring average whole but only the trainer's heads (see
-        ``save``): the trainer's encoder goes on from the average's, with a fresh Adam."""
-        average = state.get("average")
-        if average is not None:
-            self.model.load_state_dict(average["model"])
-        missing, unexpected = self.model.load_state_dict(state["model"], strict=False)
-        if unexpected or (missing and average is None):
-            raise ValueError(
-                f"{self.checkpoint_path} does not fit the model: "
-                f"missing {missing[:3]}, unexpected {unexpected[:3]}"
-            )
-        if "head_optimizer" in state:
-            self.head_optimizer.load_state_dict(state["head_optimizer"])
-            if self.encoder_optimizer is not None and state.get("encoder_optimizer"):
-                self.encoder_optimizer.load_state_dict(state["encoder_optimizer"])
-            self.head_steps = int(state["head_steps"])
-            self.encoder_steps = int(state["encoder_steps"])
-            self._credit.update(state.get("credit", {}))
-        else:  # a checkpoint of the single-speed trainer: its steps were encoder steps
-            log.warning(
-                "%s predates two-speed learning: optimisers start afresh", self.checkpoint_path
-            )
-            self.encoder_steps = int(state["step"])
-        self.version = int(state["model_version"])
-        self.gen.set_state(state["generator"])
-        log.warning(
-            "resumed online training at %d head and %d encoder steps (model version %d) from %s",
-            self.head_steps,
-            self.encoder_steps,
-            self.version,
-            self.checkpoint_path,
-        )
+    def _optimisers(self) -> tuple[torch.optim.Adam, torch.optim.Adam | None]:
+        """Adam for the heads, and for the encoder where it is trained; a warm start's
+        learning rates scaled down (``online.warm_start_lr_scale``)."""
+        online = self.config.online
+        scale = online.warm_start_lr_scale if self.warm_start else 1.0
+        head_lr = online.head_lr if self.adapt.head_steps else online.lr
+        heads = adam(self.model.head_parameters(), head_lr * scale)
+        encoder = None
+        if self.adapt.encoder_steps:
+            encoder = adam(self.model.encoder_parameters(), online.lr * scale)
+        return heads, encoder
+
+    def _publish_guard(self) -> PublishGuard:
+        """The guard on what is published; a warm start's weights (a resumed one's: those
+        it resumed with) are a floor too."""
+        online = self.config.online
+        anchor = None
+        if online.guard_anchor and self.warm_start:
+            anchor = copy.deepcopy(self.scoring_model).eval().requires_grad_(False)
+        return PublishGuard(self.replay, online.guard_frames, online.guard_tolerance, anchor)
 
     @property
     def steps(self) -> int:
@@ -240,19 +202,6 @@ class OnlineTrainer:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
         return self._finish("head", losses, start)
-
-    def _traced_flow(self, features: torch.Tensor) -> torch.jit.ScriptModule:
-        """The flow traced for this batch's shape, sharing its weights: it takes the GIL
-        once a call where the eager flow takes it back after every operator. Beside two
-        busy Python threads an eager flow step (forward and backward) took 4.7 s and a
-        traced one 0.36 s; alone both 0.105 s."""
-        shape = tuple(features.shape)
-        if shape not in self._flows:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                warnings.simplefilter("ignore", DeprecationWarning)  # as the predictor's
-                self._flows[shape] = torch.jit.trace(self.model.flow, features, check_trace=False)
-        return self._flows[shape]
 
     def encoder_step(self) -> dict[str, float] | None:
         """One whole-network step on a replay batch of images (None while the memory is too
@@ -380,62 +329,19 @@ class OnlineTrainer:
             if not self.holdout.judge(
                 kind, self.scoring_model, published, info.version, info.encoder_steps
             ):
-                self._restore(kind)
+                self.rollback.restore(kind)
                 self._last_snapshot, self._steps_at_snapshot = time.monotonic(), self.steps
                 return False
         self.version += 1
         self._publish()
-        self._good["head"] = self._kept("head")
-        if kind == "encoder":
-            self._good["encoder"] = self._kept("encoder")
-            if self.holdout is not None:
-                self.refreshed += self.holdout.adopt(self.encoder_steps)
+        if self.rollback is not None:
+            self.rollback.keep(kind)
+        if kind == "encoder" and self.holdout is not None:
+            self.refreshed += self.holdout.adopt(self.encoder_steps)
         return True
 
-    def _kept(self, part: str) -> dict[str, dict[str, torch.Tensor]]:
-        """Copies of the trainer's and the average's weights: the heads, or the whole
-        network (``encoder``), to go back to when the guard rejects what follows."""
-        if self.holdout is None:
-            return {}
-        models = {"trainer": self.model, "average": self.scoring_model}
-        return {
-            name: {
-                k: v.detach().clone()
-                for k, v in model.state_dict().items()
-                if part == "encoder" or self.model.is_head(k)
-            }
-            for name, model in models.items()
-        }
-
-    def _restore(self, kind: str) -> None:
-        """The weights of the last publish: the heads, and after an encoder step the
-        encoder too (the heads kept at the last publish, whichever kind it was)."""
-        for part in ("encoder", "head") if kind == "encoder" else ("head",):
-            kept = self._good[part]
-            self.model.load_state_dict(kept["trainer"], strict=False)
-            self.scoring_model.load_state_dict(kept["average"], strict=False)
-
     def save(self) -> None:
-        """Only what resuming needs: the scoring average whole, the trainer's heads and
-        their Adam state. The trainer's encoder differs from the average's only by the last
-        few steps' noise, and its Adam moments rebuild within a few steps; storing both
-        tripled the file (214 MB against 66 MB for the default model)."""
-        weights = self.model.state_dict()
-        if self.average is not None:
-            weights = {k: v for k, v in weights.items() if self.model.is_head(k)}
-        save_checkpoint(
-            self.checkpoint_path,
-            weights,
-            self.config,
-            head_steps=self.head_steps,
-            encoder_steps=self.encoder_steps,
-            model_version=self.version,
-            head_optimizer=self.head_optimizer.state_dict(),
-            credit=self._credit,
-            warm_start=self.warm_start,
-            generator=self.gen.get_state(),
-            **({"average": self.average.state_dict()} if self.average is not None else {}),
-        )
+        save_trainer(self)
         self._last_checkpoint = time.monotonic()
 
     # -- background thread ---------------------------------------------------------------
