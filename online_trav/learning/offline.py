@@ -26,11 +26,12 @@ from tqdm import tqdm
 from online_trav.config import Config, for_labeler, load_config
 from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
-from online_trav.learning.step import LOSS_TERMS, METHOD_TERMS, SUPERVISED_TERMS, train_step
+from online_trav.learning.step import SUPERVISED_TERMS, train_step
 from online_trav.model import TravModel
 from online_trav.model.loss import (
     cell_labels,
 )
+from online_trav.model.methods import method_of
 from online_trav.model.preprocess import normalise
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -115,8 +116,7 @@ def train_offline(
         config = for_labeler(config, data.labels.labeler)
     if supervised and config.model.method != "ours":
         raise ValueError("--supervised trains the paper's network; leave model.method at ours")
-    terms = SUPERVISED_TERMS if supervised else LOSS_TERMS
-    terms = METHOD_TERMS.get(config.model.method, terms)
+    terms = SUPERVISED_TERMS if supervised else method_of(config.model.method).loss_terms
     model = TravModel(config.model)
     if weights is not None:
         model.load_state_dict(weights)

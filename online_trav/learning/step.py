@@ -7,14 +7,11 @@ from __future__ import annotations
 import torch
 
 from online_trav.config import Config
-from online_trav.model import total_loss
 from online_trav.model.augment import augment_views
-from online_trav.model.loss import autoencoder_loss, realnvp_loss, supervised_loss
+from online_trav.model.loss import supervised_loss
 from online_trav.model.preprocess import normalise
 
-LOSS_TERMS = ("occ", "ce", "rank", "view")
 SUPERVISED_TERMS = ("bce",)
-METHOD_TERMS = {"autoencoder": ("recon",), "realnvp": ("nll", "view")}
 
 
 def train_step(
@@ -35,8 +32,4 @@ def train_step(
     if supervised:
         return supervised_loss(model(x)["p"], m)
     bare = model.module if hasattr(model, "module") else model  # under DDP
-    if config.model.method == "autoencoder":
-        return autoencoder_loss(model(x)["reconstruction"], x, m, bare.error_scale)
-    if config.model.method == "realnvp":
-        return realnvp_loss(model(x), m, config.model, bare.nll_centre, bare.nll_scale)
-    return total_loss(model(x), m, x, config.model)
+    return bare.method.loss(bare, model(x), x, m, config.model)

@@ -11,15 +11,7 @@ from torch import nn
 
 from online_trav.config import ModelConfig
 from online_trav.model.backbone import ResNet, load_weights
-from online_trav.model.fastflow import FastFlow, PixelMLP
-from online_trav.model.heads import (
-    CentreHead,
-    ContrastiveHead,
-    Decoder,
-    Prototypes,
-    ReconstructionHead,
-)
-from online_trav.model.loss import per_dim_nll
+from online_trav.model.methods import method_of
 from online_trav.model.preprocess import (
     image_size,
     normalise,
@@ -52,35 +44,9 @@ class TravModel(nn.Module):
         self.encoder = PyramidPooling(
             self.backbone.out_channels, cfg.pyramid_bins, cfg.pyramid_channels, d
         )
-        if cfg.method == "autoencoder":  # the baseline: the same encoder, a decoder, no heads
-            self.decoder = Decoder(d, int(np.log2(cfg.output_stride)))
-            # reconstruction error of positive pixels (a running mean kept by the loss):
-            # the error that scores exp(-1)
-            self.register_buffer("error_scale", torch.ones(()))
-            return
-        if cfg.flow == "mlp":
-            self.flow = PixelMLP(d, cfg.flow_hidden_ratio)
-        else:
-            kernels = (1,) if cfg.flow == "realnvp" or cfg.method == "realnvp" else (3, 1)
-            self.flow = FastFlow(
-                d, cfg.flow_blocks, cfg.flow_hidden_ratio, cfg.flow_clamp, cfg.flow_seed, kernels
-            )
-        if cfg.method == "realnvp":  # the baseline: a density of positives, a contrastive encoder
-            self.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
-            # centre and spread of positive cells' negative log-likelihood per dimension (running
-            # means kept by the loss): the score is a sigmoid of the standardised likelihood
-            self.register_buffer("nll_centre", torch.zeros(()))
-            self.register_buffer("nll_scale", torch.ones(()))
-            return
-        self.centre = CentreHead(d, cfg.centres)
-        if cfg.readout != "centre":
-            self.bank = BankReadout(d, cfg.bank_size, cfg.bank_k, cfg.readout == "contrast")
-        self.prototypes = Prototypes(d, cfg.prototypes)
         self.view_head: nn.Module | None = None
-        if cfg.view_loss == "contrastive":
-            self.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
-        elif cfg.view_loss == "reconstruction":
-            self.view_head = ReconstructionHead(d, cfg.contrastive_hidden)
+        self.method = method_of(cfg.method)
+        self.method.build(self, cfg, d)
 
     def remember(self, z: torch.Tensor, cells: torch.Tensor) -> None:
         """Show the readout bank (where the readout has one) flow vectors ``z`` of frames as
@@ -132,19 +98,7 @@ class TravModel(nn.Module):
         """x: normalised B x 3 x H x W. Returns features f, flow z, logdet and p (B x h x w),
         prototype similarities (B x K x h x w) and the view head's output (the autoencoder:
         features and the reconstruction)."""
-        features = self.encode(x)
-        if self.cfg.method == "autoencoder":
-            return {"features": features, "reconstruction": self.decoder(features, x.shape[-2:])}
-        if self.cfg.method == "realnvp":  # the density never shapes the encoder
-            z, logdet = self.flow(features.detach())
-            return {"features": features, "flow": z, "logdet": logdet,
-                    "embedding": self.view_head(features)}
-        out = self.heads(features)
-        if isinstance(self.view_head, ContrastiveHead):
-            out["embedding"] = self.view_head(features)
-        elif isinstance(self.view_head, ReconstructionHead):
-            out["reconstruction"] = self.view_head(features, x.shape[-2:])
-        return out
+        return self.method.forward(self, self.encode(x), x)
 
     def readout(self, z: torch.Tensor) -> torch.Tensor:
         """Scores p (B x h x w) of flow vectors: the bank's once it holds enough cells, else
@@ -184,8 +138,9 @@ class TravModel(nn.Module):
         self.eval()
         x = self.prepare(images)
         if cells is not None:
-            if self.cfg.method != "ours":
-                raise ValueError(f"a traced graph scores the paper's method, not {self.cfg.method}")
+            if not self.method.traceable:
+                name = self.method.name
+                raise ValueError(f"a traced graph scores the paper's method, not {name}")
             z, features = cells(x)
             p = self.readout(z)
         else:
@@ -198,12 +153,4 @@ class TravModel(nn.Module):
     def _cell_scores(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(p per cell, encoder features) of normalised images, by the method's rule."""
         features = self.encode(x)
-        if self.cfg.method == "autoencoder":
-            error = (self.decoder(features, x.shape[-2:]) - x).pow(2).mean(dim=1)
-            p = torch.exp(-error / self.error_scale)
-        elif self.cfg.method == "realnvp":
-            nll = per_dim_nll(*self.flow(features))
-            p = torch.sigmoid(-(nll - self.nll_centre) / self.nll_scale)
-        else:
-            p = self.readout(self.flow(features)[0])
-        return p, features
+        return self.method.cell_scores(self, features, x), features

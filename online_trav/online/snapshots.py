@@ -92,7 +92,7 @@ class SnapshotBoard:
             raise ValueError("the snapshot board has no model yet; publish one first")
         if self._graphs:
             return True
-        if posted.model.cfg.method != "ours":
+        if not posted.model.method.traceable:
             return False
         first = TracedCells(posted.model, sample)
         graphs = (first, first.copy())

@@ -36,8 +36,9 @@ import torch
 
 from online_trav.config import Config
 from online_trav.learning.device import resolve_device
-from online_trav.learning.step import LOSS_TERMS, train_step
+from online_trav.learning.step import train_step
 from online_trav.model import TravModel, total_loss
+from online_trav.model.methods import method_of
 from online_trav.online.adaptation import KINDS, Adaptation
 from online_trav.online.averaging import WeightAverage
 from online_trav.online.features import feature_batch, feature_record
@@ -83,7 +84,7 @@ class OnlineTrainer:
         state = read_state(self.checkpoint_path, resume, init is not None, len(replay))
         resumed = state is not None
         state = state or {}
-        if config.model.method != "ours":
+        if not method_of(config.model.method).learns_online:
             raise ValueError(
                 f"model.method={config.model.method} is an offline baseline: train it with"
                 " online-trav train and stream it frozen with --init CKPT --no-learn"
@@ -245,7 +246,8 @@ class OnlineTrainer:
         return None
 
     def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
-        self.losses = {k: float(losses[k].detach()) for k in (*LOSS_TERMS, "total")}
+        terms = (*self.model.method.loss_terms, "total")
+        self.losses = {k: float(losses[k].detach()) for k in terms}
         self.last_kind = kind
         if kind == "encoder" and self.adapt.two_speed:
             # a new encoder: cached features are measured against it
