@@ -2,56 +2,29 @@
 
 Every insert is its own committed transaction, so a killed process loses nothing that was
 committed; reopening the same file continues where it stopped, reservoir counts included.
+
+The class holds the lock, the settings and the transactions; the SQL lives beside it:
+``schema`` (the tables, opening a file, the ``meta`` counters), ``frame_rows`` and
+``derived_rows`` (each table's rows and queries), ``capacity`` (the policies and eviction)
+and ``sampling`` (the mixed draw).
 """
 
 from __future__ import annotations
 
 import sqlite3
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from replay.record import (
-    Derived,
-    ReplayItem,
-    decode_arrays,
-    decode_png,
-    decode_pose,
-    encode_arrays,
-    encode_png,
-    encode_pose,
-)
+from replay import capacity, derived_rows, frame_rows, sampling
+from replay.capacity import POLICIES
+from replay.record import Derived, ReplayItem, decode_png, encode_png
+from replay.schema import SCHEMA, get_meta, open_database, set_meta
 
-POLICIES = ("fifo", "reservoir")
-
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS frames (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    time REAL NOT NULL,
-    pose BLOB,
-    sequence TEXT NOT NULL,
-    condition TEXT,
-    frame_index INTEGER NOT NULL,
-    image BLOB NOT NULL,
-    mask BLOB NOT NULL,
-    nbytes INTEGER NOT NULL,
-    provisional INTEGER NOT NULL DEFAULT 0
-);
-CREATE INDEX IF NOT EXISTS frames_by_index ON frames (sequence, frame_index);
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
-CREATE TABLE IF NOT EXISTS derived (
-    frame_id INTEGER PRIMARY KEY,
-    version INTEGER NOT NULL,
-    arrays BLOB NOT NULL
-);
-"""
-# ``derived`` is its own table, so that reading a frame's derived arrays never walks the
-# overflow pages of its image blob; a memory written before the table existed gains it on
-# opening, with every frame's derived arrays missing (online learning then recomputes them).
-# ``provisional`` marks a label from a shorter future that the full label is to replace; a
-# memory written before the column existed gains it on opening, every frame final.
+__all__ = ["POLICIES", "SCHEMA", "ReplayMemory"]
 
 
 class ReplayMemory:
@@ -74,10 +47,7 @@ class ReplayMemory:
         seed: int = 0,
         rederive: Callable[[Derived, np.ndarray], Derived] | None = None,
     ) -> None:
-        if policy not in POLICIES:
-            raise ValueError(f"replay policy {policy!r}: expected one of {', '.join(POLICIES)}")
-        if capacity_frames < 1 or capacity_bytes < 1:
-            raise ValueError("replay capacities must be positive")
+        capacity.check(policy, capacity_frames, capacity_bytes)
         if not 0.0 <= recent_ratio <= 1.0:
             raise ValueError(f"replay recent_ratio {recent_ratio} must lie in [0, 1]")
         self.path = Path(path)
@@ -93,43 +63,23 @@ class ReplayMemory:
         self.held_back = 0  # the newest frames no draw takes (the publishing guard's slice)
         self._lock = threading.RLock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")  # durable against process crashes
-            self._db.executescript(SCHEMA)
-            columns = {r[1] for r in self._db.execute("PRAGMA table_info(frames)")}
-            if "provisional" not in columns:  # written before provisional labels
-                self._db.execute(
-                    "ALTER TABLE frames ADD COLUMN provisional INTEGER NOT NULL DEFAULT 0"
-                )
-        except sqlite3.Error as exc:  # a read-only or full disk, a file that is no database
-            raise OSError(f"replay memory {self.path}: {exc}") from None
+        self._db = open_database(self.path)
 
     # -- bookkeeping -------------------------------------------------------------------
-    def _meta(self, key: str) -> int:
-        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
-        return int(row[0]) if row else 0
-
-    def _set_meta(self, key: str, value: int) -> None:
-        self._db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
-
     def __len__(self) -> int:
         with self._lock:
-            return self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
+            return frame_rows.count(self._db)
 
     @property
     def nbytes(self) -> int:
         with self._lock:
-            return int(
-                self._db.execute("SELECT COALESCE(SUM(nbytes), 0) FROM frames").fetchone()[0]
-            )
+            return int(frame_rows.count_and_bytes(self._db)[1])
 
     @property
     def seen(self) -> int:
         """Frames offered to the memory over its whole life (reservoir sampling needs it)."""
         with self._lock:
-            return self._meta("seen")
+            return get_meta(self._db, "seen")
 
     def last_frame_index(self, sequence: str, final_only: bool = False) -> int | None:
         """The highest frame index stored for a sequence (None: none of its frames);
@@ -151,7 +101,7 @@ class ReplayMemory:
 
     def ids(self) -> list[int]:
         with self._lock:
-            return [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
+            return frame_rows.all_ids(self._db)
 
     # -- insertion ---------------------------------------------------------------------
     def insert(self, item: ReplayItem, replace_only: bool = False) -> int | None:
@@ -165,86 +115,56 @@ class ReplayMemory:
         provisional row is left (declined or evicted since) nothing is stored (None). A
         replacement keeps the stored image (the same frame's): only the label is encoded."""
         mask = encode_png(item.mask, "mask")
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                replaced = self._replace(item, mask)
-                if replaced is not None or replace_only:
-                    self._db.execute("COMMIT")
-                    return replaced
-                image = encode_png(item.image, "image")
-                nbytes = len(image) + len(mask)
-                if nbytes > self.capacity_bytes:
-                    raise ValueError(
-                        f"frame {item.frame_index} ({nbytes} B) exceeds the replay capacity"
-                    )
-                seen = self._meta("seen") + 1
-                self._set_meta("seen", seen)
-                count = self._db.execute("SELECT COUNT(*) FROM frames").fetchone()[0]
-                if (
-                    self.policy == "reservoir"
-                    and count >= self.capacity_frames
-                    and self.rng.random() >= self.capacity_frames / seen
-                ):
-                    self._db.execute("COMMIT")
-                    return None
-                row = self._db.execute(
-                    "INSERT INTO frames (time, pose, sequence, condition, frame_index, image,"
-                    " mask, nbytes, provisional) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (
-                        float(item.time),
-                        encode_pose(item.pose),
-                        item.sequence,
-                        item.condition,
-                        int(item.frame_index),
-                        image,
-                        mask,
-                        nbytes,
-                        int(item.provisional),
-                    ),
-                )
-                new_id = row.lastrowid
-                if item.derived is not None:
-                    self._put_derived(new_id, item.derived)
-                self._evict(keep=new_id)
-                self._db.execute("COMMIT")
-            except sqlite3.OperationalError as exc:  # a full disk: said naming the file
-                self._db.execute("ROLLBACK")
-                raise OSError(f"replay memory {self.path}: {exc}") from None
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
+        with self._lock, self._transaction():
+            stored = self._replace(item, mask)
+            if stored is None and not replace_only:
+                stored = self._add(item, mask)
+        return stored
+
+    @contextmanager
+    def _transaction(self) -> Iterator[None]:
+        """One write transaction: committed when the block ends, rolled back when it
+        raises; an SQLite operational error (a full disk) is an OSError naming the file."""
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+            self._db.execute("COMMIT")
+        except sqlite3.OperationalError as exc:
+            self._db.execute("ROLLBACK")
+            raise OSError(f"replay memory {self.path}: {exc}") from None
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+
+    def _add(self, item: ReplayItem, mask: bytes) -> int | None:
+        """Inside an insert: count the frame as offered and store it as a new row (its id),
+        unless the reservoir declines it (None); then evict down to the capacities."""
+        image = encode_png(item.image, "image")
+        nbytes = len(image) + len(mask)
+        if nbytes > self.capacity_bytes:
+            raise ValueError(f"frame {item.frame_index} ({nbytes} B) exceeds the replay capacity")
+        seen = get_meta(self._db, "seen") + 1
+        set_meta(self._db, "seen", seen)
+        if capacity.reservoir_declines(self._db, self.policy, self.capacity_frames, seen, self.rng):
+            return None
+        new_id = frame_rows.insert(self._db, item, image, mask)
+        if item.derived is not None:
+            derived_rows.put(self._db, new_id, item.derived)
+        self._evict(keep=new_id)
         return new_id
 
     def _replace(self, item: ReplayItem, mask: bytes) -> int | None:
         """Inside an insert: overwrite the frame's provisional row with ``item`` (its image
         stays); its id, or None when the frame has no provisional row."""
-        rows = self._db.execute(
-            "SELECT id FROM frames WHERE sequence = ? AND frame_index = ? AND provisional = 1"
-            " ORDER BY id",
-            (item.sequence, int(item.frame_index)),
-        ).fetchall()
-        if not rows:
+        frame_id = frame_rows.provisional_id(self._db, item.sequence, item.frame_index)
+        if frame_id is None:
             return None
-        frame_id = rows[0][0]
         derived = item.derived if item.derived is not None else self._rederived(frame_id, item.mask)
-        self._db.execute(
-            "UPDATE frames SET time = ?, pose = ?, condition = ?, mask = ?,"
-            " nbytes = LENGTH(image) + ?, provisional = ? WHERE id = ?",
-            (
-                float(item.time),
-                encode_pose(item.pose),
-                item.condition,
-                mask,
-                len(mask),
-                int(item.provisional),
-                frame_id,
-            ),
-        )
+        frame_rows.update_label(self._db, frame_id, item, mask)
         if derived is not None:
-            self._put_derived(frame_id, derived)
+            derived_rows.put(self._db, frame_id, derived)
         else:  # cells of the old label must not outlive it
-            self._db.execute("DELETE FROM derived WHERE frame_id = ?", (frame_id,))
+            derived_rows.delete(self._db, frame_id)
         self._evict(keep=frame_id)  # the new label's PNG may be larger
         return frame_id
 
@@ -253,92 +173,54 @@ class ReplayMemory:
         ``rederive``)."""
         if self.rederive is None:
             return None
-        row = self._db.execute(
-            "SELECT version, arrays FROM derived WHERE frame_id = ?", (frame_id,)
-        ).fetchone()
-        if row is None:
-            return None
-        return self.rederive(Derived(decode_arrays(row[1]), row[0], frame_id=frame_id), mask)
+        stored = derived_rows.one(self._db, frame_id)
+        return None if stored is None else self.rederive(stored, mask)
 
     def _evict(self, keep: int) -> None:
         """Remove frames until both capacities hold: oldest first (FIFO) or at random."""
-        while True:
-            count, total = self._db.execute(
-                "SELECT COUNT(*), COALESCE(SUM(nbytes), 0) FROM frames"
-            ).fetchone()
-            if count <= self.capacity_frames and total <= self.capacity_bytes:
-                return
-            if self.policy == "fifo":
-                victim = self._db.execute(
-                    "SELECT id FROM frames WHERE id != ? ORDER BY id LIMIT 1", (keep,)
-                ).fetchone()
-            else:
-                ids = [
-                    r[0] for r in self._db.execute("SELECT id FROM frames WHERE id != ?", (keep,))
-                ]
-                victim = (ids[int(self.rng.integers(len(ids)))],) if ids else None
-            if victim is None:
-                return
-            self._db.execute("DELETE FROM frames WHERE id = ?", victim)
-            self._db.execute("DELETE FROM derived WHERE frame_id = ?", victim)
-
-    # -- derived arrays ----------------------------------------------------------------
-    def _put_derived(self, frame_id: int, derived: Derived) -> None:
-        self._db.execute(
-            "INSERT OR REPLACE INTO derived (frame_id, version, arrays) VALUES (?, ?, ?)",
-            (frame_id, int(derived.version), encode_arrays(derived.arrays)),
+        capacity.evict(
+            self._db,
+            policy=self.policy,
+            capacity_frames=self.capacity_frames,
+            capacity_bytes=self.capacity_bytes,
+            rng=self.rng,
+            keep=keep,
         )
 
+    # -- derived arrays ----------------------------------------------------------------
     def put_derived(self, frame_id: int, derived: Derived) -> bool:
         """Store (or replace) a frame's derived arrays; False when the frame is gone. With
         ``rederive`` they are made for the frame's mask as stored now: a label that
         replaced the one they were computed from in the meantime wins."""
         with self._lock:
-            row = self._db.execute("SELECT mask FROM frames WHERE id = ?", (frame_id,)).fetchone()
-            if not row:
+            mask = frame_rows.mask_blob(self._db, frame_id)
+            if mask is None:
                 return False
             if self.rederive is not None:
-                derived = self.rederive(derived, decode_png(row[0], color=False))
-            self._put_derived(frame_id, derived)
+                derived = self.rederive(derived, decode_png(mask, color=False))
+            derived_rows.put(self._db, frame_id, derived)
             return True
 
     def drop_derived(self, newer_than: int) -> int:
         """Forget derived arrays of a version above ``newer_than`` (made by a model that a
         resumed run no longer has); returns how many."""
         with self._lock:
-            return self._db.execute(
-                "DELETE FROM derived WHERE version > ?", (newer_than,)
-            ).rowcount
+            return derived_rows.drop_newer(self._db, newer_than)
 
     def derived_count(self, min_version: int) -> int:
         with self._lock:
-            return self._db.execute(
-                "SELECT COUNT(*) FROM derived WHERE version >= ?", (min_version,)
-            ).fetchone()[0]
+            return derived_rows.count_at_least(self._db, min_version)
 
     def stale(self, min_version: int, limit: int) -> list[int]:
         """Up to ``limit`` frame ids whose derived arrays are missing or older than
         ``min_version``: missing first, then the oldest versions."""
         with self._lock:
-            rows = self._db.execute(
-                "SELECT f.id FROM frames f LEFT JOIN derived d ON d.frame_id = f.id"
-                " WHERE d.version IS NULL OR d.version < ?"
-                " ORDER BY COALESCE(d.version, -1), f.id LIMIT ?",
-                (min_version, limit),
-            ).fetchall()
-        return [r[0] for r in rows]
+            return derived_rows.stale(self._db, min_version, limit)
 
     def sample_derived(self, n: int, min_version: int) -> list[Derived]:
         """A batch of derived arrays of at least ``min_version``, mixed like ``sample``."""
         with self._lock:
-            ids = [
-                r[0]
-                for r in self._db.execute(
-                    "SELECT frame_id FROM derived WHERE version >= ? ORDER BY frame_id",
-                    (min_version,),
-                )
-            ]
-            picks = self._draw(ids, n)
+            picks = self._draw(derived_rows.ids_at_least(self._db, min_version), n)
             rows = self.derived_of(sorted(set(picks)))  # under the same (re-entrant) lock
         return [rows[i] for i in picks]
 
@@ -348,64 +230,31 @@ class ReplayMemory:
         if self.held_back:
             held = set(self.newest(self.held_back))
             ids = [i for i in ids if i not in held]
-        if not ids or n < 1:
-            return []
-        n_recent = int(round(n * self.recent_ratio))
-        picks = [int(i) for i in self.rng.choice(ids[-self.recent_window :], size=n_recent)]
-        picks += [int(i) for i in self.rng.choice(ids, size=n - n_recent)]
-        return picks
+        return sampling.mixed_draw(ids, n, self.rng, self.recent_ratio, self.recent_window)
 
     # -- reading -----------------------------------------------------------------------
-    def _rows(self, ids: list[int]) -> dict[int, ReplayItem]:
-        marks = ",".join("?" * len(set(ids)))
-        rows = self._db.execute(
-            "SELECT id, time, pose, sequence, condition, frame_index, image, mask, provisional"
-            f" FROM frames WHERE id IN ({marks})",
-            sorted(set(ids)),
-        ).fetchall()
-        return {
-            r[0]: ReplayItem(
-                id=r[0],
-                time=r[1],
-                pose=decode_pose(r[2]),
-                sequence=r[3],
-                condition=r[4],
-                frame_index=r[5],
-                image=decode_png(r[6], color=True),
-                mask=decode_png(r[7], color=False),
-                provisional=bool(r[8]),
-            )
-            for r in rows
-        }
-
     def newest(self, n: int) -> list[int]:
         """Ids of the ``n`` newest frames, oldest first."""
         with self._lock:
-            rows = self._db.execute("SELECT id FROM frames ORDER BY id DESC LIMIT ?", (n,))
-            return [r[0] for r in rows][::-1]
+            return frame_rows.newest_ids(self._db, n)
 
     def derived_of(self, ids: list[int]) -> dict[int, Derived]:
         """The derived arrays of those frames that have them."""
         if not ids:
             return {}
-        marks = ",".join("?" * len(ids))
         with self._lock:
-            rows = self._db.execute(
-                f"SELECT frame_id, version, arrays FROM derived WHERE frame_id IN ({marks})",
-                list(ids),
-            ).fetchall()
-        return {r[0]: Derived(decode_arrays(r[2]), r[1], frame_id=r[0]) for r in rows}
+            return derived_rows.of(self._db, ids)
 
     def items(self, ids: list[int]) -> dict[int, ReplayItem]:
         """The frames of those ids still stored."""
         if not ids:
             return {}
         with self._lock:
-            return self._rows(list(ids))
+            return frame_rows.read(self._db, list(ids))
 
     def get(self, item_id: int) -> ReplayItem:
         with self._lock:
-            found = self._rows([item_id])
+            found = frame_rows.read(self._db, [item_id])
         if item_id not in found:
             raise KeyError(f"replay memory {self.path} has no frame with id {item_id}")
         return found[item_id]
@@ -417,11 +266,10 @@ class ReplayMemory:
         between the two.
         """
         with self._lock:
-            ids = [r[0] for r in self._db.execute("SELECT id FROM frames ORDER BY id")]
-            picks = self._draw(ids, n)
+            picks = self._draw(frame_rows.all_ids(self._db), n)
             if not picks:
                 return []
-            rows = self._rows(picks)
+            rows = frame_rows.read(self._db, picks)
         return [rows[i] for i in picks]
 
     def close(self) -> None:
