@@ -15,6 +15,7 @@ import json
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -24,6 +25,7 @@ from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 from tqdm import tqdm
 
 from online_trav.config import Config, for_labeler, load_config
+from online_trav.config.model import TrainConfig
 from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.learning.step import SUPERVISED_TERMS, train_step
@@ -82,6 +84,155 @@ def remember_label_set(
     model.train(was_training)
 
 
+@dataclass
+class _Run:
+    """What the stages of one offline run share: the set, the model and its optimiser and
+    schedule, the batches, where it writes, and how far it is (``epoch``, ``step``)."""
+
+    config: Config
+    supervised: bool
+    data: LabelSetDataset
+    terms: tuple[str, ...]
+    model: TravModel
+    optimizer: torch.optim.Optimizer
+    gen: torch.Generator
+    sampler: DistributedSampler | RandomSampler
+    loader: DataLoader
+    total_steps: int
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    ckpt_path: Path
+    rank: int
+    world: int
+    device: torch.device
+    epoch: int = 0
+    step: int = 0
+
+    def checkpoint(self) -> None:
+        """Rank 0 writes the weights, optimiser, schedule and progress (the others wait)."""
+        if self.rank == 0:
+            save_checkpoint(
+                self.ckpt_path, self.model.state_dict(), self.config, step=self.step,
+                epoch=self.epoch, optimizer=self.optimizer.state_dict(),
+                scheduler=self.scheduler.state_dict(), supervised=self.supervised,
+            )
+
+
+def _batches(
+    data: LabelSetDataset, tc: TrainConfig, rank: int, world: int
+) -> tuple[DistributedSampler | RandomSampler, DataLoader]:
+    """The sampler (a rank's share of the set under torchrun) and its loader."""
+    if world > 1:
+        sampler = DistributedSampler(data, num_replicas=world, rank=rank, seed=tc.seed)
+    else:
+        sampler = RandomSampler(data, generator=torch.Generator().manual_seed(tc.seed))
+    loader = DataLoader(
+        data, batch_size=tc.batch_size, sampler=sampler, num_workers=tc.workers,
+        collate_fn=_as_lists,
+    )
+    return sampler, loader
+
+
+def _prepare(
+    labels_dir: str | Path,
+    config: Config,
+    out_dir: str | Path,
+    weights: dict[str, torch.Tensor] | None,
+    supervised: bool,
+) -> _Run:
+    """The label set, the model (seeded alike on every rank), its optimiser, batches and
+    learning-rate schedule, before any checkpoint is resumed."""
+    tc = config.train
+    rank, world, device = _setup_distributed()
+    out_dir = Path(out_dir)
+    torch.manual_seed(tc.seed)  # same initial weights on every rank
+    data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
+    if not supervised:
+        config = for_labeler(config, data.labels.labeler)
+    if supervised and config.model.method != "ours":
+        raise ValueError("--supervised trains the paper's network; leave model.method at ours")
+    terms = SUPERVISED_TERMS if supervised else method_of(config.model.method).loss_terms
+    model = TravModel(config.model)
+    if weights is not None:
+        model.load_state_dict(weights)
+    model = model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    gen = torch.Generator().manual_seed(tc.seed + 1 + rank)
+    sampler, loader = _batches(data, tc, rank, world)
+    total_steps = max(1, tc.epochs * len(loader))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: max(0.0, 1.0 - step / total_steps) ** tc.poly_power
+    )
+    return _Run(
+        config, supervised, data, terms, model, optimizer, gen, sampler, loader, total_steps,
+        scheduler, out_dir / CHECKPOINT_NAME, rank, world, device,
+    )
+
+
+def _resume(run: _Run) -> None:
+    """Continue from the run folder's checkpoint, which must be of the same kind of run."""
+    ckpt_path = run.ckpt_path
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"--resume: {ckpt_path} does not exist")
+    state = load_checkpoint(ckpt_path)
+    if bool(state.get("supervised", False)) != run.supervised:
+        kind = "supervised" if state.get("supervised") else "self-supervised"
+        raise ValueError(f"--resume: {ckpt_path} holds a {kind} run; train it the same way")
+    run.model.load_state_dict(state["model"])
+    run.optimizer.load_state_dict(state["optimizer"])
+    run.scheduler.load_state_dict(state["scheduler"])
+    run.epoch, run.step = state["epoch"], state["step"]
+
+
+def _train_epoch(
+    run: _Run, net: torch.nn.Module, bar: tqdm, started: float, budget_s: float
+) -> tuple[dict[str, float], bool]:
+    """One pass over the batches: the epoch's mean loss terms, and whether the wall-clock
+    budget ran out in it (on any rank, so that all stop at the same step)."""
+    sums = dict.fromkeys(run.terms, 0.0)
+    count = 0
+    out_of_time = False
+    net.train()
+    for images, masks in run.loader:
+        losses = train_step(net, images, masks, run.config, run.gen, run.device, run.supervised)
+        run.optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        run.optimizer.step()
+        run.scheduler.step()
+        run.step += 1
+        count += 1
+        for k in run.terms:
+            sums[k] += float(losses[k])
+        bar.update(1)
+        bar.set_postfix({k: f"{float(losses[k]):.3f}" for k in run.terms}, epoch=run.epoch)
+        if _any_rank(time.monotonic() - started > budget_s, run.device):
+            out_of_time = True
+            break
+    return {k: sums[k] / max(1, count) for k in run.terms}, out_of_time
+
+
+def _train_epochs(run: _Run, net: torch.nn.Module, started: float) -> tuple[str, dict]:
+    """The epochs left, a checkpoint after each; why they stopped ("epochs" or "budget")
+    and the mean loss terms of the last one (NaN when none ran)."""
+    tc = run.config.train
+    budget_s = math.inf if tc.max_minutes is None else tc.max_minutes * 60.0
+    stopped_by = "epochs"
+    means = dict.fromkeys(run.terms, float("nan"))
+    bar = tqdm(
+        total=run.total_steps, initial=run.step, disable=run.rank != 0, desc="train", unit="step"
+    )
+    while run.epoch < tc.epochs and stopped_by == "epochs":
+        if isinstance(run.sampler, DistributedSampler):
+            run.sampler.set_epoch(run.epoch)
+        means, out_of_time = _train_epoch(run, net, bar, started, budget_s)
+        if out_of_time:
+            stopped_by = "budget"
+        if stopped_by == "epochs":
+            run.epoch += 1
+        run.checkpoint()
+    bar.close()
+    return stopped_by, means
+
+
 def train_offline(
     labels_dir: str | Path,
     config: Config,
@@ -104,107 +255,34 @@ def train_offline(
     if init is not None:
         weights, config = init_weights(config, init)
     started = time.monotonic()
-    tc = config.train
-    if tc.threads:
-        torch.set_num_threads(tc.threads)
-    rank, world, device = _setup_distributed()
-    out_dir = Path(out_dir)
-    ckpt_path = out_dir / CHECKPOINT_NAME
-    torch.manual_seed(tc.seed)  # same initial weights on every rank
-    data = LabelSetDataset(labels_dir, config.model, ground_truth=supervised)
-    if not supervised:
-        config = for_labeler(config, data.labels.labeler)
-    if supervised and config.model.method != "ours":
-        raise ValueError("--supervised trains the paper's network; leave model.method at ours")
-    terms = SUPERVISED_TERMS if supervised else method_of(config.model.method).loss_terms
-    model = TravModel(config.model)
-    if weights is not None:
-        model.load_state_dict(weights)
-    model = model.to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-    gen = torch.Generator().manual_seed(tc.seed + 1 + rank)
-    if world > 1:
-        sampler = DistributedSampler(data, num_replicas=world, rank=rank, seed=tc.seed)
-    else:
-        sampler = RandomSampler(data, generator=torch.Generator().manual_seed(tc.seed))
-    loader = DataLoader(
-        data, batch_size=tc.batch_size, sampler=sampler, num_workers=tc.workers,
-        collate_fn=_as_lists,
-    )
-    total_steps = max(1, tc.epochs * len(loader))
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda step: max(0.0, 1.0 - step / total_steps) ** tc.poly_power
-    )
-    epoch = step = 0
+    if config.train.threads:
+        torch.set_num_threads(config.train.threads)
+    run = _prepare(labels_dir, config, out_dir, weights, supervised)
     if resume:
-        if not ckpt_path.is_file():
-            raise FileNotFoundError(f"--resume: {ckpt_path} does not exist")
-        state = load_checkpoint(ckpt_path)
-        if bool(state.get("supervised", False)) != supervised:
-            kind = "supervised" if state.get("supervised") else "self-supervised"
-            raise ValueError(f"--resume: {ckpt_path} holds a {kind} run; train it the same way")
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        epoch, step = state["epoch"], state["step"]
+        _resume(run)
+    model = run.model
     # the supervised loss leaves the prototypes and the view head without gradients
-    net = DistributedDataParallel(model, find_unused_parameters=supervised) if world > 1 else model
-    budget_s = math.inf if tc.max_minutes is None else tc.max_minutes * 60.0
-    stopped_by = "epochs"
-    means = dict.fromkeys(terms, float("nan"))
-
-    def checkpoint() -> None:
-        if rank == 0:
-            save_checkpoint(
-                ckpt_path, model.state_dict(), config, step=step, epoch=epoch,
-                optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
-                supervised=supervised,
-            )
-
-    bar = tqdm(total=total_steps, initial=step, disable=rank != 0, desc="train", unit="step")
-    while epoch < tc.epochs and stopped_by == "epochs":
-        if isinstance(sampler, DistributedSampler):
-            sampler.set_epoch(epoch)
-        sums = dict.fromkeys(terms, 0.0)
-        count = 0
-        net.train()
-        for images, masks in loader:
-            losses = train_step(net, images, masks, config, gen, device, supervised)
-            optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            optimizer.step()
-            scheduler.step()
-            step += 1
-            count += 1
-            for k in terms:
-                sums[k] += float(losses[k])
-            bar.update(1)
-            bar.set_postfix({k: f"{float(losses[k]):.3f}" for k in terms}, epoch=epoch)
-            if _any_rank(time.monotonic() - started > budget_s, device):
-                stopped_by = "budget"
-                break
-        means = {k: sums[k] / max(1, count) for k in terms}
-        if stopped_by == "epochs":
-            epoch += 1
-        checkpoint()
-    bar.close()
-    if rank == 0 and model.bank is not None and not supervised:
-        remember_label_set(model, data, tc.seed, device)
-        checkpoint()
+    net: torch.nn.Module = model
+    if run.world > 1:
+        net = DistributedDataParallel(model, find_unused_parameters=supervised)
+    stopped_by, means = _train_epochs(run, net, started)
+    if run.rank == 0 and model.bank is not None and not supervised:
+        remember_label_set(model, run.data, run.config.train.seed, run.device)
+        run.checkpoint()
     if dist.is_initialized():
         dist.barrier()
     return {
         "labels": str(labels_dir),
         "init": None if init is None else str(init),
         "supervised": supervised,
-        "frames": len(data),
-        "processes": world,
-        "epochs_done": epoch,
-        "steps": step,
+        "frames": len(run.data),
+        "processes": run.world,
+        "epochs_done": run.epoch,
+        "steps": run.step,
         "minutes": (time.monotonic() - started) / 60.0,
         "stopped_by": stopped_by,
         "last_epoch_losses": means,
-        "checkpoint": str(ckpt_path),
+        "checkpoint": str(run.ckpt_path),
     }
 
 
