@@ -4,7 +4,6 @@ drives, until the source ends or a signal stops it between two frames."""
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 from typing import Annotated
 
@@ -27,6 +26,7 @@ from online_trav.cli.app import (
 from online_trav.cli.interrupts import FrameInterrupts
 from online_trav.config import Config, for_labeler, load_config
 from online_trav.frames import Frame
+from online_trav.online.run_folder import live_run_folder, refuse_a_second_run
 from online_trav.online.worker import prefetched
 from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, open_source
@@ -98,12 +98,7 @@ def stream(
     resume: ResumeOpt = None,
 ) -> None:
     """Stream a source (default: the synthetic world), predicting and learning as it drives."""
-    from online_trav.online.session import REPLAY_NAME
-
-    if resume is not None and out is not None and resume != out:
-        raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
-    if resume is not None and not resume.is_dir():
-        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
+    run_dir = live_run_folder(out, resume, learn, "stream")
     overrides = list(set_ or [])
     for key, value in (
         ("lockstep", lockstep), ("lockstep_encoder", encoder_steps), ("adapt", adapt)
@@ -111,15 +106,8 @@ def stream(
         if value is not None:
             overrides.append(f"online.{key}={value}")
     cfg = load_config(config, overrides)
-    run_dir = resume or out
-    if run_dir is None and learn:
-        run_dir = Path("runs") / time.strftime("stream-%Y%m%d-%H%M%S")
     with run_lock(run_dir):  # before looking inside: a second stream must not get this far
-        if resume is None and run_dir is not None and (run_dir / REPLAY_NAME).exists():
-            raise ValueError(
-                f"--out {run_dir} already holds a run ({REPLAY_NAME}): continue it with"
-                f" --resume {run_dir}, or give a new folder"
-            )
+        refuse_a_second_run(run_dir, resume is not None)
         src = open_source(source, cfg, start, stop, stride)
         summary = _stream_source(
             src, cfg, run_dir, viz, learn=learn, resume=resume is not None, init=init,

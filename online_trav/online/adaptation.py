@@ -31,6 +31,8 @@ class Adaptation:
         return "head" if self.head_steps else "encoder"
 
 
+# two_speed takes both kinds of step; heads only head steps (the encoder stays bit-identical);
+# full only whole-network steps, as before the fast path existed
 ADAPTATIONS = {
     "two_speed": Adaptation("two_speed", head_steps=True, encoder_steps=True),
     "heads": Adaptation("heads", head_steps=True, encoder_steps=False),

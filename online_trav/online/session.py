@@ -32,6 +32,7 @@ from online_trav.online.features import relabel
 from online_trav.online.predictor import Predictor
 from online_trav.online.records import InFlight, Prediction
 from online_trav.online.replay_writer import ReplayWriter
+from online_trav.online.run_folder import MODEL_NAME, REPLAY_NAME, SUMMARY_NAME
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.online.stats import SessionStats
 from online_trav.online.summary import (
@@ -47,10 +48,6 @@ from online_trav.stub_viewer import NoViewer
 if TYPE_CHECKING:
     from online_trav.viz import Viewer
 from replay import ReplayMemory
-
-REPLAY_NAME = "replay.db"
-MODEL_NAME = "model.json"  # the run's model section: its frames and features are of it
-SUMMARY_NAME = "summary.json"
 
 
 class Session:

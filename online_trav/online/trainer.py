@@ -1,25 +1,19 @@
-"""Background trainer of online learning, at two speeds (``online.adapt``):
+"""Background trainer of online learning, at two speeds (``online.adapt``, ``Adaptation``):
 
 - head steps (fast path): the flow g, the centre C_p and the prototypes on batches of cached
   encoder features from the replay memory (L_OCC and L_CE, no backbone pass);
 - encoder steps (slow path): the whole network on replay images, with augmentations and the
   view loss, as offline training does.
 
-``two_speed`` takes both, ``heads`` only head steps (the encoder stays bit-identical),
-``full`` only encoder steps (the network's every step, as before the fast path existed).
+Cached features are tagged with the encoder steps of the snapshot that computed them; a head
+step trains only on features at most ``online.feature_max_age`` encoder steps behind the
+published model, and after each encoder step the trainer re-encodes
+``online.refresh_per_encoder_step`` frames whose features are missing or oldest.
 
-Staleness rule for cached features: they are tagged with the encoder steps of the snapshot
-that computed them. A head step trains only on features at most ``online.feature_max_age``
-encoder steps behind the published model; after each encoder step the trainer re-encodes
-``online.refresh_per_encoder_step`` frames whose features are missing or oldest, so old
-frames come back into rehearsal. New frames arrive with fresh features from the predictor.
-
-It runs in a thread: torch releases the GIL inside its kernels, each side gets its own
-torch thread count (the foreground keeps at least one core), and a thread shares the
-snapshot board and the replay memory without copying through a pipe. ``lockstep`` mode
-instead calls ``lockstep_frame()`` from the foreground after every frame, with a fixed
-number of head and encoder steps per frame, so a run does not depend on how busy the
-machine is.
+It runs in a thread: torch releases the GIL inside its kernels, each side gets its own torch
+thread count, and the thread shares the snapshot board and the replay memory without a pipe.
+``lockstep`` mode instead calls ``lockstep_frame()`` from the foreground after every frame,
+with a fixed number of steps per frame, so that a run does not depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -112,11 +106,7 @@ class OnlineTrainer:
                 log.warning("--resume: %d cached features of lost weights are recomputed", dropped)
         into = online.head_cluster_into_flow
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
-        decay = online.average_decay
-        # a run resumed from a checkpoint without an average starts one from its weights
-        self.average = WeightAverage(self.model, decay) if decay > 0 else None
-        if self.average is not None and "average" in state:
-            self.average.load_state_dict(state["average"])
+        self.average = self._open_average(state)
         self.holdout = self._publish_guard() if online.guard_frames else None
         self.board = SnapshotBoard()
         self._publish()
@@ -149,6 +139,16 @@ class OnlineTrainer:
         if self.adapt.encoder_steps:
             encoder = adam(self.model.encoder_parameters(), online.lr * scale)
         return heads, encoder
+
+    def _open_average(self, state: dict) -> WeightAverage | None:
+        """The running average the predictor scores with (none at ``online.average_decay``
+        0: the trainer's own weights); a run resumed from a checkpoint without one starts it
+        from its weights."""
+        decay = self.config.online.average_decay
+        average = WeightAverage(self.model, decay) if decay > 0 else None
+        if average is not None and "average" in state:
+            average.load_state_dict(state["average"])
+        return average
 
     def _publish_guard(self) -> PublishGuard:
         """The guard on what is published; a warm start's weights (a resumed one's: those

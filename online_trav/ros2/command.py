@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import signal
-import time
 from pathlib import Path
 
 from online_trav.config import load_config
@@ -46,22 +45,13 @@ def run_node(
     from online_trav.ros2.participant import import_zenoh
 
     import_zenoh()  # the missing extra is one error line, before anything starts
-    from online_trav.online.session import REPLAY_NAME, Session
+    from online_trav.online.run_folder import live_run_folder, refuse_a_second_run
+    from online_trav.online.session import Session
     from online_trav.ros2.node import TraversabilityNode
     from online_trav.viz import open_viewer
 
-    if resume is not None and out is not None and resume != out:
-        raise ValueError("--resume RUN writes into RUN; leave out --out or give the same folder")
-    if resume is not None and not resume.is_dir():
-        raise FileNotFoundError(f"--resume {resume}: run folder does not exist")
-    run_dir = resume or out
-    if run_dir is None and learn:
-        run_dir = Path("runs") / time.strftime("ros2-%Y%m%d-%H%M%S")
-    if resume is None and run_dir is not None and (run_dir / REPLAY_NAME).exists():
-        raise ValueError(
-            f"--out {run_dir} already holds a run ({REPLAY_NAME}): continue it with"
-            f" --resume {run_dir}, or give a new folder"
-        )
+    run_dir = live_run_folder(out, resume, learn, "ros2")
+    refuse_a_second_run(run_dir, resume is not None)
     cfg = load_config(config, overrides)
     node = TraversabilityNode(cfg, image, points, camera_info, domain_id, connect)
     stopper = StopOnSignal(node)

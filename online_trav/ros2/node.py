@@ -116,6 +116,12 @@ class TraversabilityNode:
         self._images = 0  # images taken from the pairer: the frame index
         self._pushed = 0
         self._sequence = time.strftime("ros2-%Y%m%dT%H%M%S")  # a resumed run's frames apart
+        self._declare_topics(image_topic, points_topic, info_topic)
+
+    def _declare_topics(self, image_topic: str, points_topic: str, info_topic: str | None) -> None:
+        """The inputs to subscribe to when the loop starts, the three publishers, and every
+        topic's full name (``topics``) for the status and the summary."""
+        settings, rosbag = self.config.ros2, self.config.sources.rosbag
         qos = SENSOR_DATA if settings.sensor_qos == "sensor_data" else RELIABLE
         transport = settings.image_transport
         if transport == "auto":
