@@ -6,8 +6,6 @@ and streamed frozen."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 from torch import nn
@@ -24,10 +22,8 @@ from online_trav.model.heads import (
 from online_trav.model.loss import autoencoder_loss, per_dim_nll, realnvp_loss, total_loss
 from online_trav.model.readout import BankReadout
 
-if TYPE_CHECKING:
-    from online_trav.model.torch_model import TravModel
-
 Losses = dict[str, torch.Tensor]
+# ``model`` below is the TravModel a method was built on (not imported: it imports this)
 
 
 def _flow(cfg: ModelConfig, d: int, kernels: tuple[int, ...]) -> nn.Module:
@@ -51,7 +47,7 @@ class Ours:
     learns_online = True  # its heads adapt on cached features
     traceable = True  # the predictor's traced encoder and flow
 
-    def build(self, model: TravModel, cfg: ModelConfig, d: int) -> None:
+    def build(self, model: nn.Module, cfg: ModelConfig, d: int) -> None:
         model.flow = _flow(cfg, d, (3, 1))
         model.centre = CentreHead(d, cfg.centres)
         if cfg.readout != "centre":
@@ -62,7 +58,7 @@ class Ours:
         elif cfg.view_loss == "reconstruction":
             model.view_head = ReconstructionHead(d, cfg.contrastive_hidden)
 
-    def forward(self, model: TravModel, features: torch.Tensor, x: torch.Tensor) -> dict:
+    def forward(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor) -> dict:
         out = model.heads(features)
         if isinstance(model.view_head, ContrastiveHead):
             out["embedding"] = model.view_head(features)
@@ -70,11 +66,11 @@ class Ours:
             out["reconstruction"] = model.view_head(features, x.shape[-2:])
         return out
 
-    def cell_scores(self, model: TravModel, features: torch.Tensor, x: torch.Tensor):
+    def cell_scores(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor):
         return model.readout(model.flow(features)[0])
 
     def loss(
-        self, model: TravModel, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
+        self, model: nn.Module, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
     ) -> Losses:
         return total_loss(out, m, x, cfg)
 
@@ -88,21 +84,21 @@ class Autoencoder:
     learns_online = False
     traceable = False
 
-    def build(self, model: TravModel, cfg: ModelConfig, d: int) -> None:
+    def build(self, model: nn.Module, cfg: ModelConfig, d: int) -> None:
         model.decoder = Decoder(d, int(np.log2(cfg.output_stride)))
         # reconstruction error of positive pixels (a running mean kept by the loss): the
         # error that scores exp(-1)
         model.register_buffer("error_scale", torch.ones(()))
 
-    def forward(self, model: TravModel, features: torch.Tensor, x: torch.Tensor) -> dict:
+    def forward(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor) -> dict:
         return {"features": features, "reconstruction": model.decoder(features, x.shape[-2:])}
 
-    def cell_scores(self, model: TravModel, features: torch.Tensor, x: torch.Tensor):
+    def cell_scores(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor):
         error = (model.decoder(features, x.shape[-2:]) - x).pow(2).mean(dim=1)
         return torch.exp(-error / model.error_scale)
 
     def loss(
-        self, model: TravModel, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
+        self, model: nn.Module, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
     ) -> Losses:
         return autoencoder_loss(out["reconstruction"], x, m, model.error_scale)
 
@@ -116,7 +112,7 @@ class RealNVP:
     learns_online = False
     traceable = False
 
-    def build(self, model: TravModel, cfg: ModelConfig, d: int) -> None:
+    def build(self, model: nn.Module, cfg: ModelConfig, d: int) -> None:
         model.flow = _flow(cfg, d, (1,))
         model.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
         # centre and spread of positive cells' negative log-likelihood per dimension (running
@@ -124,17 +120,17 @@ class RealNVP:
         model.register_buffer("nll_centre", torch.zeros(()))
         model.register_buffer("nll_scale", torch.ones(()))
 
-    def forward(self, model: TravModel, features: torch.Tensor, x: torch.Tensor) -> dict:
+    def forward(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor) -> dict:
         z, logdet = model.flow(features.detach())  # the density never shapes the encoder
         return {"features": features, "flow": z, "logdet": logdet,
                 "embedding": model.view_head(features)}
 
-    def cell_scores(self, model: TravModel, features: torch.Tensor, x: torch.Tensor):
+    def cell_scores(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor):
         nll = per_dim_nll(*model.flow(features))
         return torch.sigmoid(-(nll - model.nll_centre) / model.nll_scale)
 
     def loss(
-        self, model: TravModel, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
+        self, model: nn.Module, out: dict, x: torch.Tensor, m: torch.Tensor, cfg: ModelConfig
     ) -> Losses:
         return realnvp_loss(out, m, cfg, model.nll_centre, model.nll_scale)
 

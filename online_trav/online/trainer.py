@@ -41,7 +41,7 @@ from online_trav.online.rollback import Rollback
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.online.speedups import TracedFlow, adam
 from online_trav.online.step_guard import FiniteSteps
-from online_trav.online.trainer_checkpoint import read_state, resume_trainer, save_trainer
+from online_trav.online.trainer_checkpoint import CheckpointedTrainer, read_state
 from online_trav.priority import lower_thread_priority
 from replay import ReplayMemory
 
@@ -56,7 +56,7 @@ class TrainerError(RuntimeError):
     """The background trainer failed; the stream stops with this error."""
 
 
-class OnlineTrainer:
+class OnlineTrainer(CheckpointedTrainer):
     def __init__(
         self,
         config: Config,
@@ -99,7 +99,7 @@ class OnlineTrainer:
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
         if resumed:
-            resume_trainer(self, state)
+            self._resume(state)
         if resume:  # features cached by encoders newer than the weights resumed are lost
             dropped = replay.drop_derived(newer_than=self.encoder_steps)
             if dropped:
@@ -343,7 +343,7 @@ class OnlineTrainer:
         return True
 
     def save(self) -> None:
-        save_trainer(self)
+        self._save()
         self._last_checkpoint = time.monotonic()
 
     # -- background thread ---------------------------------------------------------------
