@@ -95,6 +95,79 @@ def empty_label(
     return LabeledFrame(frame, blank_mask(size, lab), T_world_lidar, info)
 
 
+def _missing_input(
+    frame: Frame,
+    T_world_lidar: np.ndarray | None,
+    future: np.ndarray,
+    lab: LabelingConfig,
+    min_future: int,
+) -> str | None:
+    """Why ``frame`` cannot be labelled at all (the first missing input), or None."""
+    if frame.calibration is None:
+        return "no camera calibration"
+    if T_world_lidar is None:
+        return "no pose for this frame"
+    if len(future) < min_future:
+        return f"fewer than {min_future} future poses"
+    if lab.occlusion.enabled and not frame.has_scan:
+        return "empty scan: occlusion cannot be checked"
+    return None
+
+
+def _contacts(
+    frame: Frame, T_world_lidar: np.ndarray, future: np.ndarray, config: Config, info: dict
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The wheel contacts along the driven trajectory (A x M x 2 x 3), which of them
+    (flattened) the camera sees and which are not occluded, and the returns removed as
+    noise; fills the contact counts."""
+    lab = config.labeling
+    trajectory = np.concatenate([np.asarray(T_world_lidar, dtype=np.float64)[None], future])
+    contacts = wheel_contacts(T_world_lidar, trajectory, config.vehicle, lab.axles)
+    flat = contacts.reshape(-1, 3)
+    info["contacts"] = len(flat)
+    in_view = np.zeros(len(flat), dtype=bool)
+    in_view[frame.calibration.project(flat)[2]] = True
+    info["contacts_in_view"] = int(in_view.sum())
+    visible = np.ones(len(flat), dtype=bool)
+    noise = np.empty((0, 3), dtype=np.float32)
+    if lab.occlusion.enabled and in_view.any():
+        visible[in_view], noise = _visibility(frame.scan, flat[in_view], lab, info)
+    info["occluded"] = int((~visible).sum())
+    return contacts, in_view, visible, noise
+
+
+def _grown(
+    frame: Frame,
+    mask: np.ndarray,
+    kept: np.ndarray,
+    lab: LabelingConfig,
+    info: dict,
+    segment_cache: dict[int, np.ndarray] | None,
+) -> int:
+    """Grow the strips in ``mask`` over the image segments they touch, told by where the
+    returns project and which stand above the plane of the kept contacts (K x 3); the
+    pixels gained. A frame's segments are made once per ``segment_cache``."""
+    start = time.perf_counter()
+    lidar = lidar_pixels(frame.scan[:, :3], frame.calibration, kept, lab.segments.max_height_m)
+    cache = {} if segment_cache is None else segment_cache
+    if frame.index not in cache:
+        cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
+    info["grown_pixels"] = grow_to_segments(
+        frame.image, mask, lab.segments, lidar, cache[frame.index]
+    )
+    info["timing_ms"]["segments"] = _ms(start)
+    return info["grown_pixels"]
+
+
+def _no_positive_reason(in_view: np.ndarray, visible: np.ndarray) -> str:
+    """Why a label whose contacts were found has no positive pixel."""
+    if not in_view.any():
+        return "the future trajectory leaves the image: no contact point in view"
+    if not visible[in_view].any():
+        return "every contact point in view is occluded"
+    return "the strip between the visible contacts covers no pixel"
+
+
 def label_frame(
     frame: Frame,
     T_world_lidar: np.ndarray | None,
@@ -118,59 +191,25 @@ def label_frame(
     """
     lab = config.labeling
     future = np.asarray(future, dtype=np.float64).reshape(-1, 4, 4)
-    calib = frame.calibration
     labeled = empty_label(frame, T_world_lidar, lab, len(future))
     mask, info = labeled.pu_mask, labeled.info
-    if calib is None:
-        info["reason"] = "no camera calibration"
-    elif T_world_lidar is None:
-        info["reason"] = "no pose for this frame"
-    elif len(future) < min_future:
-        info["reason"] = f"fewer than {min_future} future poses"
-    elif lab.occlusion.enabled and not frame.has_scan:
-        info["reason"] = "empty scan: occlusion cannot be checked"
+    info["reason"] = _missing_input(frame, T_world_lidar, future, lab, min_future)
     if info["reason"] is not None:
         return labeled
 
-    trajectory = np.concatenate([np.asarray(T_world_lidar, dtype=np.float64)[None], future])
-    contacts = wheel_contacts(T_world_lidar, trajectory, config.vehicle, lab.axles)
-    flat = contacts.reshape(-1, 3)
-    info["contacts"] = len(flat)
-    in_view = np.zeros(len(flat), dtype=bool)
-    in_view[calib.project(flat)[2]] = True
-    info["contacts_in_view"] = int(in_view.sum())
-    visible = np.ones(len(flat), dtype=bool)
-    noise = np.empty((0, 3), dtype=np.float32)
-    if lab.occlusion.enabled and in_view.any():
-        visible[in_view], noise = _visibility(frame.scan, flat[in_view], lab, info)
-    info["occluded"] = int((~visible).sum())
-
+    contacts, in_view, visible, noise = _contacts(frame, T_world_lidar, future, config, info)
     start = time.perf_counter()
     quads = strip_quads(contacts, visible.reshape(contacts.shape[:3]))
-    positives = draw_strips(mask, calib, quads, lab.near_m)
+    positives = draw_strips(mask, frame.calibration, quads, lab.near_m)
     info["timing_ms"]["projection"] = _ms(start)
     if lab.segments.enabled and positives and frame.image is not None and frame.has_scan:
-        start = time.perf_counter()
         kept = contacts.reshape(-1, 3)[visible & in_view]
-        lidar = lidar_pixels(frame.scan[:, :3], calib, kept, lab.segments.max_height_m)
-        cache = {} if segment_cache is None else segment_cache
-        if frame.index not in cache:
-            cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
-        info["grown_pixels"] = grow_to_segments(
-            frame.image, mask, lab.segments, lidar, cache[frame.index]
-        )
-        positives += info["grown_pixels"]
-        info["timing_ms"]["segments"] = _ms(start)
+        positives += _grown(frame, mask, kept, lab, info, segment_cache)
     valid = int((mask != IGNORE).sum())
     info["positive_pixels"] = positives
     info["positive_fraction"] = positives / valid if valid else 0.0
     if positives == 0:
-        if not in_view.any():
-            info["reason"] = "the future trajectory leaves the image: no contact point in view"
-        elif not visible[in_view].any():
-            info["reason"] = "every contact point in view is occluded"
-        else:
-            info["reason"] = "the strip between the visible contacts covers no pixel"
+        info["reason"] = _no_positive_reason(in_view, visible)
     if detail:
         info["detail"] = LabelDetail(contacts, visible.reshape(contacts.shape[:3]), noise)
     return labeled
