@@ -18,7 +18,6 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.eval.metrics import (
-    ROW_ONLY_WITHIN_ROW,
     RowHistogram,
     ScoreHistogram,
     binned_counts,
@@ -28,6 +27,7 @@ from online_trav.eval.metrics import (
     row_prior_within_row,
     valid_pixels,
 )
+from online_trav.eval.prequential_figure import draw_curves, draw_marks
 
 SUMMARY_KEYS = ("auroc", "maxf", "ap")
 DIGITS = 4
@@ -148,6 +148,18 @@ class Prequential:
         if not self.segments or self.segments[-1].condition != condition:
             self.segments.append(self._segment(condition, index))
         seg = self.segments[-1]
+        self._add_scores(seg, score, gt)
+        self._add_within_row(seg, score, gt)
+        seg.frames += 1
+        seg.end = index
+        recent = list(seg.recent)
+        if len(recent) >= self.tail:  # a stable segment ends near its best window
+            self._best_tail(seg, recent)
+        self.series.append(self._series_row(index, condition, version, seg, recent))
+
+    def _add_scores(self, seg: Segment, score: np.ndarray, gt: np.ndarray) -> None:
+        """The frame's score and row-prior counts into the segment's and the overall fine
+        histograms, and as a coarse pair onto the segment's recent frames."""
         small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
         # each score map is binned once per histogram size, not once per histogram: six
         # masked passes over a 512 x 192 frame took 50 to 100 ms of the foreground; the row
@@ -166,41 +178,45 @@ class Prequential:
             else:
                 window.add_counts(*count(self.window_bins))
         seg.recent.append(small)
-        # within-row: fine cells for the segment, coarse counts for its window and tail
+
+    def _add_within_row(self, seg: Segment, score: np.ndarray, gt: np.ndarray) -> None:
+        """Within-row: fine cells for the segment, coarse counts for its window and tail."""
         cells = row_cells(score, gt, self.rows, self.row_bins)
         if self.row_bins % self.window_row_bins == 0:  # coarse cells of the fine ones
             coarse = cells // (self.row_bins // self.window_row_bins)
         else:
             coarse = row_cells(score, gt, self.rows, self.window_row_bins)
         seg.add_rows(cells, cell_counts(coarse, self.rows, self.window_row_bins))
-        seg.frames += 1
-        seg.end = index
-        recent = list(seg.recent)
-        if len(recent) >= self.tail:  # a stable segment ends near its best window
-            tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
-            if tail and (seg.best_tail_auroc is None or tail["auroc"] > seg.best_tail_auroc):
-                seg.best_tail_auroc = tail["auroc"]
-            within = seg.row_tail.total.auroc()
-            best = seg.best_tail_within_row_auroc
-            if within is not None and (best is None or within > best):
-                seg.best_tail_within_row_auroc = within
+
+    def _best_tail(self, seg: Segment, recent: list) -> None:
+        """Raise the segment's best tail AUROC and within-row AUROC to the last full tail's."""
+        tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
+        if tail and (seg.best_tail_auroc is None or tail["auroc"] > seg.best_tail_auroc):
+            seg.best_tail_auroc = tail["auroc"]
+        within = seg.row_tail.total.auroc()
+        best = seg.best_tail_within_row_auroc
+        if within is not None and (best is None or within > best):
+            seg.best_tail_within_row_auroc = within
+
+    def _series_row(
+        self, index: int, condition: str, version: int, seg: Segment, recent: list
+    ) -> dict:
+        """The series row of frame ``index``: the running figures over the last window."""
         window = recent[-self.window :]
         run = _metrics(_merged((w[0] for w in window), self.window_bins))
         run_prior = _metrics(_merged((w[1] for w in window), self.window_bins))
-        self.series.append(
-            {
-                "frame": index,
-                "condition": condition,
-                "version": version,
-                "auroc": run and run["auroc"],
-                "within_row_auroc": _rounded(seg.row_window.total.auroc()),
-                "recent_within_row_auroc": _rounded(seg.row_recent.total.auroc())
-                if len(seg.row_recent.queue) >= self.recovery_window
-                else None,
-                "reference_auroc": run_prior and run_prior["auroc"],
-                "window_frames": len(window),
-            }
-        )
+        return {
+            "frame": index,
+            "condition": condition,
+            "version": version,
+            "auroc": run and run["auroc"],
+            "within_row_auroc": _rounded(seg.row_window.total.auroc()),
+            "recent_within_row_auroc": _rounded(seg.row_recent.total.auroc())
+            if len(seg.row_recent.queue) >= self.recovery_window
+            else None,
+            "reference_auroc": run_prior and run_prior["auroc"],
+            "window_frames": len(window),
+        }
 
     def latest(self, index: int) -> dict | None:
         """The series row of frame ``index`` if it is the last frame added, else None (a
@@ -313,49 +329,12 @@ class Prequential:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        frames = [r["frame"] for r in self.series]
         fig, ax = plt.subplots(figsize=(10, 4))
-        line = ax.plot(frames, [r["auroc"] for r in self.series], label="online model")[0]
-        ax.plot(
-            frames,
-            [r["within_row_auroc"] for r in self.series],
-            ":",
-            color=line.get_color(),
-            label="online model, within-row",
-        )
-        prior = ax.plot(
-            frames, [r["reference_auroc"] for r in self.series], "--", label="row prior"
-        )[0]
-        ax.axhline(
-            ROW_ONLY_WITHIN_ROW,
-            color=prior.get_color(),
-            lw=0.6,
-            label="row prior, within-row",
-        )
-        ax.axhline(
-            self.recovery_auroc,
-            color="grey",
-            lw=0.8,
-            ls=":",
-            label=f"recovery target (AUROC {self.recovery_auroc:g})",
-        )
+        draw_curves(ax, self.series, self.recovery_auroc)
         start, what = training_start, "training starts"
         if start is None:
             start, what = self._first_trained_frame(), "first trained weights"
-        if start is not None:
-            ax.axvline(start, color="tab:green", lw=1.2, ls="--", label=f"{what} (frame {start})")
-        if rejected:
-            ax.plot(
-                rejected,
-                [0.31] * len(rejected),
-                "|",
-                color="tab:red",
-                ms=8,
-                label=f"updates rejected by the guard ({len(rejected)})",
-            )
-        for seg in self.segments:
-            ax.axvline(seg.start, color="k", lw=0.8)
-            ax.text(seg.start, 1.0, f" {seg.condition}", va="top", fontsize=9)
+        draw_marks(ax, start, what, rejected, self.segments)
         ax.set(
             xlabel="frame",
             ylabel=f"AUROC (running, {self.window} frames)",
