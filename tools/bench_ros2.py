@@ -79,14 +79,53 @@ def _wait_for_node(player: Participant, proc: subprocess.Popen, timeout: float =
     raise SystemExit("the node did not come up")
 
 
-def main() -> None:
+def _play(player: Participant, interfaces: Interfaces, calibration, payloads: list, rate: float):
+    """Calibration once, then image and scan pairs on the clock at ``rate``; returns the
+    seconds the playing took."""
+    tf, info = calibration_messages(interfaces, calibration, time.time_ns())
+    tf_pub = player.publisher("/tf_static", TF_MESSAGE, TF_STATIC)
+    info_pub = player.publisher(TOPICS["info"], CAMERA_INFO, SENSOR_DATA)
+    image_pub = player.publisher(TOPICS["image"], IMAGE, SENSOR_DATA)
+    cloud_pub = player.publisher(TOPICS["points"], POINT_CLOUD, SENSOR_DATA)
+    tf_pub.put(interfaces.serialize(tf, TF_MESSAGE))
+    info_pub.put(interfaces.serialize(info, CAMERA_INFO))
+    time.sleep(0.5)
+    start = time.monotonic()
+    for k, (image, cloud) in enumerate(tqdm(payloads, desc="play")):
+        time.sleep(max(0.0, start + k / rate - time.monotonic()))
+        stamp = _stamp(time.time_ns())
+        image_pub.put(stamp + image)
+        cloud_pub.put(stamp + cloud)
+        if k % 10 == 0:  # CameraInfo comes with the camera, as drivers send it
+            info_pub.put(interfaces.serialize(info, CAMERA_INFO))
+    return time.monotonic() - start
+
+
+def _latencies(interfaces: Interfaces, scores: list, status: list[dict]) -> tuple[list, list]:
+    """Stamp-to-score milliseconds of every score received, and of those scored once the
+    trainer had stepped."""
+    trained = {s["frame"] for s in status if (s["trainer_head_steps"] or 0) > 0}
+    latency = []
+    for arrival_ns, payload in scores:
+        stamp = interfaces.deserialize(payload, IMAGE).header.stamp
+        latency.append((arrival_ns - stamp.sec * 10**9 - stamp.nanosec) / 1e6)
+    scored_frames = [s["frame"] for s in status if s["scored"]]
+    after = [ms for ms, f in zip(latency, scored_frames, strict=False) if f in trained]
+    return latency, after
+
+
+def _arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--source", default="synthetic:unpaved")
     parser.add_argument("--frames", type=int, default=250)
     parser.add_argument("--rate", type=float, default=10.0, help="images (and scans) per second")
     parser.add_argument("--set", dest="sets", action="append", default=[])
     parser.add_argument("--out", type=Path)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = _arguments()
     config = load_config(None, args.sets)
     interfaces = Interfaces(config.ros2.distro)
     frames = list(tqdm(open_source(args.source, config, stop=args.frames), desc="render"))
@@ -108,28 +147,11 @@ def main() -> None:
                 "--points", TOPICS["points"], "--camera-info", TOPICS["info"],
                 "--domain-id", str(DOMAIN), "--connect", f"tcp/127.0.0.1:{port}",
                 "--out", str(Path(run) / "node")]
-        for s in args.sets:
-            node += ["--set", s]
+        node += [word for s in args.sets for word in ("--set", s)]
         proc = subprocess.Popen(node, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             _wait_for_node(player, proc)
-            tf, info = calibration_messages(interfaces, frames[0].calibration, time.time_ns())
-            tf_pub = player.publisher("/tf_static", TF_MESSAGE, TF_STATIC)
-            info_pub = player.publisher(TOPICS["info"], CAMERA_INFO, SENSOR_DATA)
-            image_pub = player.publisher(TOPICS["image"], IMAGE, SENSOR_DATA)
-            cloud_pub = player.publisher(TOPICS["points"], POINT_CLOUD, SENSOR_DATA)
-            tf_pub.put(interfaces.serialize(tf, TF_MESSAGE))
-            info_pub.put(interfaces.serialize(info, CAMERA_INFO))
-            time.sleep(0.5)
-            start = time.monotonic()
-            for k, (image, cloud) in enumerate(tqdm(payloads, desc="play")):
-                time.sleep(max(0.0, start + k / args.rate - time.monotonic()))
-                stamp = _stamp(time.time_ns())
-                image_pub.put(stamp + image)
-                cloud_pub.put(stamp + cloud)
-                if k % 10 == 0:  # CameraInfo comes with the camera, as drivers send it
-                    info_pub.put(interfaces.serialize(info, CAMERA_INFO))
-            played_s = time.monotonic() - start
+            played_s = _play(player, interfaces, frames[0].calibration, payloads, args.rate)
             time.sleep(3.0)
             proc.send_signal(signal.SIGINT)
             proc.communicate(timeout=600)
@@ -139,14 +161,7 @@ def main() -> None:
                 proc.kill()
             player.close()
     status = [json.loads(interfaces.deserialize(s.payload, STRING).data) for s in statuses]
-    trained = {s["frame"] for s in status if (s["trainer_head_steps"] or 0) > 0}
-    latency, after = [], []
-    for arrival_ns, payload in scores:
-        stamp = interfaces.deserialize(payload, IMAGE).header.stamp
-        ms = (arrival_ns - stamp.sec * 10**9 - stamp.nanosec) / 1e6
-        latency.append(ms)
-    scored_frames = [s["frame"] for s in status if s["scored"]]
-    after = [ms for ms, f in zip(latency, scored_frames, strict=False) if f in trained]
+    latency, after = _latencies(interfaces, scores, status)
     emit(
         {
             "source": args.source,

@@ -84,6 +84,31 @@ def seed_spread(args: argparse.Namespace, expected: dict) -> dict[str, dict]:
     return spread
 
 
+def kill_and_resume(
+    args: argparse.Namespace, run: Path, whole_s: float, rng: random.Random, quiet: dict
+) -> list[dict]:
+    """Stream into ``run`` and kill it ``--kills`` times at random moments (over what is left
+    of the run), resuming after each; the last resume runs to the end. Returns the kills."""
+    kills = []
+    for n in tqdm(range(args.kills + 1), desc="kill test", unit="session"):
+        proc = subprocess.Popen(stream(args, run, n > 0), **quiet)
+        if n == args.kills:
+            if proc.wait() != 0:
+                sys.exit(f"error: the last resume exited {proc.returncode}")
+            break
+        # over what is left of the run: a resumed session streams from its last stored label
+        left = 1.0 - stored_frames(run) / args.frames
+        at = rng.uniform(0.05, 0.9) * whole_s * max(left, 0.2)
+        try:
+            proc.wait(timeout=at)
+            kills.append({"after_s": round(at, 1), "killed": False})  # it ended first
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            kills.append({"after_s": round(at, 1), "killed": True})
+    return kills
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default="synthetic:unpaved")
@@ -106,23 +131,8 @@ def main() -> None:
     whole_s = time.monotonic() - started
     expected = json.loads((reference / "summary.json").read_text())
 
-    run, kills = args.work / "killed", []
-    for n in tqdm(range(args.kills + 1), desc="kill test", unit="session"):
-        proc = subprocess.Popen(stream(args, run, n > 0), **quiet)
-        if n == args.kills:
-            if proc.wait() != 0:
-                sys.exit(f"error: the last resume exited {proc.returncode}")
-            break
-        # over what is left of the run: a resumed session streams from its last stored label
-        left = 1.0 - stored_frames(run) / args.frames
-        at = rng.uniform(0.05, 0.9) * whole_s * max(left, 0.2)
-        try:
-            proc.wait(timeout=at)
-            kills.append({"after_s": round(at, 1), "killed": False})  # it ended first
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            kills.append({"after_s": round(at, 1), "killed": True})
+    run = args.work / "killed"
+    kills = kill_and_resume(args, run, whole_s, rng, quiet)
     summary = json.loads((run / "summary.json").read_text())
     with ReplayMemory(run / "replay.db") as memory:
         keys = [(i.sequence, i.frame_index) for i in map(memory.get, memory.ids())]

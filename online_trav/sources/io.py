@@ -10,23 +10,27 @@ import numpy as np
 from online_trav.sources.base import FrameError
 
 
+def _decoded(path: Path, flags: int, what: str, unreadable: str) -> np.ndarray:
+    """The image file decoded by OpenCV; errors say whether it is missing or unreadable."""
+    if not path.is_file():
+        raise FrameError(f"{path}: {what} file is missing")
+    decoded = cv2.imread(str(path), flags)
+    if decoded is None:
+        raise FrameError(f"{path}: {unreadable}")
+    return decoded
+
+
 def read_image(path: Path) -> np.ndarray:
     """An image file as H x W x 3 uint8 RGB."""
-    if not path.is_file():
-        raise FrameError(f"{path}: image file is missing")
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise FrameError(f"{path}: not a readable image (corrupt or unsupported format)")
+    image = _decoded(
+        path, cv2.IMREAD_COLOR, "image", "not a readable image (corrupt or unsupported format)"
+    )
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def read_mask(path: Path) -> np.ndarray:
     """A single-channel uint8 label image."""
-    if not path.is_file():
-        raise FrameError(f"{path}: mask file is missing")
-    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if mask is None:
-        raise FrameError(f"{path}: not a readable mask image")
+    mask = _decoded(path, cv2.IMREAD_UNCHANGED, "mask", "not a readable mask image")
     if mask.ndim != 2:
         raise FrameError(f"{path}: mask must have one channel, found shape {mask.shape}")
     return mask.astype(np.uint8)
