@@ -1,6 +1,6 @@
 """The viewer that shows nothing, for runs without ``--viz`` (``none``): it answers every
-call of ``viz.Viewer`` and does nothing, so the code that logs need not ask whether anyone
-watches. It lives apart from ``viz`` so that it needs no rerun import."""
+log call of ``viz.Viewer`` (and ``close``) and does nothing, so the code that logs need not
+ask whether anyone watches. It lives apart from ``viz`` so that it needs no rerun import."""
 
 from __future__ import annotations
 

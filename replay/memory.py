@@ -3,7 +3,8 @@
 Every insert is its own committed transaction, so a killed process loses nothing that was
 committed; reopening the same file continues where it stopped, reservoir counts included.
 
-The class holds the lock, the settings and the transactions; the SQL lives beside it:
+The class holds the lock, the settings, the transactions and two short queries; the
+rest of the SQL lives beside it:
 ``schema`` (the tables, opening a file, the ``meta`` counters), ``frame_rows`` and
 ``derived_rows`` (each table's rows and queries), ``capacity`` (the policies and eviction)
 and ``sampling`` (the mixed draw).
@@ -20,11 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from replay import capacity, derived_rows, frame_rows, sampling
-from replay.capacity import POLICIES
 from replay.record import Derived, ReplayItem, decode_png, encode_png
-from replay.schema import SCHEMA, get_meta, open_database, set_meta
-
-__all__ = ["POLICIES", "SCHEMA", "ReplayMemory"]
+from replay.schema import get_meta, open_database, set_meta
 
 
 class ReplayMemory:

@@ -12,8 +12,8 @@ import torch
 from typer.testing import CliRunner
 
 from online_trav.cli import app
+from online_trav.online.run_folder import CHECKPOINT_NAME
 from online_trav.online.step_guard import FiniteSteps
-from online_trav.online.trainer import CHECKPOINT_NAME
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_online import SOURCE, TINY  # noqa: E402

@@ -20,10 +20,11 @@ from online_trav.config import load_config
 from online_trav.learning.checkpoint import load_model
 from online_trav.model import TravModel
 from online_trav.online.predictor import Predictor
+from online_trav.online.run_folder import CHECKPOINT_NAME
 from online_trav.online.session import Session
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.online.stats import index_runs
-from online_trav.online.trainer import CHECKPOINT_NAME, TrainerError
+from online_trav.online.trainer import TrainerError
 from online_trav.sources import open_source
 from replay import ReplayMemory
 

@@ -89,7 +89,7 @@ def test_a_harmful_update_is_rejected_and_undone_a_good_one_published(tmp_path):
     assert not trainer._offer("encoder")  # judged on the slice's images, encoded anew
     assert trainer.board.version == good_version
     assert any(p.abs().sum() > 0 for p in trainer.model.encoder_parameters())  # undone
-    verdicts = trainer.holdout.summary()
+    verdicts = trainer.publish_guard.summary()
     assert verdicts["head"] == {"judged": 2, "rejected": 1}
     assert verdicts["encoder"] == {"judged": 1, "rejected": 1}
     memory.close()
@@ -100,7 +100,7 @@ def test_a_guarded_stream_counts_and_plots_its_verdicts(tmp_path):
     session = Session(config, tmp_path / "run")
     for frame in open_source(SOURCE, config, stop=24):
         session.push(frame)
-    verdicts = list(session.trainer.holdout.verdicts)
+    verdicts = list(session.trainer.publish_guard.verdicts)
     summary = session.close()
     guard = summary["guard"]
     assert guard["head"]["judged"] > 0 and summary["head_steps"] > 0
@@ -116,11 +116,11 @@ def test_after_a_warm_start_a_candidate_must_also_match_the_warm_start(tmp_path)
     config = tiny(*GUARDED)
     memory, v = _separable_memory(tmp_path / "r.db", config)
     cold = OnlineTrainer(config, memory, tmp_path / "cold")
-    assert cold.holdout.anchor is None  # from scratch there is nothing to hold to
+    assert cold.publish_guard.anchor is None  # from scratch there is nothing to hold to
     _set_centre(cold, v)
     warm = OnlineTrainer(config, memory, tmp_path / "warm", init=cold.model.state_dict())
-    assert warm.holdout.anchor is not None
-    guard = warm.holdout
+    assert warm.publish_guard.anchor is not None
+    guard = warm.publish_guard
     # a slow drift: each step within the tolerance of the published weights, yet below
     # the warm start's figure
     assert guard._record("head", 0.80, 0.805, None, anchor=None)

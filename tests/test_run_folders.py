@@ -16,7 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from online_trav.cli import app
-from online_trav.online.trainer import CHECKPOINT_NAME, OnlineTrainer
+from online_trav.online.run_folder import CHECKPOINT_NAME
+from online_trav.online.trainer import OnlineTrainer
 from online_trav.runlock import LOCK_NAME, run_lock
 from replay import ReplayMemory
 

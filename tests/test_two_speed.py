@@ -14,8 +14,8 @@ import torch
 from online_trav.learning.checkpoint import load_model
 from online_trav.learning.offline import train_offline
 from online_trav.online.features import CELLS, FEATURES
+from online_trav.online.run_folder import CHECKPOINT_NAME
 from online_trav.online.session import Session
-from online_trav.online.trainer import CHECKPOINT_NAME
 from online_trav.sources import open_source
 from replay import ReplayMemory
 

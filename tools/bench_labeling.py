@@ -1,4 +1,4 @@
-"""Labeling benchmark (issue 4): time per frame and the trajectory buffer's memory.
+"""Labeling benchmark: time per frame and the trajectory buffer's memory.
 
     python tools/bench_labeling.py --kitti DRIVE_DIR --out bench_labeling.json
 

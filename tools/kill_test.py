@@ -1,4 +1,4 @@
-"""Kill test (issue 26): a lockstep stream SIGKILLed at random moments and resumed each
+"""Kill test: a lockstep stream SIGKILLed at random moments and resumed each
 time to the end, against the same stream run once without a stop.
 
 Checks that the replay memory holds every labeled frame once, that summary.json's

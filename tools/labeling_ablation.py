@@ -1,4 +1,4 @@
-"""Label figures for issue 4: precision and recall of the positive pixels against ground
+"""Label figures: precision and recall of the positive pixels against ground
 truth, with the filters on and with each switched off, in one pass over a source.
 
     python tools/labeling_ablation.py synthetic:snowy --stop 520 > ablation_snowy.json

@@ -1,5 +1,5 @@
 """What a synthetic label set teaches: the share of each ground material among its positive
-label pixels and among the ground truth's traversable pixels (fair-test-bed issue).
+label pixels and among the ground truth's traversable pixels: whether the world is a fair test bed.
 
     python tools/material_shares.py LABELS [--config FILE] > shares.json
 

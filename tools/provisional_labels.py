@@ -1,4 +1,4 @@
-"""Provisional labels (issue 25, point 2) against final ones, on a source with ground truth.
+"""Provisional labels against final ones, on a source with ground truth.
 
     python tools/provisional_labels.py synthetic:unpaved synthetic:snowy synthetic:night \
         --stop 300 --horizons 10 20 40

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from tqdm import tqdm
@@ -31,7 +31,9 @@ from online_trav.online.worker import prefetched
 from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, open_source
 from online_trav.sources.base import Source
-from replay import ReplayMemory
+
+if TYPE_CHECKING:
+    from replay import ReplayMemory
 
 RunOpt = Annotated[
     Path | None,

@@ -14,16 +14,28 @@ from online_trav.config.labeling import (
     SegmentsConfig,
 )
 from online_trav.config.loading import Config, ConfigError, for_labeler, load_config
-from online_trav.config.model import AugmentConfig, ModelConfig
-from online_trav.config.reporting import VizConfig
-from online_trav.config.sources import FolderConfig, RellisConfig, RosbagConfig
+from online_trav.config.model import AugmentConfig, ModelConfig, TrainConfig
+from online_trav.config.online import OnlineConfig, ReplayConfig
+from online_trav.config.reporting import EvalConfig, VizConfig
+from online_trav.config.ros2 import Ros2Config
+from online_trav.config.sources import (
+    FolderConfig,
+    KittiConfig,
+    RellisConfig,
+    RosbagConfig,
+    SourcesConfig,
+)
 from online_trav.config.synthetic import (
     SynthCameraConfig,
     SyntheticConfig,
+    SynthGroundConfig,
+    SynthHeadlightConfig,
+    SynthLidarConfig,
     SynthObstacleConfig,
+    SynthTerrainConfig,
     SynthTrailConfig,
 )
-from online_trav.config.synthetic_appearance import SynthPresetConfig
+from online_trav.config.synthetic_appearance import SynthMaterialConfig, SynthPresetConfig
 from online_trav.config.vehicle import OdometryConfig, VehicleConfig
 
 __all__ = [
@@ -32,19 +44,31 @@ __all__ = [
     "ConfigError",
     "CorridorConfig",
     "DenoiseConfig",
+    "EvalConfig",
     "FolderConfig",
+    "KittiConfig",
     "LabelingConfig",
     "ModelConfig",
     "OcclusionConfig",
     "OdometryConfig",
+    "OnlineConfig",
     "RellisConfig",
+    "ReplayConfig",
+    "Ros2Config",
     "RosbagConfig",
     "SegmentsConfig",
+    "SourcesConfig",
     "SynthCameraConfig",
+    "SynthGroundConfig",
+    "SynthHeadlightConfig",
+    "SynthLidarConfig",
+    "SynthMaterialConfig",
     "SynthObstacleConfig",
     "SynthPresetConfig",
+    "SynthTerrainConfig",
     "SynthTrailConfig",
     "SyntheticConfig",
+    "TrainConfig",
     "VehicleConfig",
     "VizConfig",
     "for_labeler",

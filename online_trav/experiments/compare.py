@@ -17,7 +17,7 @@ from online_trav.config import Config
 from online_trav.eval.evaluate import evaluate_models
 from online_trav.files import read_json
 from online_trav.frames import Frame
-from online_trav.online.trainer import CHECKPOINT_NAME
+from online_trav.online.run_folder import CHECKPOINT_NAME
 
 HEADERS = {"auroc": "AUROC", "within_row_auroc": "in-row", "maxf": "MaxF", "ap": "AP"}
 """The figures of every table and summary.json, with their column headers."""

@@ -24,8 +24,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 from tqdm import tqdm
 
-from online_trav.config import Config, for_labeler, load_config
-from online_trav.config.model import TrainConfig
+from online_trav.config import Config, TrainConfig, for_labeler, load_config
 from online_trav.labelset import LabelSetDataset
 from online_trav.learning.checkpoint import init_weights, load_checkpoint, save_checkpoint
 from online_trav.learning.step import SUPERVISED_TERMS, train_step

@@ -10,10 +10,9 @@ KINDS = ("head", "encoder")  # the two kinds of step, fast and slow
 
 @dataclass(frozen=True)
 class Adaptation:
-    name: str
-    head_steps: bool
+    takes_head_steps: bool
     """Steps of the heads on cached encoder features (the fast path)."""
-    encoder_steps: bool
+    takes_encoder_steps: bool
     """Steps of the whole network on replay images (the slow path, or the only one)."""
 
     @staticmethod
@@ -23,18 +22,18 @@ class Adaptation:
 
     @property
     def two_speed(self) -> bool:
-        return self.head_steps and self.encoder_steps
+        return self.takes_head_steps and self.takes_encoder_steps
 
     @property
     def fast_kind(self) -> str:
         """The kind of step that comes often: ``head``, or ``encoder`` when it is the only one."""
-        return "head" if self.head_steps else "encoder"
+        return "head" if self.takes_head_steps else "encoder"
 
 
 # two_speed takes both kinds of step; heads only head steps (the encoder stays bit-identical);
 # full only whole-network steps, as before the fast path existed
 ADAPTATIONS = {
-    "two_speed": Adaptation("two_speed", head_steps=True, encoder_steps=True),
-    "heads": Adaptation("heads", head_steps=True, encoder_steps=False),
-    "full": Adaptation("full", head_steps=False, encoder_steps=True),
+    "two_speed": Adaptation(takes_head_steps=True, takes_encoder_steps=True),
+    "heads": Adaptation(takes_head_steps=True, takes_encoder_steps=False),
+    "full": Adaptation(takes_head_steps=False, takes_encoder_steps=True),
 }

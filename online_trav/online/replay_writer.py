@@ -21,15 +21,15 @@ class ReplayWriter:
         replay: ReplayMemory,
         model: ModelConfig,
         cache_features: bool,
-        guard: PublishGuard | None,
+        publish_guard: PublishGuard | None,
     ) -> None:
         """``cache_features``: keep scored frames' features (the fast path needs them);
-        ``guard``: the publish guard, given each stored frame's ground truth where the
+        ``publish_guard``: given each stored frame's ground truth where the
         source has one."""
         self.replay = replay
         self.model = model
         self.cache_features = cache_features
-        self.guard = guard
+        self.publish_guard = publish_guard
         self._pending: dict[int, Scored] = {}  # features of scored frames, until labeled
         # frames offered with a provisional label, until their final one
         self._provisional: set[int] = set()
@@ -81,7 +81,7 @@ class ReplayWriter:
         """A stored frame's ground truth at the feature grid, for the guard to measure how
         its verdicts track the true figures (sources with ground truth only); ``size``: the
         working size the frame was stored at."""
-        guard = self.guard
+        guard = self.publish_guard
         if guard is None or frame_id is None or frame.gt_mask is None or derived is None:
             return
         gt = mask_at(frame.gt_mask, size)

@@ -7,6 +7,8 @@ import time
 from pathlib import Path
 
 REPLAY_NAME = "replay.db"
+CHECKPOINT_NAME = "online_checkpoint.pt"
+PLOT_NAME = "prequential.png"
 MODEL_NAME = "model.json"  # the run's model section: its frames and features are of it
 SUMMARY_NAME = "summary.json"
 

@@ -27,12 +27,11 @@ from online_trav.learning.checkpoint import init_weights, resume_config, resume_
 from online_trav.learning.device import resolve_device
 from online_trav.model import TravModel
 from online_trav.odometry import Odometry
-from online_trav.online.adaptation import Adaptation
 from online_trav.online.features import relabel
 from online_trav.online.predictor import Predictor
 from online_trav.online.records import InFlight, Prediction
 from online_trav.online.replay_writer import ReplayWriter
-from online_trav.online.run_folder import MODEL_NAME, REPLAY_NAME, SUMMARY_NAME
+from online_trav.online.run_folder import CHECKPOINT_NAME, MODEL_NAME, REPLAY_NAME, SUMMARY_NAME
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.online.stats import SessionStats
 from online_trav.online.summary import (
@@ -41,13 +40,13 @@ from online_trav.online.summary import (
     trainer_figures,
     with_sessions,
 )
-from online_trav.online.trainer import CHECKPOINT_NAME, OnlineTrainer
+from online_trav.online.trainer import OnlineTrainer
 from online_trav.online.worker import OrderedWorker
 from online_trav.stub_viewer import NoViewer
+from replay import ReplayMemory
 
 if TYPE_CHECKING:
     from online_trav.viz import Viewer
-from replay import ReplayMemory
 
 
 class Session:
@@ -141,8 +140,8 @@ class Session:
         if not (self.run_dir / MODEL_NAME).exists():
             write_json(self.run_dir / MODEL_NAME, config.model.model_dump(mode="json"))
         self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume, init=weights)
-        fast_path = Adaptation.of(config.online.adapt).head_steps
-        self.writer = ReplayWriter(self.replay, config.model, fast_path, self.trainer.holdout)
+        fast_path = self.trainer.adapt.takes_head_steps
+        self.writer = ReplayWriter(self.replay, config.model, fast_path, self.trainer.publish_guard)
         self.predictor = Predictor(self.trainer.board, config.online.traced_predictor)
         if config.online.lockstep is None:
             self.trainer.start()
@@ -167,8 +166,8 @@ class Session:
         stats.last_push = start
         if self.trainer is not None:
             self.trainer.raise_if_failed()
-            if self.trainer.holdout is not None:  # where the guard's verdicts fall
-                self.trainer.holdout.frame_index = frame.index
+            if self.trainer.publish_guard is not None:  # where the guard's verdicts fall
+                self.trainer.publish_guard.frame_index = frame.index
         scored = None
         if self.predictor is not None and frame.image is not None:
             if predict:
@@ -196,7 +195,7 @@ class Session:
         self._bookkeeper.submit(self._settle, flight)
 
     def _pose(self, flight: InFlight) -> None:
-        """The frame's pose and the milliseconds odometry took."""
+        """Odometry: the frame's pose and the milliseconds it took, into ``flight``."""
         began = time.perf_counter()
         flight.pose = self.odometry.update(flight.frame)
         flight.odometry_ms = (self.stats.lap("odometry", began) - began) * 1e3

@@ -4,18 +4,20 @@ and the prequential figures with their plot; and how a resumed run keeps every s
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from online_trav.config.online import OnlineConfig
-from online_trav.eval.prequential import Prequential
-from online_trav.labeling.labeler import Labeler
-from online_trav.odometry import Odometry
-from online_trav.online.adaptation import KINDS, Adaptation
+from online_trav.online.adaptation import KINDS
+from online_trav.online.run_folder import PLOT_NAME
 from online_trav.online.stats import SessionStats, index_runs, percentiles, stage_percentiles
-from online_trav.online.trainer import OnlineTrainer
 
-PLOT_NAME = "prequential.png"
+if TYPE_CHECKING:
+    from online_trav.config import OnlineConfig
+    from online_trav.eval.prequential import Prequential
+    from online_trav.labeling.labeler import Labeler
+    from online_trav.odometry import Odometry
+    from online_trav.online.trainer import OnlineTrainer
 
 
 def stream_figures(
@@ -58,8 +60,8 @@ def trainer_figures(trainer: OnlineTrainer, online: OnlineConfig, stats: Session
         "head_steps": trainer.head_steps,
         "encoder_steps": trainer.encoder_steps,
         "refreshed_features": trainer.refreshed,
-        "nonfinite_steps": trainer.guard.skipped,
-        "rejected_updates": trainer.holdout.rejected() if trainer.holdout else 0,
+        "nonfinite_steps": trainer.step_guard.skipped,
+        "rejected_updates": trainer.publish_guard.rejected() if trainer.publish_guard else 0,
         "learning_stopped": trainer.stopped,
         "model_version": trainer.version,
         "replay_frames": stats.replay_frames,
@@ -73,9 +75,9 @@ def trainer_figures(trainer: OnlineTrainer, online: OnlineConfig, stats: Session
         per_frame = getattr(trainer, f"{kind}_steps") / max(1, stats.frames)
         out[f"{kind}_steps_per_frame"] = round(per_frame, 4)
     # the old single figure: the rate of whichever step dominates the schedule
-    out["trainer_steps_per_s"] = out[f"{Adaptation.of(online.adapt).fast_kind}_steps_per_s"]
-    if trainer.holdout is not None:
-        out["guard"] = trainer.holdout.summary()
+    out["trainer_steps_per_s"] = out[f"{trainer.adapt.fast_kind}_steps_per_s"]
+    if trainer.publish_guard is not None:
+        out["guard"] = trainer.publish_guard.summary()
     return out
 
 

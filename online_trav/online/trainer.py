@@ -38,6 +38,7 @@ from online_trav.online.averaging import WeightAverage
 from online_trav.online.features import feature_batch, feature_record
 from online_trav.online.publish_guard import PublishGuard
 from online_trav.online.rollback import Rollback
+from online_trav.online.run_folder import CHECKPOINT_NAME
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 from online_trav.online.speedups import TracedFlow, adam
 from online_trav.online.step_guard import FiniteSteps
@@ -47,7 +48,6 @@ from replay import ReplayMemory
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT_NAME = "online_checkpoint.pt"
 IDLE_WAIT_S = 0.05
 TIMED_STEPS = 1000  # recent step times kept per kind for the median rate
 
@@ -94,7 +94,7 @@ class OnlineTrainer(CheckpointedTrainer):
         self.losses: dict[str, float] = {}
         self.last_kind: str | None = None  # "head" or "encoder": the step behind ``losses``
         self.step_seconds = {k: deque(maxlen=TIMED_STEPS) for k in KINDS}
-        self.guard = FiniteSteps(online.max_nonfinite_steps, online.max_update_ratio)
+        self.step_guard = FiniteSteps(online.max_nonfinite_steps, online.max_update_ratio)
         self.stopped: str | None = None  # why learning stopped (the stream goes on scoring)
         self.spent_s = dict.fromkeys(KINDS, 0.0)
         self._credit = dict.fromkeys(KINDS, 0.0)
@@ -107,11 +107,11 @@ class OnlineTrainer(CheckpointedTrainer):
         into = online.head_cluster_into_flow
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         self.average = self._open_average(state)
-        self.holdout = self._publish_guard() if online.guard_frames else None
+        self.publish_guard = self._open_publish_guard() if online.guard_frames else None
         self.board = SnapshotBoard()
         self._publish()
         # what a rejected candidate goes back to
-        self.rollback = Rollback(self.model, self.scoring_model) if self.holdout else None
+        self.rollback = Rollback(self.model, self.scoring_model) if self.publish_guard else None
         self._last_checkpoint = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -123,7 +123,7 @@ class OnlineTrainer(CheckpointedTrainer):
         if init is not None:
             model.load_state_dict(init)
         model.to(self.device)
-        if not self.adapt.encoder_steps:
+        if not self.adapt.takes_encoder_steps:
             for p in model.encoder_parameters():
                 p.requires_grad_(False)
         return model
@@ -133,10 +133,10 @@ class OnlineTrainer(CheckpointedTrainer):
         learning rates scaled down (``online.warm_start_lr_scale``)."""
         online = self.config.online
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
-        head_lr = online.head_lr if self.adapt.head_steps else online.lr
+        head_lr = online.head_lr if self.adapt.takes_head_steps else online.lr
         heads = adam(self.model.head_parameters(), head_lr * scale)
         encoder = None
-        if self.adapt.encoder_steps:
+        if self.adapt.takes_encoder_steps:
             encoder = adam(self.model.encoder_parameters(), online.lr * scale)
         return heads, encoder
 
@@ -150,7 +150,7 @@ class OnlineTrainer(CheckpointedTrainer):
             average.load_state_dict(state["average"])
         return average
 
-    def _publish_guard(self) -> PublishGuard:
+    def _open_publish_guard(self) -> PublishGuard:
         """The guard on what is published; a warm start's weights (a resumed one's: those
         it resumed with) are a floor too."""
         online = self.config.online
@@ -182,7 +182,7 @@ class OnlineTrainer(CheckpointedTrainer):
     def head_step(self) -> dict[str, float] | None:
         """Flow, centre and prototypes on cached features (None while there are none
         recent enough)."""
-        if self.stopped or not self.ready or not self.adapt.head_steps:
+        if self.stopped or not self.ready or not self.adapt.takes_head_steps:
             return None
         online = self.config.online
         start = time.perf_counter()
@@ -191,12 +191,12 @@ class OnlineTrainer(CheckpointedTrainer):
         if not records:
             return None
         features, cells = (t.to(self.device) for t in feature_batch(records))
-        kept = self.guard.keep(self.model, self.model.is_head)
+        kept = self.step_guard.keep(self.model, self.model.is_head)
         out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
-        if not self.guard.step(losses["total"], [self.head_optimizer], kept):
+        if not self.step_guard.step(losses["total"], [self.head_optimizer], kept):
             return self._skipped("head")
         self.model.remember(out["flow"], cells)  # cached features are of frames as they are
         if self.average is not None:
@@ -218,13 +218,13 @@ class OnlineTrainer(CheckpointedTrainer):
             for module in self.model.modules():
                 if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
                     module.eval()
-        kept = self.guard.keep(self.model)
+        kept = self.step_guard.keep(self.model)
         losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
         self.encoder_optimizer.zero_grad(set_to_none=True)
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizers = [self.encoder_optimizer, self.head_optimizer]
-        if not self.guard.step(losses["total"], optimizers, kept):
+        if not self.step_guard.step(losses["total"], optimizers, kept):
             return self._skipped("encoder")
         if self.average is not None:
             self.average.update(self.model, "encoder")
@@ -234,10 +234,10 @@ class OnlineTrainer(CheckpointedTrainer):
     def _skipped(self, kind: str) -> None:
         """A step skipped for non-finite numbers; after ``online.max_nonfinite_steps`` in a
         row learning stops, and the stream goes on with the last good weights."""
-        if self.guard.exhausted and self.stopped is None:
+        if self.step_guard.exhausted and self.stopped is None:
             article = "an" if kind == "encoder" else "a"
             self.stopped = (
-                f"online learning stopped: {self.guard.in_a_row} steps in a row (the last"
+                f"online learning stopped: {self.step_guard.in_a_row} steps in a row (the last"
                 f" {article} {kind} step) had a non-finite loss, gradient or weight or diverged;"
                 f" the stream goes on scoring with model version {self.version}. Look at online.lr,"
                 " online.head_lr, online.warm_start_lr_scale, online.head_logdet_cap and"
@@ -287,7 +287,7 @@ class OnlineTrainer(CheckpointedTrainer):
         return self.head_step() or self.encoder_step()
 
     def _fast_step(self) -> dict[str, float] | None:
-        return self.head_step() if self.adapt.head_steps else self.encoder_step()
+        return self.head_step() if self.adapt.takes_head_steps else self.encoder_step()
 
     def lockstep_frame(self) -> None:
         """The fixed steps of one frame in lockstep: ``online.lockstep`` steps of the fast
@@ -326,9 +326,9 @@ class OnlineTrainer(CheckpointedTrainer):
         """Publish the trainer's weights if the guard passes them (``kind``: what changed
         since the last publish, the heads or the whole network); else go back to the
         weights of the last publish. Returns whether they were published."""
-        if self.holdout is not None:
+        if self.publish_guard is not None:
             info, published = self.board.newest(-1)
-            if not self.holdout.judge(
+            if not self.publish_guard.judge(
                 kind, self.scoring_model, published, info.version, info.encoder_steps
             ):
                 self.rollback.restore(kind)
@@ -338,8 +338,8 @@ class OnlineTrainer(CheckpointedTrainer):
         self._publish()
         if self.rollback is not None:
             self.rollback.keep(kind)
-        if kind == "encoder" and self.holdout is not None:
-            self.refreshed += self.holdout.adopt(self.encoder_steps)
+        if kind == "encoder" and self.publish_guard is not None:
+            self.refreshed += self.publish_guard.adopt(self.encoder_steps)
         return True
 
     def save(self) -> None:
