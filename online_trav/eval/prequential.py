@@ -334,7 +334,8 @@ class Prequential:
         start, what = training_start, "training starts"
         if start is None:
             start, what = self._first_trained_frame(), "first trained weights"
-        draw_marks(ax, start, what, rejected, self.segments)
+        conditions = [(seg.start, seg.condition) for seg in self.segments]
+        draw_marks(ax, start, what, rejected, conditions)
         ax.set(
             xlabel="frame",
             ylabel=f"AUROC (running, {self.window} frames)",

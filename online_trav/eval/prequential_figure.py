@@ -11,8 +11,6 @@ from online_trav.eval.metrics import ROW_ONLY_WITHIN_ROW
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-    from online_trav.eval.prequential import Segment
-
 
 def draw_curves(ax: Axes, series: list[dict], recovery_auroc: float) -> None:
     """The running AUROC, its within-row AUROC dotted in the same colour, the row prior
@@ -47,10 +45,11 @@ def draw_marks(
     start: int | None,
     what: str,
     rejected: list[int] | None,
-    segments: list[Segment],
+    conditions: list[tuple[int, str]],
 ) -> None:
     """``what`` happened at frame ``start`` (where training starts), a tick at the foot
-    for each update the guard rejected, and a labelled line where each condition begins."""
+    for each update the guard rejected, and a labelled line where each condition begins
+    (``conditions``: its first frame and its name)."""
     if start is not None:
         ax.axvline(start, color="tab:green", lw=1.2, ls="--", label=f"{what} (frame {start})")
     if rejected:
@@ -62,6 +61,6 @@ def draw_marks(
             ms=8,
             label=f"updates rejected by the guard ({len(rejected)})",
         )
-    for seg in segments:
-        ax.axvline(seg.start, color="k", lw=0.8)
-        ax.text(seg.start, 1.0, f" {seg.condition}", va="top", fontsize=9)
+    for first, condition in conditions:
+        ax.axvline(first, color="k", lw=0.8)
+        ax.text(first, 1.0, f" {condition}", va="top", fontsize=9)
