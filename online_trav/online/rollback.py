@@ -13,8 +13,10 @@ from online_trav.online.adaptation import KINDS
 class Rollback:
     def __init__(self, model: TravModel, scoring: torch.nn.Module) -> None:
         """``model``: the trainer's weights; ``scoring``: those the predictor gets (the
-        running average's, or the trainer's own)."""
-        self.models = {"trainer": model, "average": scoring}
+        running average's, or the trainer's own: then it is kept once)."""
+        self.models = {"trainer": model}
+        if scoring is not model:
+            self.models["average"] = scoring
         self.is_head = model.is_head
         self._kept = {part: self._copy(part) for part in KINDS}
 
@@ -25,7 +27,7 @@ class Rollback:
             self._kept["encoder"] = self._copy("encoder")
 
     def restore(self, kind: str) -> None:
-        """Back to the weights of the last publish, in both models."""
+        """Back to the weights of the last publish, in the trainer and its average."""
         for part in ("encoder", "head") if kind == "encoder" else ("head",):
             for name, model in self.models.items():
                 model.load_state_dict(self._kept[part][name], strict=False)
