@@ -342,10 +342,6 @@ class OnlineTrainer(CheckpointedTrainer):
             self.refreshed += self.publish_guard.adopt(self.encoder_steps)
         return True
 
-    def save(self) -> None:
-        self._save()
-        self._last_checkpoint = time.monotonic()
-
     # -- background thread ---------------------------------------------------------------
     def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="online-trainer", daemon=True)

@@ -5,6 +5,7 @@ schedule's credit and the generator. ``OnlineTrainer`` inherits the two methods.
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
@@ -70,7 +71,7 @@ class CheckpointedTrainer:
             self.checkpoint_path,
         )
 
-    def _save(self) -> None:
+    def save(self) -> None:
         """Only what resuming needs: the scoring average whole, the trainer's heads and
         their Adam state. The trainer's encoder differs from the average's only by the last
         few steps' noise, and its Adam moments rebuild within a few steps; storing both
@@ -91,3 +92,4 @@ class CheckpointedTrainer:
             generator=self.gen.get_state(),
             **({"average": self.average.state_dict()} if self.average is not None else {}),
         )
+        self._last_checkpoint = time.monotonic()
