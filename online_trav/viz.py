@@ -259,12 +259,16 @@ class Viewer:
         """Where the camera image lives (under the pinhole when the camera is calibrated)."""
         return "world/lidar/camera/image" if has_calibration else "camera/image"
 
+    def _overlays(self, frame: Frame) -> str:
+        """Where the layers over the frame's image live (beside the image), at its time."""
+        self.set_frame(frame)
+        return self.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+
     def log_label(self, labeled: LabeledFrame) -> None:
         """A label at its frame's time: the PU mask over the image and, when the labeler kept its
         detail, the contact points (kept green, occluded red) and the returns removed as noise.
         A provisional label shows its mask alone, under ``provisional_label``."""
-        self.set_frame(labeled.frame)
-        path = self.image_path(labeled.frame.calibration is not None).rsplit("/", 1)[0]
+        path = self._overlays(labeled.frame)
         entity = f"{path}/provisional_label" if labeled.provisional else f"{path}/label"
         self.rec.log(entity, rr.AnnotationContext(LABEL_CLASSES), static=True)
         self.rec.log(entity, rr.SegmentationImage(labeled.pu_mask))
@@ -283,8 +287,7 @@ class Viewer:
 
     def log_prediction(self, frame: Frame, score: np.ndarray, threshold: float) -> None:
         """The score heatmap and the thresholded traversable mask over the frame's image."""
-        self.set_frame(frame)
-        path = self.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+        path = self._overlays(frame)
         heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
         self.rec.log(f"{path}/score", self.rgb(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
         self.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
@@ -296,8 +299,7 @@ class Viewer:
         """The source's ground-truth mask over the frame's image, where the source has one."""
         if frame.gt_mask is None:
             return
-        self.set_frame(frame)
-        path = self.image_path(frame.calibration is not None).rsplit("/", 1)[0]
+        path = self._overlays(frame)
         context = rr.AnnotationContext(GROUND_TRUTH_CLASSES)
         self.rec.log(f"{path}/ground_truth", context, static=True)
         self.rec.log(f"{path}/ground_truth", rr.SegmentationImage(frame.gt_mask))
