@@ -342,7 +342,7 @@ class Session:
         out = stream_figures(self.stats, self.odometry, self.labeler, wall)
         out |= {"init": self.init, "training_start": self.training_start}
         if self.trainer is not None:
-            out |= trainer_figures(self.trainer, self.config.online, self.stats)
+            out |= trainer_figures(self.trainer, self.stats)
         if self.prequential.segments:
             rejected = out.get("guard", {}).get("rejected_frames")
             out |= prequential_figures(

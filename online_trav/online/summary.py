@@ -13,7 +13,6 @@ from online_trav.online.run_folder import PLOT_NAME
 from online_trav.online.stats import SessionStats, index_runs, percentiles, stage_percentiles
 
 if TYPE_CHECKING:
-    from online_trav.config import OnlineConfig
     from online_trav.eval.prequential import Prequential
     from online_trav.labeling.labeler import Labeler
     from online_trav.odometry import Odometry
@@ -52,8 +51,9 @@ def stream_figures(
     }
 
 
-def trainer_figures(trainer: OnlineTrainer, online: OnlineConfig, stats: SessionStats) -> dict:
+def trainer_figures(trainer: OnlineTrainer, stats: SessionStats) -> dict:
     """Steps of each kind (counts, rates, per frame), the guards' counts and the checkpoint."""
+    online = trainer.config.online
     out = {
         "adapt": online.adapt,
         "trainer_steps": trainer.steps,
