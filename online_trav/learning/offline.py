@@ -34,6 +34,7 @@ from online_trav.model.loss import (
 )
 from online_trav.model.methods import method_of
 from online_trav.model.preprocess import normalise
+from online_trav.model.torch_model import evaluating
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
@@ -72,15 +73,13 @@ def remember_label_set(
     Augmented training views would fill it worse: on the 5-preset report model a bank of
     them read out at AUROC 0.777 against 0.887 from these frames (docs/design.md).
     One frame at a time, since a label set's frames need not share a size."""
-    was_training = model.training
-    model.eval()
     order = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed)).tolist()
-    for i in tqdm(order, desc="readout bank", unit="frame"):
-        image, mask = data[i]
-        x = normalise(image[None].to(device), model.cfg.pixel_mean, model.cfg.pixel_std)
-        z = model.flow(model.encode(x))[0]
-        model.remember(z, cell_labels(mask[None].to(device), tuple(z.shape[-2:])))
-    model.train(was_training)
+    with evaluating(model):
+        for i in tqdm(order, desc="readout bank", unit="frame"):
+            image, mask = data[i]
+            x = normalise(image[None].to(device), model.cfg.pixel_mean, model.cfg.pixel_std)
+            z = model.flow(model.encode(x))[0]
+            model.remember(z, cell_labels(mask[None].to(device), tuple(z.shape[-2:])))
 
 
 @dataclass

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -23,6 +24,18 @@ from online_trav.model.pspnet import PyramidPooling
 from online_trav.model.readout import BankReadout
 
 HEAD_MODULES = ("flow", "centre", "prototypes", "bank")
+
+
+@contextmanager
+def evaluating(model: nn.Module) -> Iterator[nn.Module]:
+    """The model in eval mode (BatchNorm on its running statistics) for the block, then back
+    in the mode it was in, also when the block raises."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield model
+    finally:
+        model.train(was_training)
 
 
 class TravModel(nn.Module):
@@ -134,18 +147,16 @@ class TravModel(nn.Module):
         size): the predictor keeps the features for the fast path of online learning.
         ``cells``, a traced copy of this model's encoder and flow (``TracedCells``, the
         paper's method only), runs them in its place."""
-        was_training = self.training
-        self.eval()
-        x = self.prepare(images)
-        if cells is not None:
-            if not self.method.traceable:
-                name = self.method.name
-                raise ValueError(f"a traced graph scores the paper's method, not {name}")
-            z, features = cells(x)
-            p = self.readout(z)
-        else:
-            p, features = self._cell_scores(x)
-        self.train(was_training)
+        with evaluating(self):
+            x = self.prepare(images)
+            if cells is not None:
+                if not self.method.traceable:
+                    name = self.method.name
+                    raise ValueError(f"a traced graph scores the paper's method, not {name}")
+                z, features = cells(x)
+                p = self.readout(z)
+            else:
+                p, features = self._cell_scores(x)
         size = image_size(images)
         p = F.interpolate(p[:, None], size=size, mode="bilinear", align_corners=False)
         return p[:, 0].clamp(0.0, 1.0).cpu(), features

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from online_trav.eval.metrics import pair_auroc
-from online_trav.model.torch_model import TravModel
+from online_trav.model.torch_model import TravModel, evaluating
 from online_trav.online.adaptation import KINDS
 from online_trav.online.features import CELLS, FEATURES, feature_record, grid_cells
 from replay import ReplayMemory
@@ -51,21 +51,15 @@ def measure(scores: np.ndarray, cells: np.ndarray, positive: int, negative: int)
 @torch.no_grad()
 def cell_scores(model: TravModel, features: torch.Tensor) -> np.ndarray:
     """The model's readout (B x h x w) of encoder features."""
-    was_training = model.training
-    model.eval()
-    p = model.readout(model.flow(features)[0])
-    model.train(was_training)
-    return p.cpu().numpy()
+    with evaluating(model):
+        return model.readout(model.flow(features)[0]).cpu().numpy()
 
 
 @torch.no_grad()
 def encoded(model: TravModel, images: list[np.ndarray]) -> torch.Tensor:
     """Encoder features of stored frames (already at the working size)."""
-    was_training = model.training
-    model.eval()
-    features = model.encode(model.prepare(images))
-    model.train(was_training)
-    return features
+    with evaluating(model):
+        return model.encode(model.prepare(images))
 
 
 class PublishGuard:
