@@ -109,6 +109,7 @@ corridor:
 evaluation:
   bins: 100000  # score histogram bins of the streaming metrics
   row_bins: 1000  # score bins per image row of the within-row AUROC's histograms (memory: rows x row_bins x 2 counts)
+  location_bins: 64  # score bins per pixel location of the position-free AUROC's histograms in eval, compare and report (memory: H x W x location_bins x 2 int32 counts per scorer and condition); 0 leaves the figure and the 2-D priors out
 labeling:
   horizon: 100  # future frames per label (paper's alpha)
   max_seconds: null  # also stop the future after this

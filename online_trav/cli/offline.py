@@ -145,15 +145,28 @@ def evaluate(
         Path | None,
         typer.Option(help="a second checkpoint (e.g. the supervised bound) scored beside it"),
     ] = None,
+    labels: Annotated[
+        Path | None,
+        typer.Option(
+            help="the labels the model learned from, for the label-position prior: a label"
+            " set, a stream run or a training run (default: the checkpoint's own run)"
+        ),
+    ] = None,
 ) -> None:
-    """AUROC, within-row AUROC (pairs of pixels in one image row: any function of the row
-    scores 0.5), MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to
-    the row prior (and a reference checkpoint), overall and per condition."""
+    """AUROC, within-row AUROC (pairs of pixels in one image row), position-free AUROC
+    (pairs at one pixel location in two frames: any function of the position scores 0.5),
+    MaxF, AP (and PRE/REC/FPR/FNR) of a checkpoint against ground truth, next to three
+    position priors (row, 2-D, label position) and a reference checkpoint, overall and per
+    condition."""
     from online_trav.eval.evaluate import evaluate_model
+    from online_trav.eval.training_labels import label_masks_of, training_label_masks
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
-    result = evaluate_model(model, progress(src, len(src), "eval"), cfg, reference=reference)
+    masks = label_masks_of(labels) if labels is not None else training_label_masks(model)
+    result = evaluate_model(
+        model, progress(src, len(src), "eval"), cfg, reference=reference, label_masks=masks
+    )
     write_summary({"source": src.spec, **result}, out)
 
 

@@ -34,3 +34,10 @@ class EvalConfig(Section):
         description="score bins per image row of the within-row AUROC's histograms (memory:"
         " rows x row_bins x 2 counts)",
     )
+    location_bins: int = Field(
+        64,
+        ge=0,
+        description="score bins per pixel location of the position-free AUROC's histograms"
+        " in eval, compare and report (memory: H x W x location_bins x 2 int32 counts per"
+        " scorer and condition); 0 leaves the figure and the 2-D priors out",
+    )

@@ -25,7 +25,7 @@ def valid_pixels(scores: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.nda
     return scores[keep].ravel(), gt[keep].ravel() == 1
 
 
-def _from_counts(tp: np.ndarray, fp: np.ndarray, thresholds: np.ndarray) -> dict[str, float]:
+def metrics_from_counts(tp: np.ndarray, fp: np.ndarray, thresholds: np.ndarray) -> dict[str, float]:
     """Metrics from cumulative true/false positives at descending thresholds (one entry per
     distinct threshold, the last one accepting every pixel)."""
     pos, neg = tp[-1], fp[-1]
@@ -59,7 +59,7 @@ def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
     tp = np.cumsum(y)[last_of_tie].astype(np.float64)
     fp = (last_of_tie + 1) - tp
-    return _from_counts(tp, fp, s[last_of_tie])
+    return metrics_from_counts(tp, fp, s[last_of_tie])
 
 
 def score_bins(s: np.ndarray, bins: int) -> np.ndarray:
@@ -109,7 +109,20 @@ class ScoreHistogram:
         tp = np.cumsum(self.pos[::-1]).astype(np.float64)[occupied]
         fp = np.cumsum(self.neg[::-1]).astype(np.float64)[occupied]
         edges = (self.bins - 1 - occupied) / self.bins
-        return _from_counts(tp, fp, edges)
+        return metrics_from_counts(tp, fp, edges)
+
+
+def grouped_auroc(pos: np.ndarray, neg: np.ndarray) -> float | None:
+    """AUROC over (positive, negative) pairs within each group (a row of ``pos`` and ``neg``,
+    counts per ascending score bin), pooled and weighted by each group's pair count; ties
+    count half. None while no group holds both classes. The within-row AUROC groups by image
+    row, the position-free AUROC by pixel location."""
+    pairs = float((pos.sum(axis=1).astype(np.float64) * neg.sum(axis=1)).sum())
+    if pairs == 0:
+        return None
+    below = np.cumsum(neg, axis=1, dtype=np.float64) - neg  # negatives in lower bins
+    concordant = (pos.astype(np.float64) * (below + 0.5 * neg)).sum()
+    return float(concordant / pairs)
 
 
 def row_prior(height: int, width: int) -> np.ndarray:
@@ -237,13 +250,7 @@ class RowHistogram:
 
     def auroc(self) -> float | None:
         """The within-row AUROC (ties count half), or None while no row holds both classes."""
-        pairs = self.pairs
-        if pairs == 0:
-            return None
-        pos, neg = self.pos, self.neg
-        below = np.cumsum(neg, axis=1) - neg  # negatives in lower bins, per row
-        concordant = (pos.astype(np.float64) * (below + 0.5 * neg)).sum()
-        return float(concordant / pairs)
+        return grouped_auroc(self.pos, self.neg)
 
 
 ROW_ONLY_WITHIN_ROW = 0.5
