@@ -67,7 +67,8 @@ model:
   logdet_weight: 0.01  # weight of the per-dimension log|det J| term in L_OCC
   unlabeled_loss: true  # False: ablation 'without unlabeled pixels'
   row_rank_weight: 1.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective, configs/paper.yaml; off for corridor labels, see for_labeler)
-  row_rank_temperature: 0.1  # scale of the score differences in the ranking loss
+  location_rank_weight: 0.0  # weight of the position-free PU ranking loss: each positive cell's p ranked above the unlabeled cells at the same cell location in the other views of the batch (0: the paper's objective)
+  row_rank_temperature: 0.1  # scale of the score differences in the ranking losses
   view_loss: contrastive  # third loss; 'reconstruction' and 'none' are ablations
   contrastive_hidden: 128  # hidden width of the view MLP
   contrastive_dim: 128  # embedding size of the view head
@@ -110,6 +111,7 @@ evaluation:
   bins: 100000  # score histogram bins of the streaming metrics
   row_bins: 1000  # score bins per image row of the within-row AUROC's histograms (memory: rows x row_bins x 2 counts)
   location_bins: 64  # score bins per pixel location of the position-free AUROC's histograms in eval, compare and report (memory: H x W x location_bins x 2 int32 counts per scorer and condition); 0 leaves the figure and the 2-D priors out
+  heldout_frames: 100  # held-out frames a stream's final model is scored on (another seed of a synthetic world, or --heldout SPEC), spread over the frames it streamed; 0: none
 labeling:
   horizon: 100  # future frames per label (paper's alpha)
   max_seconds: null  # also stop the future after this

@@ -24,6 +24,7 @@ from online_trav.model.loss import (
     nt_xent,
     per_dim_nll,
     realnvp_loss,
+    location_rank_loss,
     row_rank_loss,
     sinkhorn,
 )
@@ -170,6 +171,26 @@ def test_row_rank_loss_gains_nothing_from_position_and_rewards_terrain():
     p = by_row.clone().requires_grad_(True)
     row_rank_loss(p, mixed, 0.1).backward()
     assert torch.all(p.grad[:, 0] == 0) and p.grad[:, 1:].abs().sum() > 0
+
+
+def test_location_rank_loss_gains_nothing_from_row_or_column_and_rewards_terrain():
+    """Any score of the cell location alone (row and column) sits at log 2, which the
+    within-row ranking does not give a score of the column; ranking positives above the
+    unlabeled cells at their own location lowers it; a location whose views are all
+    positive has no pair, so its scores get no gradient."""
+    gen = torch.Generator().manual_seed(1)
+    labels = torch.randint(0, 2, (5, 4, 6), generator=gen)
+    labels[0, 0, :2] = IGNORE
+    by_place = torch.rand(1, 4, 6, generator=gen).expand(5, 4, 6).clone()
+    assert location_rank_loss(by_place, labels, 0.1).item() == pytest.approx(math.log(2))
+    assert row_rank_loss(by_place, labels, 0.1).item() != pytest.approx(math.log(2))
+    terrain = (labels == 1).float()
+    assert location_rank_loss(terrain, labels, 0.1).item() < 1e-3
+    mixed = labels.clone()
+    mixed[:, 0, 0] = 1
+    p = by_place.clone().requires_grad_(True)
+    location_rank_loss(p, mixed, 0.1).backward()
+    assert torch.all(p.grad[:, 0, 0] == 0) and p.grad.abs().sum() > 0
 
 
 def test_ranking_is_off_for_corridor_labels_only():

@@ -48,6 +48,7 @@ TINY = [
     "synthetic.camera.width=128",
     "synthetic.lidar.beams=16",
     "synthetic.lidar.azimuth_steps=512",
+    "evaluation.heldout_frames=0",  # the held-out test turns it on
 ]
 SOURCE = "synthetic:unpaved,snowy@12"
 
@@ -422,10 +423,14 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     summary = json.loads((tmp_path / "cmp" / "summary.json").read_text())
     assert set(summary["conditions"]) == {"all", "unpaved", "snowy"}
     row = summary["conditions"]["snowy"]
-    assert set(row) == {"run", "frozen", "offline", "row prior"}
+    priors = {"row prior", "position prior", "label prior"}
+    assert set(row) == {"run", "frozen", "offline", *priors}
     assert 0 <= row["run"]["auroc"] <= 1 and row["run"]["auroc"] != row["offline"]["auroc"]
     assert row["frozen"] == row["offline"]  # a frozen run is scored with its init weights
     assert 0 <= row["run"]["within_row_auroc"] <= 1 and row["row prior"]["within_row_auroc"] == 0.5
+    assert 0 <= summary["conditions"]["all"]["run"]["position_free_auroc"] <= 1
+    assert {row[p]["position_free_auroc"] for p in priors} == {0.5}  # position alone
+    assert summary["label_prior_labels"] == str(tmp_path / "run")  # its replay memory
     segments = summary["prequential_segments"]
     assert set(segments) == {"run", "frozen"}
     assert [s["segment"] for s in segments["run"]] == ["unpaved@0", "snowy@6"]
@@ -435,11 +440,17 @@ def test_compare_scores_online_and_offline_on_the_same_frames(tmp_path):
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 5000
     assert "snowy@6" in result.output and "final weights" in result.output
     assert "in-row" in result.output and "in-row100" in result.output
+    assert "pos-free" in result.output and "label prior: the labels of" in result.output
     assert "best_tail_within_row_auroc" in segments["run"][0]  # the stability measure
 
 
 def test_compare_shows_a_dash_for_runs_from_before_the_within_row_auroc(tmp_path):
-    from online_trav.experiments.compare import compare_runs, format_table
+    from online_trav.experiments.compare import (
+        compare_runs,
+        format_table,
+        label_prior_source,
+        scorer_names,
+    )
 
     tail = {"frames": 5, "auroc": 0.8, "maxf": 0.7, "ap": 0.6}
     segment = {"condition": "a", "start": 0, "tail": {**tail, "reference": tail}}
@@ -450,7 +461,11 @@ def test_compare_shows_a_dash_for_runs_from_before_the_within_row_auroc(tmp_path
     row = result["prequential_segments"]["old"][0]
     assert row["within_row_auroc"] is None and row["auroc"] == 0.8
     line = format_table(result).splitlines()[-1]
-    assert line.split()[2:5] == ["0.800", "-", "0.700"]
+    assert line.split()[2:6] == ["0.800", "-", "-", "0.700"]  # nor position-free
+    # a run without stored labels makes no label prior; labels asked for must be there
+    assert label_prior_source(scorer_names([tmp_path / "old"], [])) is None
+    with pytest.raises(ValueError, match="no training labels found"):
+        label_prior_source({}, tmp_path / "old")
 
 
 def test_stale_frames_are_labeled_but_not_scored(tmp_path):
@@ -592,3 +607,35 @@ def test_resume_gives_frames_that_had_only_provisional_labels_their_final_ones(t
     assert not any(r[1] for r in rows) and all(r[3] is not None for r in rows)
     with ReplayMemory(run / "replay.db") as memory:
         assert memory.seen == 24 and memory.provisional_count() == 0
+
+
+def test_stream_scores_its_final_model_on_held_out_frames_beside_the_priors(tmp_path):
+    """A synthetic stream is scored afterwards on the next seed's frames, spread over the
+    span it drove, with every figure and the three position priors; ``none`` skips it."""
+    from typer.testing import CliRunner
+
+    from online_trav.cli import app
+    from online_trav.eval.heldout import heldout_spec
+
+    assert heldout_spec("synthetic:unpaved@8?seed=4", None) == "synthetic:unpaved@8?seed=5"
+    assert heldout_spec("synthetic:unpaved", "none") is None
+    assert heldout_spec("kitti:/drive", None) is None
+    sets = [a for s in [*TINY, "evaluation.heldout_frames=3"] for a in ("--set", s)]
+    run = tmp_path / "run"
+    result = CliRunner().invoke(
+        app, ["stream", "synthetic:unpaved", "--stop", "12", "--lockstep", "1", "--out",
+              str(run), *sets],
+    )
+    assert result.exit_code == 0, result.output
+    heldout = json.loads((run / "summary.json").read_text())["heldout"]
+    assert heldout["frames"] == 3 and "seed=1" in heldout["frames_spec"]
+    assert "stride 4" in heldout["frames_spec"]
+    for key in ("auroc", "within_row_auroc", "position_free_auroc"):
+        assert 0.0 <= heldout[key] <= 1.0
+    assert heldout["position_prior"]["position_free_auroc"] == 0.5
+    assert heldout["label_position_prior"]["position_free_auroc"] == 0.5
+    bad = CliRunner().invoke(
+        app, ["stream", "synthetic:unpaved", "--stop", "2", "--heldout", "nope:x", "--out",
+              str(tmp_path / "bad"), *sets],
+    )
+    assert bad.exit_code == 2 and "nope" in bad.output

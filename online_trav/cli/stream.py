@@ -20,6 +20,7 @@ from online_trav.cli.app import (
     VizOpt,
     app,
     log,
+    progress,
     user_errors,
     write_summary,
 )
@@ -74,6 +75,13 @@ InitOpt = Annotated[
 RealtimeOpt = Annotated[
     bool, typer.Option("--realtime", help="pace to the sensor clock; stale frames are not scored")
 ]
+HeldoutOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="source whose frames score the final model after the stream (default: a"
+        " synthetic source's next seed; 'none': skip; evaluation.heldout_frames of them)"
+    ),
+]
 ResumeOpt = Annotated[
     Path | None,
     typer.Option(help="continue a run: reopen its replay memory and newest checkpoint"),
@@ -98,8 +106,10 @@ def stream(
     init: InitOpt = None,
     realtime: RealtimeOpt = False,
     resume: ResumeOpt = None,
+    heldout: HeldoutOpt = None,
 ) -> None:
-    """Stream a source (default: the synthetic world), predicting and learning as it drives."""
+    """Stream a source (default: the synthetic world), predicting and learning as it drives;
+    then score its final model on held-out frames beside the three position priors."""
     run_dir = live_run_folder(out, resume, learn, "stream")
     overrides = list(set_ or [])
     for key, value in (
@@ -111,11 +121,44 @@ def stream(
     with run_lock(run_dir):  # before looking inside: a second stream must not get this far
         refuse_a_second_run(run_dir, resume is not None)
         src = open_source(source, cfg, start, stop, stride)
+        heldout_source = _heldout_source(src, cfg, heldout, run_dir)
         summary = _stream_source(
             src, cfg, run_dir, viz, learn=learn, resume=resume is not None, init=init,
             realtime=realtime,
         )
+        if heldout_source is not None and not summary.get("interrupted"):
+            summary = _with_heldout(summary, src, cfg, run_dir, heldout_source)
     write_summary(summary, None)  # the session wrote it to the run folder
+
+
+def _heldout_source(src: Source, cfg: Config, named: str | None, run_dir) -> str | None:
+    """The spec of the frames that score the final model, opened once now so that a bad
+    one fails before the stream rather than after it; None where there are none."""
+    from online_trav.eval.heldout import heldout_spec
+
+    spec = heldout_spec(src.spec, named)
+    if spec is None or run_dir is None or not cfg.evaluation.heldout_frames:
+        if named is None and spec is None:
+            log.info("no held-out frames for %s: name a source with --heldout", src.spec)
+        return None
+    open_source(spec, cfg)
+    return spec
+
+
+def _with_heldout(summary: dict, src: Source, cfg: Config, run_dir: Path, spec: str) -> dict:
+    """The summary with ``heldout``, the final model's figures on the held-out frames
+    (written to the run's summary.json too); unchanged where no model was saved."""
+    from online_trav.eval.heldout import score_heldout
+    from online_trav.files import write_json
+    from online_trav.online.run_folder import CHECKPOINT_NAME, SUMMARY_NAME
+
+    checkpoint = run_dir / CHECKPOINT_NAME
+    if not checkpoint.is_file():
+        return summary
+    span = src.indices().stop
+    summary = {**summary, "heldout": score_heldout(checkpoint, run_dir, spec, cfg, span, progress)}
+    write_json(run_dir / SUMMARY_NAME, summary)
+    return summary
 
 
 def _stream_source(

@@ -90,8 +90,15 @@ class ModelConfig(Section):
         " above the unlabeled cells of the same row (0: the paper's objective,"
         " configs/paper.yaml; off for corridor labels, see for_labeler)",
     )
+    location_rank_weight: float = Field(
+        0.0,
+        ge=0.0,
+        description="weight of the position-free PU ranking loss: each positive cell's p"
+        " ranked above the unlabeled cells at the same cell location in the other views of"
+        " the batch (0: the paper's objective)",
+    )
     row_rank_temperature: float = Field(
-        0.1, gt=0.0, description="scale of the score differences in the ranking loss"
+        0.1, gt=0.0, description="scale of the score differences in the ranking losses"
     )
     view_loss: Literal["contrastive", "reconstruction", "none"] = Field(
         "contrastive", description="third loss; 'reconstruction' and 'none' are ablations"

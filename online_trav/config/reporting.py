@@ -41,3 +41,9 @@ class EvalConfig(Section):
         " in eval, compare and report (memory: H x W x location_bins x 2 int32 counts per"
         " scorer and condition); 0 leaves the figure and the 2-D priors out",
     )
+    heldout_frames: int = Field(
+        100,
+        ge=0,
+        description="held-out frames a stream's final model is scored on (another seed of a"
+        " synthetic world, or --heldout SPEC), spread over the frames it streamed; 0: none",
+    )

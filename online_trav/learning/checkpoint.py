@@ -108,6 +108,7 @@ LOSS_SETTINGS = (
     "logdet_weight",
     "unlabeled_loss",
     "row_rank_weight",
+    "location_rank_weight",
     "row_rank_temperature",
     "contrastive_temperature",
 )

@@ -1,5 +1,5 @@
 """The paper's objective: L_OCC on positives, L_CE on unlabeled pixels, a view loss; and
-the within-row PU ranking loss that makes position unprofitable.
+the PU ranking losses that make position unprofitable (within a row; at one cell location).
 
 Labels live at image resolution; losses are taken on feature cells, each labelled by the
 majority code of its pixels (1 positive, 0 unlabeled, 255 ignore), so no threshold is
@@ -88,6 +88,21 @@ def row_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> 
     return total / max(pairs, 1)
 
 
+def location_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Position-free PU ranking: mean softplus((p_u - p_l) / temperature) over (labeled
+    positive, unlabeled) cell pairs at *the same cell location* in two views of the batch.
+    The within-row ranking cancels the row but not the column, which a CNN sees too (its
+    padding); here any score that depends on the location alone stays at log 2, so only
+    what a cell looks like can lower it."""
+    pos, unl = (labels == 1).float(), (labels == 0).float()
+    pairs = pos[:, None] * unl[None, :]  # B x B x h x w: view i positive, view j unlabeled
+    count = pairs.sum()
+    if count == 0:
+        return p.sum() * 0.0
+    diff = (p[None, :] - p[:, None]) / temperature  # p_j - p_i
+    return (F.softplus(diff) * pairs).sum() / count
+
+
 def nt_xent(a: torch.Tensor, b: torch.Tensor, temperature: float) -> torch.Tensor:
     """SimCLR's NT-Xent over the 2N L2-normalised views; a[i] and b[i] are positives."""
     z = torch.cat([a, b], dim=0)
@@ -120,6 +135,10 @@ def total_loss(
     rank = zero
     if cfg.row_rank_weight > 0:
         rank = cfg.row_rank_weight * row_rank_loss(out["p"], labels, cfg.row_rank_temperature)
+    if cfg.location_rank_weight > 0:
+        rank = rank + cfg.location_rank_weight * location_rank_loss(
+            out["p"], labels, cfg.row_rank_temperature
+        )
     view = zero
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
