@@ -1,7 +1,10 @@
 """CamVid acceptance check: corridor labels of the first frames, offline training,
-evaluation on the remaining frames against the human masks, next to the row prior and the
-supervised upper bound (the same network trained on the human masks of the same frames):
-AUROC, within-row AUROC (the row prior's is 0.5), MaxF and AP.
+evaluation on the remaining frames against the human masks, next to the supervised upper
+bound (the same network trained on the human masks of the same frames) and three scores of
+position alone: the row prior, the 2-D position prior fitted on the test frames and the
+label-position prior of the corridor labels (a corridor is drawn at one place in every
+frame, so its labels are the most positional of all). AUROC, within-row AUROC (the row
+prior's is 0.5), position-free AUROC (every prior's is 0.5), MaxF and AP.
 
     python tools/camvid_check.py ../shared/data/camvid_0016E5 --out runs/camvid [--set k=v]
 """
@@ -14,6 +17,8 @@ from pathlib import Path
 
 from online_trav.config import load_config
 from online_trav.eval.evaluate import evaluate_model
+from online_trav.eval.training_labels import label_masks_of
+from online_trav.experiments.compare import format_evaluation
 from online_trav.labeling.corridor import label_frame
 from online_trav.labelset import write_labelset
 from online_trav.learning.offline import train_offline
@@ -42,15 +47,13 @@ def main() -> None:
         labels, config, out / "supervised", resume=args.resume, supervised=True
     )
     test = open_source(spec, config, args.train_frames, None)
-    ev = evaluate_model(training["checkpoint"], test, config, reference=bound["checkpoint"])
+    ev = evaluate_model(
+        training["checkpoint"], test, config, reference=bound["checkpoint"],
+        label_masks=label_masks_of(labels),
+    )
     result = {"train": training, "supervised": bound, "eval": ev}
     (out / "summary.json").write_text(json.dumps(result, indent=2))
-    rows = (("model", ev), ("row prior", ev["reference"]), ("supervised", ev["reference_model"]))
-    for name, m in rows:  # summary.json holds within_row_auroc at each level too
-        print(
-            f"{name:10s} AUROC {m['auroc']:.3f}  within-row {m['within_row_auroc']:.3f}"
-            f"  MaxF {m['maxf']:.3f}  AP {m['ap']:.3f}"
-        )
+    print(format_evaluation(ev, reference="supervised"))
 
 
 if __name__ == "__main__":

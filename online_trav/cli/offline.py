@@ -46,6 +46,13 @@ def compare(
             help="score every model's final weights on the frames (off: prequential only)",
         ),
     ] = True,
+    labels: Annotated[
+        Path | None,
+        typer.Option(
+            help="the labels of the label-position prior: a label set, a stream run or a"
+            " training run (default: the first --online/--offline whose labels are found)"
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     start: StartOpt = 0,
@@ -54,7 +61,9 @@ def compare(
     out: OutOpt = None,
 ) -> None:
     """Online runs and offline models on the same frames: per condition segment, each run's
-    prequential tail and recovery, and every model's final weights; a table and a plot."""
+    prequential tail and recovery, and every model's final weights beside the row, 2-D
+    position and label-position priors (AUROC, within-row, position-free AUROC, MaxF, AP);
+    a table and a plot."""
     from online_trav.experiments.compare import compare_runs, format_table, plot_comparison
 
     cfg = load_config(config, set_ or [])
@@ -62,7 +71,7 @@ def compare(
     if score:
         src = open_source(source, cfg, start, stop, stride)
         frames = progress(src, len(src), "score")
-    result = compare_runs(list(online or []), list(offline or []), frames, cfg)
+    result = compare_runs(list(online or []), list(offline or []), frames, cfg, labels)
     result["source"] = source
     typer.echo(format_table(result))
     if out is not None:
@@ -160,6 +169,7 @@ def evaluate(
     condition."""
     from online_trav.eval.evaluate import evaluate_model
     from online_trav.eval.training_labels import label_masks_of, training_label_masks
+    from online_trav.experiments.compare import format_evaluation
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
@@ -167,6 +177,7 @@ def evaluate(
     result = evaluate_model(
         model, progress(src, len(src), "eval"), cfg, reference=reference, label_masks=masks
     )
+    typer.echo(format_evaluation(result))  # the figures at a glance, then all of them
     write_summary({"source": src.spec, **result}, out)
 
 

@@ -1,28 +1,50 @@
 """Several online runs and offline checkpoints on the same frames: per condition segment,
 each run's prequential figures (scored before training on them), and every model's final
-weights scored on the frames, beside the row prior; each with its within-row AUROC.
+weights scored on the frames, beside three scores of position alone (the row prior, the
+2-D position prior fitted on the frames, the label-position prior); each with its
+within-row and position-free AUROC, since a model that knows only where drivable ground
+usually lies beats plain AUROC's references without seeing the image.
 
 A run is a folder of ``online-trav stream``: its prequential figures come from its
 summary.json, its final weights from its online checkpoint (a ``--no-learn --init`` run
 has none: its init checkpoint stands in). A checkpoint is any file ``online-trav eval``
 takes.
+
+Every model is scored in one pass, so one label set makes the label-position prior: the
+labels given, else those of the first scorer whose labels can be found (a run's replay
+memory, a checkpoint's label set). Each online run's memory differs, but runs on one
+source label the same frames with the same labeler, so their maps should differ little;
+``label_prior_labels`` says whose it is, and ``--labels`` picks another.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+import numpy as np
+
 from online_trav.config import Config
-from online_trav.eval.evaluate import evaluate_models
+from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
+from online_trav.eval.evaluate import REFERENCE as REFERENCE_MODEL
+from online_trav.eval.position_free import POSITION_ONLY
+from online_trav.eval.training_labels import label_masks_of, training_label_masks
 from online_trav.files import read_json
 from online_trav.frames import Frame
 from online_trav.online.run_folder import CHECKPOINT_NAME
 
-HEADERS = {"auroc": "AUROC", "within_row_auroc": "in-row", "maxf": "MaxF", "ap": "AP"}
+HEADERS = {
+    "auroc": "AUROC",
+    "within_row_auroc": "in-row",
+    "position_free_auroc": "pos-free",
+    "maxf": "MaxF",
+    "ap": "AP",
+}
 """The figures of every table and summary.json, with their column headers."""
 TABLE_KEYS = tuple(HEADERS)
 REFERENCE = "row prior"
+PRIORS = {"reference": REFERENCE, POSITION_PRIOR: "position prior", LABEL_PRIOR: "label prior"}
+"""An evaluation's scores of position alone, by the names they have in the table."""
 
 
 def scorer_names(runs: list[Path], checkpoints: list[Path]) -> dict[str, tuple[str, Path]]:
@@ -75,14 +97,30 @@ def _segments(summary: dict) -> list[dict]:
     return rows
 
 
+def label_prior_source(
+    named: dict[str, tuple[str, Path]], labels: Path | None = None
+) -> tuple[Path, Iterator[np.ndarray]] | None:
+    """Where the label-position prior's masks come from, and the masks: ``labels`` (an
+    error when none are found there), else the first scorer with labels; None if none has."""
+    if labels is not None:
+        return labels, label_masks_of(labels)
+    for _, path in named.values():
+        masks = training_label_masks(path)
+        if masks is not None:
+            return path, masks
+    return None
+
+
 def compare_runs(
     runs: list[Path],
     checkpoints: list[Path],
     frames: Iterable[Frame] | None,
     config: Config,
+    labels: Path | None = None,
 ) -> dict:
     """The comparison as a dict (see the module docstring); ``frames=None`` skips scoring
-    the final weights and reports the prequential figures alone."""
+    the final weights and reports the prequential figures alone; ``labels`` (a label set,
+    stream run or training run) makes the label-position prior."""
     if not runs and not checkpoints:
         raise ValueError("compare needs at least one --online RUN or --offline CHECKPOINT")
     named = scorer_names(runs, checkpoints)
@@ -100,24 +138,31 @@ def compare_runs(
     scorers = {name: {"kind": kind, "path": str(path)} for name, (kind, path) in named.items()}
     result: dict = {"scorers": scorers, "prequential_segments": segments}
     if frames is not None and weights:
-        scored = evaluate_models(weights, frames, config)
+        source = label_prior_source(named, labels)
+        masks = source[1] if source is not None else None
+        scored = evaluate_models(weights, frames, config, label_masks=masks)
         result["final_weights"] = {name: str(path) for name, path in weights.items()}
+        result["label_prior_labels"] = str(source[0]) if source is not None else None
         result["frames"] = next(iter(scored.values()))["frames"]
         result["conditions"] = _per_condition(scored)
     return result
 
 
 def _per_condition(scored: dict[str, dict]) -> dict[str, dict]:
-    """{condition (and "all"): {scorer: metrics, "row prior": metrics}}."""
+    """{condition (and "all"): {scorer: metrics, "row prior": metrics, "position prior":
+    metrics, "label prior": metrics}}: the priors score the same pixels for every model,
+    so the first model's are everyone's (a prior the evaluation left out is absent)."""
     first = next(iter(scored.values()))
     table: dict[str, dict] = {}
     for condition in ["all", *first.get("conditions", {})]:
         row = {}
         for name, res in scored.items():
             group = res if condition == "all" else res["conditions"][condition]
-            row[name] = {k: group[k] for k in TABLE_KEYS}
+            row[name] = {k: group.get(k) for k in TABLE_KEYS}
         group = first if condition == "all" else first["conditions"][condition]
-        row[REFERENCE] = {k: group["reference"][k] for k in TABLE_KEYS}
+        for key, title in PRIORS.items():
+            if key in group:
+                row[title] = {k: group[key].get(k) for k in TABLE_KEYS}
         table[condition] = row
     return table
 
@@ -153,23 +198,41 @@ def format_table(result: dict) -> str:
     if "conditions" in result:
         lines.append("")
         lines.append(f"final weights on {result['frames']} frames")
-        header = "".join(f"{h:>9}" for h in HEADERS.values())
-        lines.append(f"{'condition':<16}{'scorer':<18}{header}")
-        for condition, row in result["conditions"].items():
-            for name, metrics in row.items():
-                values = "".join(_cell(metrics[k]) for k in TABLE_KEYS)
-                lines.append(f"{condition:<16}{name:<18}{values}")
+        lines += _final_table(result["conditions"])
+        where = result.get("label_prior_labels")
+        lines.append(f"label prior: the labels of {where or '- (none found)'}")
     return "\n".join(lines)
 
 
-def plot_comparison(result: dict, path: Path) -> None:
-    """Grouped AUROC bars per segment (prequential tail) and per condition (final weights)."""
-    import matplotlib
+def format_evaluation(result: dict, reference: str = "reference model") -> str:
+    """An ``evaluate_model`` result as the final-weights table: the model, the reference
+    checkpoint where one was scored (named ``reference``), and the priors, overall and per
+    condition."""
+    scored = {"model": result}
+    if REFERENCE_MODEL in result:
+        levels = result.get("conditions", {})
+        scored[reference] = {
+            **result[REFERENCE_MODEL],
+            "conditions": {c: m[REFERENCE_MODEL] for c, m in levels.items()},
+        }
+    return "\n".join(_final_table(_per_condition(scored)))
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
 
+def _final_table(conditions: dict[str, dict]) -> list[str]:
+    """The final weights per condition: every scorer, then the priors (pos-free 0.5)."""
+    header = "".join(f"{h:>9}" for h in HEADERS.values())
+    lines = [f"{'condition':<16}{'scorer':<18}{header}"]
+    for condition, row in conditions.items():
+        for name, metrics in row.items():
+            values = "".join(_cell(metrics.get(k)) for k in TABLE_KEYS)
+            lines.append(f"{condition:<16}{name:<18}{values}")
+    return lines
+
+
+def _panels(result: dict) -> list[tuple[str, list[str], dict[str, dict], str]]:
+    """(title, groups, {name: {group: height}}, figure key) of each panel: prequential tail
+    AUROC per segment; final weights' AUROC per condition, priors included; their
+    position-free AUROC, where every prior sits on the 0.5 line and so gets no bar."""
     panels = []
     if result["prequential_segments"]:
         runs = result["prequential_segments"]
@@ -177,20 +240,38 @@ def plot_comparison(result: dict, path: Path) -> None:
         bars = {name: {row["segment"]: row["auroc"] for row in rows} for name, rows in runs.items()}
         first = next(iter(runs.values()))
         bars[REFERENCE] = {row["segment"]: row["reference"]["auroc"] for row in first}
-        panels.append(("prequential tail AUROC per segment", segments, bars))
+        panels.append(("prequential tail AUROC per segment", segments, bars, "auroc"))
     if "conditions" in result:
-        conditions = list(result["conditions"])
-        names = list(next(iter(result["conditions"].values())))
-        bars = {n: {c: result["conditions"][c][n]["auroc"] for c in conditions} for n in names}
-        panels.append(("final weights: AUROC per condition", conditions, bars))
+        table = result["conditions"]
+        conditions = list(table)
+        names = list(next(iter(table.values())))
+        for key, title in (("auroc", "AUROC"), ("position_free_auroc", "position-free AUROC")):
+            shown = [n for n in names if key == "auroc" or n not in PRIORS.values()]
+            bars = {n: {c: table[c][n].get(key) for c in conditions} for n in shown}
+            panels.append((f"final weights: {title} per condition", conditions, bars, key))
+    return panels
+
+
+def plot_comparison(result: dict, path: Path) -> None:
+    """Grouped bars per segment (prequential tail AUROC) and per condition (final weights'
+    AUROC and position-free AUROC, with the 0.5 of any score of position alone)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = _panels(result)
     fig, axes = plt.subplots(len(panels), 1, figsize=(10, 4 * len(panels)), squeeze=False)
-    for ax, (title, groups, bars) in zip(axes[:, 0], panels, strict=True):
+    for ax, (title, groups, bars, key) in zip(axes[:, 0], panels, strict=True):
         width = 0.8 / len(bars)
         for i, (name, values) in enumerate(bars.items()):
             heights = [values.get(g) or 0 for g in groups]
             ax.bar(np.arange(len(groups)) + i * width, heights, width, label=name)
+        if key == "position_free_auroc":
+            ax.axhline(POSITION_ONLY, color="k", linestyle="--", label="any position prior")
         ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2, groups)
-        ax.set(ylabel="AUROC", ylim=(0.3, 1.0), title=title)
+        low = 0.0 if key == "position_free_auroc" else 0.3  # position-free can fall below
+        ax.set(ylabel=HEADERS[key], ylim=(low, 1.0), title=title)
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

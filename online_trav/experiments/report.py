@@ -14,16 +14,25 @@ can be finished over several runs:
 
 One model per row is trained on labels from every preset of the spec (as the paper trains
 one model on all its conditions) and evaluated per preset on another seed of the world.
-Every table has the within-row AUROC beside the AUROC (the row prior's is 0.5); cells cached
-before it was measured show "–" there.
+Every table has the within-row and position-free AUROC beside the AUROC, and three scores
+of position alone beside the rows: the row prior, the 2-D position prior fitted on the
+held-out frames, and the label-position prior of each label set the rows learned from (the
+supervised bound's are its ground-truth masks); each scores 0.5 position-free. Cells are
+scored in one pass over the frames per label set, since a pass takes one label set. A cell
+cached before the position-free AUROC is scored again; one missing an older figure shows
+"–" there.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from online_trav.config import Config
-from online_trav.eval.evaluate import evaluate_models
+from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
+from online_trav.eval.training_labels import label_masks_of
 from online_trav.experiments.report_output import markdown, write_grids
 from online_trav.experiments.report_plan import (
     ALL,
@@ -36,20 +45,48 @@ from online_trav.experiments.report_plan import (
 )
 from online_trav.files import read_json, write_json
 from online_trav.labeling.run import label_source
+from online_trav.labelset import LabelSet
 from online_trav.learning.offline import CHECKPOINT_NAME, train_offline
 from online_trav.sources import open_source
 
 SUMMARY_NAME = "train_summary.json"
+NEWEST_FIGURE = "position_free_auroc"
+"""A cell without it was made before the position-free AUROC and its priors: made again."""
+LabelSource = tuple[str, bool]
+"""What a model learned from: its label set, and whether from its ground truth instead."""
+
+
+def _label_source(train: dict) -> LabelSource | None:
+    return (train["labels"], bool(train.get("supervised"))) if train.get("labels") else None
+
+
+def _learned_masks(source: LabelSource | None) -> Iterator[np.ndarray] | None:
+    """The masks of the label-position prior: the set's PU labels, or its ground truth for
+    the supervised bound, which learned from that."""
+    if source is None:
+        return None
+    labels, supervised = source
+    if not supervised:
+        return label_masks_of(labels)
+    truth = LabelSet(labels)
+    return (m for m in map(truth.gt, range(len(truth))) if m is not None)
 
 
 def _score_missing(
     paths: dict[str, Path], trained: dict, frames, config: Config, computed: list[str]
 ) -> dict[str, dict]:
-    """Every row's evaluation: read from its cell, or (for rows whose cell is missing) made
-    in one pass over ``frames()`` and written there."""
-    missing = {n: trained[n]["checkpoint"] for n, path in paths.items() if not path.is_file()}
-    if missing:
-        for name, result in evaluate_models(missing, frames(), config).items():
+    """Every row's evaluation: read from its cell, or (for rows whose cell is missing or
+    predates the position-free AUROC) made in one pass over ``frames()`` per label set the
+    rows learned from, and written there."""
+    by_source: dict[LabelSource | None, dict[str, str]] = {}
+    for name, path in paths.items():
+        cell = _read(path)
+        if cell is None or NEWEST_FIGURE not in cell:
+            source = _label_source(trained[name])
+            by_source.setdefault(source, {})[name] = trained[name]["checkpoint"]
+    for source, missing in by_source.items():
+        scored = evaluate_models(missing, frames(), config, _learned_masks(source))
+        for name, result in scored.items():
             write_json(paths[name], result)
             computed.append(f"cells/{paths[name].stem}")
     return {name: _read(path) for name, path in paths.items()}
@@ -110,7 +147,8 @@ def run_report(plan: ReportPlan) -> dict:
                      "train": trained[r.name], "conditions": _by_condition(cells[r.name])}
             for r in plan.rows
         },
-        "row_prior": _by_condition(cells[plan.rows[0].name], prior=True),
+        "row_prior": _by_condition(cells[plan.rows[0].name], "reference"),
+        "references": _references(cells, trained),
         "other_data": other,
     }
     write_json(plan.out / "report.json", report)
@@ -134,17 +172,47 @@ def _score_elsewhere(plan: ReportPlan, trained: dict, computed: list[str]) -> di
             computed,
         )
         out[spec] = {name: {k: r.get(k) for k in SHORT_KEYS} for name, r in results.items()}
-        prior = results[rows[0].name]["reference"]
-        out[spec]["row_prior"] = {k: prior.get(k) for k in SHORT_KEYS}
+        for key, ref in _references(results, trained).items():
+            out[spec][key] = {k: ref["conditions"][ALL][k] for k in SHORT_KEYS}
     return out
 
 
-def _by_condition(cell: dict, prior: bool = False) -> dict[str, dict]:
-    """{condition or 'all': metrics} of one evaluation (the row prior's with ``prior``); a
-    figure the cell predates is None."""
-    pick = (lambda m: m["reference"]) if prior else (lambda m: m)
-    out = {ALL: {k: pick(cell).get(k) for k in MAIN_KEYS}}
-    for name, metrics in cell.get("conditions", {}).items():
-        out[name] = {k: pick(metrics).get(k) for k in MAIN_KEYS}
-    return out
+def _by_condition(cell: dict, prior: str | None = None) -> dict[str, dict]:
+    """{condition or 'all': metrics} of one evaluation, or of its ``prior`` (``reference``,
+    the row prior, or POSITION_PRIOR or LABEL_PRIOR); a figure the cell predates is None."""
+    levels = {ALL: cell, **cell.get("conditions", {})}
+    pick = (lambda m: m.get(prior) or {}) if prior else (lambda m: m)
+    return {name: {k: pick(m).get(k) for k in MAIN_KEYS} for name, m in levels.items()}
+
+
+def _references(cells: dict[str, dict], trained: dict) -> dict[str, dict]:
+    """{key: {title, rows, conditions}} of the scores of position alone beside ``cells``
+    (row name: evaluation): the row and 2-D position priors, the same in every cell as they
+    see only the frames, then the label-position prior of each label set a row learned
+    from; ``rows`` are the rows each stands beside (a table shows those of its rows)."""
+    first = next(iter(cells.values()))
+    refs = {
+        key: {"title": title, "rows": list(cells), "conditions": _by_condition(first, prior)}
+        for key, title, prior in (("row_prior", "Row prior", "reference"),
+                                  (POSITION_PRIOR, "2-D position prior", POSITION_PRIOR))
+        if prior in first
+    }
+    for name, cell in cells.items():
+        source = _label_source(trained[name])
+        if source is None or LABEL_PRIOR not in cell:
+            continue
+        key, title = _label_prior_name(source)
+        refs.setdefault(
+            key, {"title": title, "rows": [], "conditions": _by_condition(cell, LABEL_PRIOR)}
+        )["rows"].append(name)
+    return refs
+
+
+def _label_prior_name(source: LabelSource) -> tuple[str, str]:
+    """The key and title of a label set's label-position prior."""
+    labels, supervised = source
+    variant = Path(labels).name
+    if supervised:
+        return f"{LABEL_PRIOR}.{variant}.gt", f"Label-position prior of labels/{variant} gt"
+    return f"{LABEL_PRIOR}.{variant}", f"Label-position prior of labels/{variant}"
 

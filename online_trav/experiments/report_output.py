@@ -32,12 +32,24 @@ def markdown(report: dict) -> str:
         f"evaluated on `{report['eval']['source']}` stride {report['eval']['stride']}. "
         f"Training budget per cell: {budget if budget is not None else 'none'} min "
         f"(at most {report['max_epochs']} epochs).",
+        "",
+        "Position-free: the AUROC over (traversable, not traversable) pairs at one pixel"
+        " location in two frames; any score of position alone gets 0.5, so the three priors"
+        " (row, 2-D position fitted on the held-out frames, label position: how often each"
+        " pixel is a positive in the labels a row learned from) score 0.5 there. A row that"
+        " does not beat them on every figure has learned nothing an image is needed for.",
         *_methods_table(report),
-        *_ablations_table(report["rows"]),
+        *_ablations_table(report),
     ]
     if report["other_data"]:
-        lines += _real_data_table(report["rows"], report["other_data"])
+        lines += _real_data_table(report)
     return "\n".join(lines) + "\n"
+
+
+def _references_of(report: dict, table: set[str]) -> list[dict]:
+    """The references that stand beside a table of these rows: the row and 2-D position
+    priors, and the label-position prior of each label set the rows learned from."""
+    return [ref for ref in report["references"].values() if table & set(ref["rows"])]
 
 
 def _short_header() -> str:
@@ -63,14 +75,14 @@ def _methods_table(report: dict) -> list[str]:
         published = " / ".join(_fmt((paper or {}).get(k)) for k in PAPER_KEYS) if paper else "–"
         return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
 
-    for row in report["rows"].values():
-        if row["table"] == "main":
-            lines.append(line(row["title"], row["conditions"], row["paper"]))
-    lines.append(line("Row prior (reference)", report["row_prior"], None))
+    main = {name: row for name, row in report["rows"].items() if row["table"] == "main"}
+    lines += [line(row["title"], row["conditions"], row["paper"]) for row in main.values()]
+    lines += [line(f"{ref['title']} (reference)", ref["conditions"], None)
+              for ref in _references_of(report, set(main))]
     return lines
 
 
-def _ablations_table(rows: dict) -> list[str]:
+def _ablations_table(report: dict) -> list[str]:
     lines = [
         "",
         "## Ablations (all conditions)",
@@ -78,23 +90,35 @@ def _ablations_table(rows: dict) -> list[str]:
         "| variant | " + " | ".join(HEADERS[k] for k in SHORT_KEYS) + " | paper AUROC |",
         "|---|" + "---|" * (len(SHORT_KEYS) + 1),
     ]
-    for row in rows.values():
-        if row["table"] == "ablation" or row["title"] == "Ours":
-            by = row["conditions"][ALL]
-            paper = (row["paper"] or {}).get("auroc")
-            lines.append(f"| {row['title']} | " + " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
-                         + f" | {_fmt(paper)} |")
+
+    def line(title: str, by: dict, paper: float | None) -> str:
+        figures = " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
+        return f"| {title} | {figures} | {_fmt(paper)} |"
+
+    shown = {name: row for name, row in report["rows"].items()
+             if row["table"] == "ablation" or row["title"] == "Ours"}
+    lines += [line(row["title"], row["conditions"][ALL], (row["paper"] or {}).get("auroc"))
+              for row in shown.values()]
+    lines += [line(f"{ref['title']} (reference)", ref["conditions"][ALL], None)
+              for ref in _references_of(report, set(shown))]
     return lines
 
 
-def _real_data_table(rows: dict, other_data: dict) -> list[str]:
+def _title(report: dict, name: str) -> str:
+    """A real-data column's title: a row's, or a reference's."""
+    if name in report["rows"]:
+        return report["rows"][name]["title"]
+    return report["references"].get(name, {}).get("title", name)
+
+
+def _real_data_table(report: dict) -> list[str]:
+    other_data = report["other_data"]
     columns = next(iter(other_data.values()))
     lines = [
         "",
         "## Real data (models trained on the synthetic world)",
         "",
-        "| source | " + " | ".join(rows[n]["title"] if n in rows else "Row prior"
-                                    for n in columns) + " |",
+        "| source | " + " | ".join(_title(report, n) for n in columns) + " |",
         "|---|" + "---|" * len(columns),
     ]
     for spec, by in other_data.items():

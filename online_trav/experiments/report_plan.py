@@ -14,13 +14,16 @@ from online_trav.learning.checkpoint import ADDED_SETTINGS
 PLAN_NAME = "plan.json"
 SPEED_ONLY = ("train.threads", "train.workers")
 """Settings that change how fast a cell is made, not what it holds: free to differ."""
-MAIN_KEYS = ("auroc", "within_row_auroc", "maxf", "ap", "pre", "rec", "fpr", "fnr")
-SHORT_KEYS = ("auroc", "within_row_auroc", "maxf", "ap")
+FIGURE_SETTINGS = ("evaluation.location_bins",)
+"""Settings of figures added after a folder's cells were made: such a folder takes the
+value given now, since the cells that lack the figure are scored again with it."""
+SHORT_KEYS = ("auroc", "within_row_auroc", "position_free_auroc", "maxf", "ap")
+MAIN_KEYS = (*SHORT_KEYS, "pre", "rec", "fpr", "fnr")
 PAPER_KEYS = ("auroc", "maxf", "ap")
-"""The figures the paper publishes (it has no within-row AUROC)."""
+"""The figures the paper publishes (it has no within-row or position-free AUROC)."""
 HEADERS = {
-    "auroc": "AUROC", "within_row_auroc": "within-row", "maxf": "MaxF", "ap": "AP",
-    "pre": "PRE", "rec": "REC", "fpr": "FPR", "fnr": "FNR",
+    "auroc": "AUROC", "within_row_auroc": "within-row", "position_free_auroc": "position-free",
+    "maxf": "MaxF", "ap": "AP", "pre": "PRE", "rec": "REC", "fpr": "FPR", "fnr": "FNR",
 }
 ALL = "all"
 
@@ -131,7 +134,9 @@ def check_plan(plan: ReportPlan) -> None:
         return
     # a setting added after the folder was made held the value older code had
     added = {f"{section}.{key}": value for (section, key), value in ADDED_SETTINGS.items()}
-    held = {**added, **read_json(path)}
+    saved = read_json(path)
+    adopted = {k: wanted[k] for k in FIGURE_SETTINGS if k not in saved and k in wanted}
+    held = {**added, **adopted, **saved}
     differ = [
         (k, held.get(k), wanted.get(k))
         for k in sorted(held | wanted)
@@ -143,6 +148,8 @@ def check_plan(plan: ReportPlan) -> None:
             f"report folder {plan.out} holds cells made with other settings ({shown}); give"
             " the same ones (--config, --set, --minutes) or another --out"
         )
+    if adopted:  # from now on the folder's cells are made with it
+        write_json(path, {**saved, **adopted}, indent=1)
 
 
 def select_rows(names: str | None) -> tuple[Row, ...]:
