@@ -22,8 +22,10 @@ def _frames(seed: int, frames: int = 6, rows: int = 5, width: int = 7) -> np.nda
     return rng.choice(np.array([0, 1, 2, IGNORE], np.uint8), size=(frames, rows, width))
 
 
-def _histogram(scores: np.ndarray, gt: np.ndarray, bins: int, grid=None) -> LocationHistogram:
-    hist = LocationHistogram(bins, grid)
+def _histogram(
+    scores: np.ndarray, gt: np.ndarray, bins: int, grid=None, calibrate: int = 0
+) -> LocationHistogram:
+    hist = LocationHistogram(bins, grid, calibrate)
     for s, g in zip(scores, gt, strict=True):
         hist.add(s, g)
     return hist
@@ -65,6 +67,19 @@ def test_position_free_auroc_counts_the_pairs_of_each_location():
     merged = _histogram(scores[:3], gt[:3], bins)
     merged.merge(_histogram(scores[3:], gt[3:], bins))
     assert merged.auroc() == hist.auroc()
+
+
+def test_bins_at_score_quantiles_keep_a_narrow_band_of_scores_apart():
+    """A model whose scores all lie in [0.98, 1] (cosines near 1): equal bins tie every
+    pair and report 0.5; bins at the first pixels' quantiles keep the exact figure."""
+    gt = _frames(8, frames=12, rows=6, width=8)
+    rng = np.random.default_rng(9)
+    scores = 0.98 + 0.02 * np.clip(0.4 * (gt == 1) + 0.6 * rng.random(gt.shape), 0, 1)
+    exact = _histogram(scores, gt, 100_000).auroc()
+    assert _histogram(scores, gt, 16).auroc() == 0.5
+    calibrated = _histogram(scores, gt, 16, calibrate=100)
+    assert calibrated.auroc() == pytest.approx(exact, abs=0.02) and exact > 0.7
+    assert len(calibrated.edges) == 15
 
 
 def test_a_coarser_grid_maps_frames_by_relative_position():

@@ -133,7 +133,8 @@ def _assert_position_free(report: dict) -> None:
     ]
     assert refs["label_position_prior.base.gt"]["rows"] == ["supervised"]
     assert refs["label_position_prior.no_occlusion"]["rows"] == ["no_occlusion"]
-    for ref in refs.values():
-        assert {m["position_free_auroc"] for m in ref["conditions"].values()} == {0.5}
+    for ref in refs.values():  # None where no location of a condition holds both classes
+        assert ref["conditions"]["all"]["position_free_auroc"] == 0.5
+        assert {m["position_free_auroc"] for m in ref["conditions"].values()} <= {0.5, None}
         assert set(ref["conditions"]) == {"all", "unpaved", "snowy"}
     assert refs["position_prior"]["conditions"]["all"]["within_row_auroc"] > 0.5

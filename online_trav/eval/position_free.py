@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from online_trav.eval.metrics import grouped_auroc, metrics_from_counts, score_bins
+from online_trav.eval.metrics import grouped_auroc, metrics_from_counts
 from online_trav.frames import IGNORE
 
 POSITION_ONLY = 0.5
@@ -33,21 +33,38 @@ def location_index(shape: tuple[int, int], grid: tuple[int, int]) -> np.ndarray:
     return row[:, None] * cols + col[None, :]
 
 
+CALIBRATION_PIXELS = 1_000_000
+"""Valid pixels whose scores place a location histogram's bin edges (about ten frames)."""
+
+
+def quantile_edges(scores: np.ndarray, bins: int) -> np.ndarray:
+    """``bins - 1`` inner bin edges at the quantiles of ``scores``: each bin then holds
+    about as many pixels. Equal-width bins on [0, 1] tie every pair of a model whose scores
+    sit in a narrow band (a bank readout's cosines near 1), which pulls the figure to 0.5;
+    binning by any increasing function of the score leaves the ranking as it is."""
+    return np.unique(np.quantile(scores, np.arange(1, bins) / bins))
+
+
 class LocationHistogram:
     """Streaming position-free AUROC: traversable and not traversable pixels counted per
     location and score bin. The first frame's size is the grid unless ``grid`` is given (a
     coarser grid lets the column or row inside a cell leak back in; say how much where one
-    is used). Counts are int32 (a location gains at most one pixel a frame) and wait in
-    batches, as ``RowHistogram``'s do: one bincount over a
-    192 x 512 x 64-bin histogram costs more than the frame's pixels."""
+    is used). The bin edges are the score quantiles of the first ``calibrate`` valid pixels
+    (0: equal bins on [0, 1]). Counts are int32 and wait in batches, as ``RowHistogram``'s
+    do: one bincount over a 192 x 512 x 64-bin histogram costs more than a frame's pixels."""
 
-    def __init__(self, bins: int, grid: tuple[int, int] | None = None):
+    def __init__(
+        self, bins: int, grid: tuple[int, int] | None = None, calibrate: int = CALIBRATION_PIXELS
+    ):
         if bins < 2:
             raise ValueError(f"a location histogram needs >= 2 bins, got {bins}")
         self.bins = bins
         self.grid: tuple[int, int] | None = None
+        self.edges: np.ndarray | None = None if calibrate else np.arange(1, bins) / bins
+        self._calibrate = calibrate
         self._counts = np.zeros((2, 0, bins), dtype=np.int32)
         self._index: dict[tuple[int, int], np.ndarray] = {}
+        self._raw: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # before the edges
         self._waiting: list[np.ndarray] = []
         self._waiting_cells = 0
         if grid is not None:
@@ -73,13 +90,27 @@ class LocationHistogram:
         if index is None:
             index = self._index[gt.shape] = location_index(gt.shape, self.grid)
         keep = gt != IGNORE
-        cells = index[keep] * self.bins + score_bins(scores[keep], self.bins)
-        self._waiting.append(cells + self.locations * self.bins * (gt[keep] == 1))
-        self._waiting_cells += self._waiting[-1].size
+        self._raw.append((index[keep], scores[keep], gt[keep] == 1))
+        if self.edges is None and sum(len(r[1]) for r in self._raw) < self._calibrate:
+            return
+        self._bin_raw()
         if self._waiting_cells >= self._counts.size:
             self._count()
 
+    def _bin_raw(self) -> None:
+        """Bin the pixels kept so far, placing the edges first if they are not yet."""
+        if not self._raw:
+            return
+        if self.edges is None:
+            self.edges = quantile_edges(np.concatenate([r[1] for r in self._raw]), self.bins)
+        for location, score, positive in self._raw:
+            cells = location * self.bins + np.searchsorted(self.edges, score, side="right")
+            self._waiting.append(cells + self.locations * self.bins * positive)
+            self._waiting_cells += cells.size
+        self._raw = []
+
     def _count(self) -> None:
+        self._bin_raw()
         if self._waiting:
             flat = np.bincount(np.concatenate(self._waiting), minlength=self._counts.size)
             self._counts += flat.reshape(self._counts.shape).astype(np.int32)
@@ -98,10 +129,12 @@ class LocationHistogram:
         return self._counts[0]
 
     def merge(self, other: LocationHistogram) -> None:
+        """Add another histogram's counts: same bins, grid and score edges."""
         if other.bins != self.bins:
             raise ValueError(
                 f"cannot merge location histograms of {other.bins} and {self.bins} bins"
             )
+        theirs = np.stack([other.neg, other.pos])  # places their edges
         if other.grid is None:
             return
         if self.grid is None:
@@ -109,7 +142,11 @@ class LocationHistogram:
         if other.grid != self.grid:
             raise ValueError(f"cannot merge location grids {other.grid} and {self.grid}")
         self._count()
-        self._counts += np.stack([other.neg, other.pos])
+        if self.edges is None:
+            self.edges = other.edges
+        if not np.array_equal(self.edges, other.edges):
+            raise ValueError("cannot merge location histograms binned at other score edges")
+        self._counts += theirs
 
     def auroc(self) -> float | None:
         """The position-free AUROC, or None while no location holds both classes."""
@@ -139,7 +176,7 @@ def fixed_map_figures(score_map: np.ndarray, pos: np.ndarray, neg: np.ndarray) -
     return {
         "auroc": metrics.pop("auroc"),
         "within_row_auroc": within,
-        "position_free_auroc": POSITION_ONLY if p.sum() and n.sum() else None,
+        "position_free_auroc": POSITION_ONLY if (p * n).sum() else None,
         **metrics,
     }
 

@@ -1,9 +1,9 @@
-"""The PU labels a model learned from, found from where it was trained: the input of the
+"""The labels a model learned from, found from where it was trained: the input of the
 label-position prior (how often each pixel is a positive in those labels).
 
 A label set's ``labels/``; a stream run's replay memory (its stored labels, provisional
 ones included, as the trainer drew them); or an offline run, whose ``summary.json`` names
-its label set.
+its label set (the ground truth of it for a supervised run: 1 is traversable there).
 """
 
 from __future__ import annotations
@@ -28,9 +28,12 @@ def label_masks_of(where: str | Path) -> Iterator[np.ndarray]:
         return (labels.label(i) for i in range(len(labels)))
     if (folder / REPLAY_NAME).is_file():
         return _replay_masks(folder / REPLAY_NAME)
-    summary = folder / "summary.json"
-    if summary.is_file() and read_json(summary).get("labels"):
-        return label_masks_of(read_json(summary)["labels"])
+    summary = read_json(folder / "summary.json") if (folder / "summary.json").is_file() else {}
+    if summary.get("labels") and summary.get("supervised"):
+        labels = LabelSet(summary["labels"])  # the bound learned from the ground truth
+        return (m for m in (labels.gt(i) for i in range(len(labels))) if m is not None)
+    if summary.get("labels"):
+        return label_masks_of(summary["labels"])
     raise ValueError(
         f"{path}: no training labels found (a label set with labels/, a stream run with"
         f" {REPLAY_NAME}, or a run whose summary.json names its labels)"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from online_trav.eval.score_images import mask_image, score_image, titled
 from online_trav.experiments.report_plan import (
     ALL,
     HEADERS,
@@ -133,29 +134,6 @@ def _real_data_table(report: dict) -> list[str]:
     return lines
 
 
-def _color(score: np.ndarray) -> np.ndarray:
-    """A score map in [0, 1] as an RGB image (turbo colour map)."""
-    gray = np.clip(score * 255, 0, 255).astype(np.uint8)
-    return cv2.applyColorMap(gray, cv2.COLORMAP_TURBO)[..., ::-1]
-
-
-def _mask_image(mask: np.ndarray) -> np.ndarray:
-    """1 white, 0 black, 255 (ignore) grey."""
-    out = np.where(mask == 1, 255, 0).astype(np.uint8)
-    out[mask == 255] = 128
-    return np.repeat(out[..., None], 3, axis=2)
-
-
-def _titled(tile: np.ndarray, title: str) -> np.ndarray:
-    """The tile with its title written in its top-left corner."""
-    tile = np.ascontiguousarray(tile)
-    scale = max(tile.shape[0] / 400, 0.3)
-    for color, width in (((0, 0, 0), 3), ((255, 255, 255), 1)):
-        cv2.putText(tile, title, (4, int(16 * scale) + 4), cv2.FONT_HERSHEY_SIMPLEX, scale,
-                    color, width, cv2.LINE_AA)
-    return tile
-
-
 def write_grids(plan: ReportPlan, trained: dict[str, dict]) -> list[str]:
     """Per condition, the middle labeled frame of the base label set: image, PU label,
     ground truth, then every main-table row's score map. Returns the files written."""
@@ -170,11 +148,11 @@ def write_grids(plan: ReportPlan, trained: dict[str, dict]) -> list[str]:
     for condition, indices in by_condition.items():
         i = indices[len(indices) // 2]
         frame = labels.frame(i)
-        tiles = [_titled(frame.image, f"{condition} frame {frame.index}"),
-                 _titled(_mask_image(labels.label(i)), "PU label")]
+        tiles = [titled(frame.image, f"{condition} frame {frame.index}"),
+                 titled(mask_image(labels.label(i)), "PU label")]
         if frame.gt_mask is not None:
-            tiles.append(_titled(_mask_image(frame.gt_mask), "ground truth"))
-        tiles += [_titled(_color(m.score(frame.image)[0].numpy()), title)
+            tiles.append(titled(mask_image(frame.gt_mask), "ground truth"))
+        tiles += [titled(score_image(m.score(frame.image)[0].numpy()), title)
                   for title, m in models.items()]
         path = plan.out / f"grid_{condition}.png"
         cv2.imwrite(str(path), np.concatenate(tiles, axis=0)[..., ::-1])

@@ -87,7 +87,11 @@ def scoring_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], Config]:
 
 # settings added after checkpoints were written, with the value the older files were made
 # with where it differs from today's default
-ADDED_SETTINGS = {("model", "width"): 1.0, ("model", "readout"): "centre"}
+ADDED_SETTINGS = {
+    ("model", "width"): 1.0,
+    ("model", "readout"): "centre",
+    ("model", "location_rank_weight"): 0.0,
+}
 
 
 def made_with(saved: dict) -> Config:
