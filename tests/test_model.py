@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -21,10 +22,10 @@ from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
 from online_trav.model.loss import (
     cell_labels,
+    location_rank_loss,
     nt_xent,
     per_dim_nll,
     realnvp_loss,
-    location_rank_loss,
     row_rank_loss,
     sinkhorn,
 )
@@ -455,3 +456,20 @@ def test_realnvp_flow_ablation_keeps_the_paper_model_with_per_pixel_couplings():
     assert hasattr(model, "centre") and hasattr(model, "prototypes")
     fastflow = TravModel(tiny_config())
     assert [b.subnet[0].kernel_size for b in fastflow.flow.blocks][:2] == [(3, 3), (1, 1)]
+
+
+def test_border_padding_other_than_zeros_tells_no_cell_where_it_is():
+    """A uniform image: with replicate padding every cell of every layer sees the same, so
+    the score is one value everywhere; zero padding marks the border, and the score varies.
+    Padding changes no parameter name."""
+    image = np.full((32, 64, 3), 120, np.uint8)
+    torch.manual_seed(0)
+    zeros = TravModel(tiny_config(readout="centre"))
+    torch.manual_seed(0)
+    replicate = TravModel(tiny_config(readout="centre", padding="replicate"))
+    assert list(zeros.state_dict()) == list(replicate.state_dict())
+    with torch.no_grad():
+        flat = replicate.score(image)[0]
+        varied = zeros.score(image)[0]
+    assert float(flat.max() - flat.min()) < 1e-5
+    assert float(varied.max() - varied.min()) > 1e-4

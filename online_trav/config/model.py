@@ -38,6 +38,12 @@ class ModelConfig(Section):
         gt=0,
         description="images are resized to this height (aspect kept) to learn and score",
     )
+    padding: Literal["zeros", "replicate", "reflect"] = Field(
+        "zeros",
+        description="how convolutions pad the border: zeros (torchvision's) tell every cell"
+        " where the image border is, so the network can learn where drivable ground"
+        " usually lies; replicate and reflect do not",
+    )
     pixel_mean: list[float] = Field(IMAGENET_MEAN, description="input normalisation (ImageNet)")
     pixel_std: list[float] = Field(IMAGENET_STD, description="input normalisation (ImageNet)")
     feature_dim: int = Field(128, gt=1, description="per-pixel feature size d (paper: 128)")

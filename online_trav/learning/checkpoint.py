@@ -91,6 +91,7 @@ ADDED_SETTINGS = {
     ("model", "width"): 1.0,
     ("model", "readout"): "centre",
     ("model", "location_rank_weight"): 0.0,
+    ("model", "padding"): "zeros",
 }
 
 

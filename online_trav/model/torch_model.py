@@ -38,6 +38,16 @@ def evaluating(model: nn.Module) -> Iterator[nn.Module]:
         model.train(was_training)
 
 
+def pad_borders(model: nn.Module, mode: str) -> None:
+    """Every padded convolution of ``model`` pads by ``mode``. Zeros tell a CNN where the
+    image border is, so deep cells know their place in the picture; a copy of the border
+    ('replicate') or its mirror ('reflect') says nothing of it. The weights and their names
+    stay as they are."""
+    for module in model.modules():
+        if isinstance(module, nn.Conv2d) and any(module.padding):
+            module.padding_mode = mode
+
+
 class TravModel(nn.Module):
     """``forward`` takes normalised images and returns everything the losses need;
     ``score`` takes raw RGB images and returns traversability in [0, 1] at their size.
@@ -60,6 +70,7 @@ class TravModel(nn.Module):
         self.view_head: nn.Module | None = None
         self.method = method_of(cfg.method)
         self.method.build(self, cfg, d)
+        pad_borders(self, cfg.padding)
 
     def remember(self, z: torch.Tensor, cells: torch.Tensor) -> None:
         """Show the readout bank (where the readout has one) flow vectors ``z`` of frames as
