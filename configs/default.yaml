@@ -45,6 +45,7 @@ model:
   output_stride: 16  # backbone stride, reached by dilating layer3/layer4 (PSPNet: 8)
   width: 0.5  # channel multiplier of the trunk's stages (torchvision's files need 1; configs/full_width.yaml)
   image_height: 112  # images are resized to this height (aspect kept) to learn and score
+  padding: zeros  # how convolutions pad the border: zeros (torchvision's) tell every cell where the image border is, so the network can learn where drivable ground usually lies; replicate and reflect do not
   pixel_mean: [0.485, 0.456, 0.406]  # input normalisation (ImageNet)
   pixel_std: [0.229, 0.224, 0.225]  # input normalisation (ImageNet)
   feature_dim: 128  # per-pixel feature size d (paper: 128)
@@ -535,6 +536,7 @@ online:
   eval_window: 50  # frames of the running prequential metrics
   eval_window_bins: 1000  # score bins of per-frame histograms
   eval_window_row_bins: 50  # score bins per row of the per-frame histograms behind the running and tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts)
+  eval_location_grid: [24, 64]  # (rows, columns) of the pixels the prequential position-free AUROC samples, one at the centre of each cell: each location stays one pixel position, so a score of position alone still scores 0.5 (counting a cell's every pixel on its location let the 2-D position prior score 0.52 at 48 x 128 and 0.55 at 24 x 64 on the synthetic world); over 20 frames the 24 x 64 lattice's figure differed from the full frame's by 0.003 (standard deviation; 0.0016 over 50). Each frame is compared with the max(eval_window, eval_tail) frames before it: 0.7-1 ms a frame at 24 x 64, 1.8 at 32 x 96, 3.1 at 48 x 128 on 2 cores
   eval_tail: 100  # last frames of a segment reported apart
   eval_save_every: 50  # frames between two saves of the prequential counts (RUN/prequential.npz), so that a killed run resumes its figures; fewer than labeling.horizon loses none; 0: at the end only
   recovery_auroc: 0.9  # running AUROC that counts as recovered after a change

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, PositiveInt
 
 from online_trav.config.base import Section
 
@@ -187,6 +187,17 @@ class OnlineConfig(Section):
         gt=1,
         description="score bins per row of the per-frame histograms behind the running and"
         " tail within-row AUROC (memory: max(eval_window, eval_tail) x rows x bins x 2 counts)",
+    )
+    eval_location_grid: tuple[PositiveInt, PositiveInt] = Field(
+        (24, 64),
+        description="(rows, columns) of the pixels the prequential position-free AUROC"
+        " samples, one at the centre of each cell: each location stays one pixel position,"
+        " so a score of position alone still scores 0.5 (counting a cell's every pixel on"
+        " its location let the 2-D position prior score 0.52 at 48 x 128 and 0.55 at 24 x"
+        " 64 on the synthetic world); over 20 frames the 24 x 64 lattice's figure differed"
+        " from the full frame's by 0.003 (standard deviation; 0.0016 over 50). Each frame"
+        " is compared with the max(eval_window, eval_tail) frames before it: 0.7-1 ms a frame"
+        " at 24 x 64, 1.8 at 32 x 96, 3.1 at 48 x 128 on 2 cores",
     )
     eval_tail: int = Field(100, gt=0, description="last frames of a segment reported apart")
     eval_save_every: int = Field(

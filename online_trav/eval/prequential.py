@@ -3,14 +3,17 @@ can have been trained on, and the scores are compared with ground truth as they 
 
 Metrics are kept per condition segment (a new segment starts whenever the condition
 changes), for the last ``tail`` frames of each segment, and as a running window inside the
-segment, all beside the row prior on the same pixels, each with its within-row AUROC.
-Memory is bounded: per-frame histograms live only in the window and tail queues (the
-within-row ones in coarse bins, kept as running sums).
+segment, all beside the row prior on the same pixels, each with its within-row AUROC and
+its position-free AUROC (exact, on a lattice of sampled pixels, ``prequential_locations``;
+the row prior's is 0.5 there too). Memory is bounded: per-frame histograms live only in the
+window and tail queues (the within-row ones in coarse bins, kept as running sums), and the
+position-free figures keep the current segment's last frames' sampled pixels.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +30,9 @@ from online_trav.eval.metrics import (
     row_prior_within_row,
     valid_pixels,
 )
+from online_trav.eval.position_free import POSITION_ONLY
 from online_trav.eval.prequential_figure import draw_curves, draw_marks
+from online_trav.eval.prequential_locations import LocationPairs, LocationSampler
 
 SUMMARY_KEYS = ("auroc", "maxf", "ap")
 DIGITS = 4
@@ -46,10 +51,33 @@ def _metrics(hist: ScoreHistogram) -> dict[str, float] | None:
     return {k: _rounded(full[k]) for k in SUMMARY_KEYS}
 
 
-def _figures(hist: ScoreHistogram, within_row: float | None) -> dict | None:
-    """``_metrics`` and the within-row AUROC of the same pixels, or None."""
+def _figures(
+    hist: ScoreHistogram, within_row: float | None, position_free: float | None
+) -> dict | None:
+    """``_metrics`` and the within-row and position-free AUROC of the same pixels, or None."""
     found = _metrics(hist)
-    return found and {**found, "within_row_auroc": _rounded(within_row)}
+    return found and {
+        **found,
+        "within_row_auroc": _rounded(within_row),
+        "position_free_auroc": _rounded(position_free),
+    }
+
+
+def _position_only(model_figure: float | None) -> float | None:
+    """The position-free AUROC of a score of position alone (the row prior) on the pixels a
+    model's figure came from: 0.5 wherever the model's has a pair."""
+    return None if model_figure is None else POSITION_ONLY
+
+
+def _best(best: float | None, value: float | None) -> float | None:
+    """The higher of a best figure so far and a new one (None: not yet measured)."""
+    if value is None or (best is not None and best >= value):
+        return best
+    return value
+
+
+def _less_margin(value: float | None, margin: float) -> float | None:
+    return None if value is None else value - margin
 
 
 def _merged(hists, bins: int) -> ScoreHistogram:
@@ -78,10 +106,14 @@ class RowWindow:
             self.total.add_counts(-pos, -neg)
 
 
+WINDOW, TAIL, RECENT = range(3)
+"""The position-free windows of a segment: the running one, the tail, the recovery one."""
+
+
 @dataclass
 class Segment:
     """One condition's run of frames: its histograms, the recent frames' coarse ones and the
-    running window and tail of its within-row counts."""
+    running window and tail of its within-row and position-free counts."""
 
     condition: str
     start: int
@@ -92,10 +124,12 @@ class Segment:
     row_window: RowWindow
     row_tail: RowWindow
     row_recent: RowWindow  # the short window that recovery is measured on
+    locations: LocationPairs  # its windows: WINDOW, TAIL and RECENT
     end: int = 0
     frames: int = 0
     best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
     best_tail_within_row_auroc: float | None = None  # and best within-row AUROC
+    best_tail_position_free_auroc: float | None = None  # and best position-free AUROC
 
     def add_rows(self, cells: np.ndarray, coarse: np.ndarray) -> None:
         """A frame's within-row cells for the segment, and its coarse counts (int32: one
@@ -122,6 +156,7 @@ class Prequential:
         self.recovery_auroc = online.recovery_auroc
         self.recovery_margin = online.recovery_margin
         self.recovery_window = online.recovery_window
+        self.sampler = LocationSampler(online.eval_location_grid)
         self.segments: list[Segment] = []
         self.overall = (ScoreHistogram(self.bins), ScoreHistogram(self.bins))
         self.rows = 0  # image rows of the within-row counts: the first frame's
@@ -138,6 +173,9 @@ class Prequential:
             row_window=RowWindow(self.window, self.window_row_bins),
             row_tail=RowWindow(self.tail, self.window_row_bins),
             row_recent=RowWindow(self.recovery_window, self.window_row_bins),
+            locations=LocationPairs(
+                (self.window, self.tail, self.recovery_window), self.sampler.locations
+            ),
         )
 
     def add(
@@ -146,10 +184,13 @@ class Prequential:
         condition = condition or "all"
         self.rows = self.rows or gt.shape[0]
         if not self.segments or self.segments[-1].condition != condition:
+            if self.segments:
+                self.segments[-1].locations.close()
             self.segments.append(self._segment(condition, index))
         seg = self.segments[-1]
         self._add_scores(seg, score, gt)
         self._add_within_row(seg, score, gt)
+        seg.locations.push(*self.sampler.sample(score, gt))
         seg.frames += 1
         seg.end = index
         recent = list(seg.recent)
@@ -189,14 +230,16 @@ class Prequential:
         seg.add_rows(cells, cell_counts(coarse, self.rows, self.window_row_bins))
 
     def _best_tail(self, seg: Segment, recent: list) -> None:
-        """Raise the segment's best tail AUROC and within-row AUROC to the last full tail's."""
+        """Raise the segment's best tail AUROC, within-row and position-free AUROC to the
+        last full tail's."""
         tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
-        if tail and (seg.best_tail_auroc is None or tail["auroc"] > seg.best_tail_auroc):
-            seg.best_tail_auroc = tail["auroc"]
-        within = seg.row_tail.total.auroc()
-        best = seg.best_tail_within_row_auroc
-        if within is not None and (best is None or within > best):
-            seg.best_tail_within_row_auroc = within
+        seg.best_tail_auroc = _best(seg.best_tail_auroc, tail and tail["auroc"])
+        seg.best_tail_within_row_auroc = _best(
+            seg.best_tail_within_row_auroc, seg.row_tail.total.auroc()
+        )
+        seg.best_tail_position_free_auroc = _best(
+            seg.best_tail_position_free_auroc, seg.locations.auroc(TAIL)
+        )
 
     def _series_row(
         self, index: int, condition: str, version: int, seg: Segment, recent: list
@@ -211,12 +254,22 @@ class Prequential:
             "version": version,
             "auroc": run and run["auroc"],
             "within_row_auroc": _rounded(seg.row_window.total.auroc()),
-            "recent_within_row_auroc": _rounded(seg.row_recent.total.auroc())
-            if len(seg.row_recent.queue) >= self.recovery_window
-            else None,
+            "position_free_auroc": _rounded(seg.locations.auroc(WINDOW)),
+            "recent_within_row_auroc": self._recent(
+                len(seg.row_recent.queue), seg.row_recent.total.auroc
+            ),
+            "recent_position_free_auroc": self._recent(
+                seg.locations.filled(RECENT), lambda: seg.locations.auroc(RECENT)
+            ),
             "reference_auroc": run_prior and run_prior["auroc"],
             "window_frames": len(window),
         }
+
+    def _recent(self, frames: int, auroc: Callable[[], float | None]) -> float | None:
+        """The ``auroc`` of the short window that recovery is measured on, holding ``frames``,
+        once it is full (a resumed run's position-free one refills after a state saved
+        without its counts)."""
+        return _rounded(auroc()) if frames >= self.recovery_window else None
 
     def latest(self, index: int) -> dict | None:
         """The series row of frame ``index`` if it is the last frame added, else None (a
@@ -246,54 +299,71 @@ class Prequential:
         return None
 
     def summary(self) -> dict:
-        segments = []
-        for seg in self.segments:
-            tail = list(seg.recent)[-self.tail :]
-            tail_model = _merged((w[0] for w in tail), self.window_bins)
-            tail_metrics = _figures(tail_model, seg.row_tail.total.auroc()) or {}
-            tail_level = tail_metrics.get("auroc")
-            if tail_level is not None:
-                tail_level -= self.recovery_margin
-            tail_within = tail_metrics.get("within_row_auroc")
-            if tail_within is not None:
-                tail_within -= self.recovery_margin
-            segments.append(
-                {
-                    "condition": seg.condition,
-                    "start": seg.start,
-                    "end": seg.end,
-                    "frames": seg.frames,
-                    **(_figures(seg.model, seg.rows.auroc()) or {}),
-                    "reference": _figures(seg.prior, row_prior_within_row(seg.rows)),
-                    "tail": {
-                        "frames": len(tail),
-                        **tail_metrics,
-                        "reference": _figures(
-                            _merged((w[1] for w in tail), self.window_bins),
-                            row_prior_within_row(seg.row_tail.total),
-                        ),
-                    },
-                    "best_tail_auroc": seg.best_tail_auroc,
-                    "best_tail_within_row_auroc": _rounded(seg.best_tail_within_row_auroc),
-                    "recovery_frames": self._recovery(seg, self.recovery_auroc),
-                    "recovery_to_tail_frames": self._recovery(seg, tail_level),
-                    # the within-row AUROC of the last recovery_window frames back at the
-                    # tail's, less the margin
-                    "recovery_within_row_frames": self._recovery(
-                        seg, tail_within, "recent_within_row_auroc"
-                    ),
-                }
-            )
-        rows = RowHistogram(self.row_bins)  # the segments' sum: one addition less a frame
+        rows = RowHistogram(self.row_bins)  # the segments' sums: one addition less a frame
         for seg in self.segments:
             rows.merge(seg.rows)
+        concordant, pairs = sum((seg.locations.segment for seg in self.segments), np.zeros(2))
+        position_free = float(concordant / pairs) if pairs else None
         return {
             "overall": {
-                **(_figures(self.overall[0], rows.auroc()) or {}),
-                "reference": _figures(self.overall[1], row_prior_within_row(rows)),
+                **(_figures(self.overall[0], rows.auroc(), position_free) or {}),
+                "reference": _figures(
+                    self.overall[1], row_prior_within_row(rows), _position_only(position_free)
+                ),
             },
-            "segments": segments,
+            "segments": [self._segment_summary(seg) for seg in self.segments],
             "recovery_auroc": self.recovery_auroc,
+        }
+
+    def _segment_summary(self, seg: Segment) -> dict:
+        """A segment's figures, its tail's, its best tail and its recovery frames."""
+        tail = self._tail_summary(seg)
+        margin = self.recovery_margin
+        position_free = seg.locations.auroc()
+        return {
+            "condition": seg.condition,
+            "start": seg.start,
+            "end": seg.end,
+            "frames": seg.frames,
+            **(_figures(seg.model, seg.rows.auroc(), position_free) or {}),
+            "reference": _figures(
+                seg.prior, row_prior_within_row(seg.rows), _position_only(position_free)
+            ),
+            "tail": tail,
+            "best_tail_auroc": seg.best_tail_auroc,
+            "best_tail_within_row_auroc": _rounded(seg.best_tail_within_row_auroc),
+            "best_tail_position_free_auroc": _rounded(seg.best_tail_position_free_auroc),
+            "recovery_frames": self._recovery(seg, self.recovery_auroc),
+            "recovery_to_tail_frames": self._recovery(
+                seg, _less_margin(tail.get("auroc"), margin)
+            ),
+            # the within-row (position-free) AUROC of the last recovery_window frames back
+            # at the tail's, less the margin
+            "recovery_within_row_frames": self._recovery(
+                seg,
+                _less_margin(tail.get("within_row_auroc"), margin),
+                "recent_within_row_auroc",
+            ),
+            "recovery_position_free_frames": self._recovery(
+                seg,
+                _less_margin(tail.get("position_free_auroc"), margin),
+                "recent_position_free_auroc",
+            ),
+        }
+
+    def _tail_summary(self, seg: Segment) -> dict:
+        """The figures of the segment's last ``tail`` frames, beside the row prior's."""
+        tail = list(seg.recent)[-self.tail :]
+        position_free = seg.locations.auroc(TAIL)
+        model = _merged((w[0] for w in tail), self.window_bins)
+        return {
+            "frames": len(tail),
+            **(_figures(model, seg.row_tail.total.auroc(), position_free) or {}),
+            "reference": _figures(
+                _merged((w[1] for w in tail), self.window_bins),
+                row_prior_within_row(seg.row_tail.total),
+                _position_only(position_free),
+            ),
         }
 
     def plot(
@@ -317,8 +387,9 @@ class Prequential:
         training_start: int | None = None,
         rejected: list[int] | None = None,
     ):
-        """Running AUROC over frames, its within-row AUROC dotted, the row prior dashed (its
-        within-row AUROC is 0.5, a thin line), the recovery target and where training starts
+        """Running AUROC over frames, its within-row AUROC dotted, its position-free AUROC
+        dash-dot, the row prior dashed (its within-row and position-free AUROC are 0.5,
+        thin lines), the recovery target and where training starts
         labelled, condition changes marked, and a tick at the foot for each update the
         publishing guard rejected (``rejected``: the frames at which it did).
         ``training_start`` is the first frame the trainer stepped on; without it the plot

@@ -1,36 +1,38 @@
 """The layers of ``Prequential.figure``, each drawn on one matplotlib axis: the running
-curves beside the row prior and the recovery target, then the marks of the run (where
-training starts, the updates the publishing guard rejected, the condition changes)."""
+curves (AUROC, within-row, position-free) beside the row prior and the recovery target,
+then the marks of the run (where training starts, the updates the publishing guard
+rejected, the condition changes)."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
 from online_trav.eval.metrics import ROW_ONLY_WITHIN_ROW
+from online_trav.eval.position_free import POSITION_ONLY
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
 
 def draw_curves(ax: Axes, series: list[dict], recovery_auroc: float) -> None:
-    """The running AUROC, its within-row AUROC dotted in the same colour, the row prior
-    dashed with its within-row AUROC (0.5) as a thin line, and the recovery target."""
+    """The running AUROC, its within-row AUROC dotted and its position-free AUROC dash-dot
+    in the same colour, the row prior dashed with its within-row and position-free AUROC
+    (0.5 both) as thin lines, and the recovery target. Series rows of a state saved before
+    the position-free figure existed have none (a gap in its curve)."""
     frames = [r["frame"] for r in series]
     line = ax.plot(frames, [r["auroc"] for r in series], label="online model")[0]
-    ax.plot(
-        frames,
-        [r["within_row_auroc"] for r in series],
-        ":",
-        color=line.get_color(),
-        label="online model, within-row",
-    )
+    for key, style, what in (
+        ("within_row_auroc", ":", "within-row"),
+        ("position_free_auroc", "-.", "position-free"),
+    ):
+        values = [r.get(key) for r in series]
+        ax.plot(frames, values, style, color=line.get_color(), label=f"online model, {what}")
     prior = ax.plot(frames, [r["reference_auroc"] for r in series], "--", label="row prior")[0]
-    ax.axhline(
-        ROW_ONLY_WITHIN_ROW,
-        color=prior.get_color(),
-        lw=0.6,
-        label="row prior, within-row",
-    )
+    for level, style, what in (
+        (ROW_ONLY_WITHIN_ROW, "-", "within-row"),
+        (POSITION_ONLY, "-.", "position-free"),
+    ):
+        ax.axhline(level, color=prior.get_color(), lw=0.6, ls=style, label=f"row prior, {what}")
     ax.axhline(
         recovery_auroc,
         color="grey",

@@ -4,7 +4,9 @@ A SIGKILL leaves no summary: without this file a resumed run's figures began at 
 resume and the frames before it were lost. ``save`` writes every count the figures come
 from (numpy arrays, no pickle, through a temporary file and a rename) with the index of
 the last frame counted; the resumed session counts only frames after it, so a frame that
-the killed process scored after the last save is scored again and counted once.
+the killed process scored after the last save is scored again and counted once. A state
+saved before the position-free counts existed loads with them empty: they start at the
+resume.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.eval.metrics import ScoreHistogram
-from online_trav.eval.prequential import Prequential
+from online_trav.eval.prequential import Prequential, Segment
 from online_trav.files import replaced
 
 STATE_NAME = "prequential.npz"
@@ -36,6 +38,8 @@ def save(prequential: Prequential, path: Path) -> None:
                 "frames": seg.frames,
                 "best_tail_auroc": seg.best_tail_auroc,
                 "best_tail_within_row_auroc": seg.best_tail_within_row_auroc,
+                "best_tail_position_free_auroc": seg.best_tail_position_free_auroc,
+                "location_frames": seg.locations.frames,
             }
         )
         for name, hist in (("model", seg.model), ("prior", seg.prior)):
@@ -50,10 +54,12 @@ def save(prequential: Prequential, path: Path) -> None:
         arrays[f"{i}/coarse"] = np.array(list(longer.queue), dtype=np.int32).reshape(
             len(longer.queue), 2, prequential.rows, prequential.window_row_bins
         )
+        arrays |= _location_arrays(i, seg)
     arrays["overall"] = np.stack([np.stack([h.pos, h.neg]) for h in prequential.overall])
     meta = {
         "version": VERSION,
         "rows": prequential.rows,
+        "location_grid": list(prequential.sampler.grid),
         "segments": segments,
         "series": prequential.series,
     }
@@ -75,19 +81,7 @@ def load(config: Config, path: Path) -> Prequential:
     prequential = Prequential(config)
     if meta.get("version") != VERSION:
         raise ValueError(f"{path}: version {meta.get('version')}, expected {VERSION}")
-    sizes = {(k.rsplit("/", 1)[-1], a.shape[-1]) for k, a in arrays.items() if a.size}
-    wanted = {
-        "overall": prequential.bins,
-        "model": prequential.bins,
-        "prior": prequential.bins,
-        "rows": prequential.row_bins,
-        "recent": prequential.window_bins,
-        "coarse": prequential.window_row_bins,
-    }
-    if any(wanted[name] != size for name, size in sizes):
-        raise ValueError(
-            f"{path}: made with other evaluation bins; remove it to start the figures anew"
-        )
+    _check_sizes(path, arrays, meta, prequential)
     prequential.rows = meta["rows"]
     prequential.series = meta["series"]
     for hist, (pos, neg) in zip(prequential.overall, arrays["overall"], strict=True):
@@ -97,6 +91,7 @@ def load(config: Config, path: Path) -> Prequential:
         seg.end, seg.frames = info["end"], info["frames"]
         seg.best_tail_auroc = info["best_tail_auroc"]
         seg.best_tail_within_row_auroc = info["best_tail_within_row_auroc"]
+        seg.best_tail_position_free_auroc = info.get("best_tail_position_free_auroc")
         seg.model.add_counts(*arrays[f"{i}/model"])
         seg.prior.add_counts(*arrays[f"{i}/prior"])
         if arrays[f"{i}/rows"].size:
@@ -105,13 +100,63 @@ def load(config: Config, path: Path) -> Prequential:
         for counts in arrays[f"{i}/coarse"]:  # each window keeps its own last frames
             for window in seg.row_windows:
                 window.push(counts)
+        _load_locations(seg, arrays, info, i)
         prequential.segments.append(seg)
+    for seg in prequential.segments[:-1]:  # ended: their figures stay, their frames go
+        seg.locations.close()
     return prequential
 
 
 def last_frame(prequential: Prequential) -> int | None:
     """The index of the last frame counted, or None before the first."""
     return prequential.segments[-1].end if prequential.segments else None
+
+
+def _check_sizes(path: Path, arrays: dict, meta: dict, prequential: Prequential) -> None:
+    """Refuse, naming the file, a state whose histograms have other sizes than the config's."""
+    sampler = prequential.sampler
+    wanted = {  # the trailing shape of each kind of array
+        "overall": (prequential.bins,),
+        "model": (prequential.bins,),
+        "prior": (prequential.bins,),
+        "rows": (prequential.row_bins,),
+        "recent": (prequential.window_bins,),
+        "coarse": (prequential.window_row_bins,),
+        "location_sums": (2,),
+        "location_scores": (sampler.locations,),
+        "location_labels": (sampler.locations,),
+    }
+    shapes = {(k.rsplit("/", 1)[-1], a.shape) for k, a in arrays.items() if a.size}
+    grid = meta.get("location_grid", list(sampler.grid))  # absent: an older state, none counted
+    if grid != list(sampler.grid) or any(
+        shape[-len(wanted[name]) :] != wanted[name] for name, shape in shapes
+    ):
+        raise ValueError(
+            f"{path}: made with other evaluation bins or location grid; remove it to start"
+            " the figures anew"
+        )
+
+
+def _location_arrays(i: int, seg: Segment) -> dict[str, np.ndarray]:
+    """A segment's position-free sums, and the frames it keeps (the last segment's)."""
+    scores, labels = seg.locations.last_frames()
+    return {
+        f"{i}/location_sums": seg.locations.sums,
+        f"{i}/location_scores": scores,
+        f"{i}/location_labels": labels,
+    }
+
+
+def _load_locations(seg: Segment, arrays: dict[str, np.ndarray], info: dict, i: int) -> None:
+    """What ``_location_arrays`` wrote, where the state has it (one saved before the
+    position-free figures existed starts them at the resume)."""
+    sums = arrays.get(f"{i}/location_sums")
+    if sums is None:
+        return
+    frames = info["location_frames"]
+    seg.locations.restore(
+        frames, sums, arrays[f"{i}/location_scores"], arrays[f"{i}/location_labels"]
+    )
 
 
 def _hist(counts: np.ndarray) -> ScoreHistogram:

@@ -286,13 +286,14 @@ class Session:
             scalars |= {
                 "prequential/auroc": running["auroc"],
                 "prequential/within_row_auroc": running["within_row_auroc"],
+                "prequential/position_free_auroc": running["position_free_auroc"],
                 "prequential/row_prior_auroc": running["reference_auroc"],
             }
         viewer.log_scalars(frame, scalars)
 
     def progress(self, prediction: Prediction) -> dict[str, str]:
-        """A few live figures for a progress bar: latency, model version, running AUROC
-        and within-row AUROC."""
+        """A few live figures for a progress bar: latency, model version, running AUROC,
+        within-row and position-free AUROC."""
         shown = {"ms": "-" if prediction.latency_ms is None else f"{prediction.latency_ms:.0f}"}
         if self.trainer is not None:
             shown |= {
@@ -301,7 +302,11 @@ class Session:
                 "enc": str(self.trainer.encoder_steps),
             }
         running = self.prequential.latest(prediction.index) or {}
-        for key, name in (("auroc", "auroc"), ("within_row_auroc", "in-row")):
+        for key, name in (
+            ("auroc", "auroc"),
+            ("within_row_auroc", "in-row"),
+            ("position_free_auroc", "pos-free"),
+        ):
             if running.get(key):
                 shown[name] = f"{running[key]:.3f}"
         return shown
