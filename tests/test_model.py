@@ -473,3 +473,26 @@ def test_border_padding_other_than_zeros_tells_no_cell_where_it_is():
         varied = zeros.score(image)[0]
     assert float(flat.max() - flat.min()) < 1e-5
     assert float(varied.max() - varied.min()) > 1e-4
+
+
+def test_dense_view_loss_pays_for_content_not_for_place_in_the_view():
+    """Two views of one image, the second shifted by two cells: features that say which
+    part of the image a cell shows find their match; features that say where the cell is in
+    its view point at the wrong cell. Cells without a match, or ignored, take no part."""
+    from online_trav.model.loss import dense_view_loss
+
+    h, w, stride = 4, 6, 8
+    rows, cols = torch.meshgrid(torch.arange(h * stride), torch.arange(w * stride), indexing="ij")
+    pixels_a = torch.stack([cols, rows]).float()
+    pixels_b = pixels_a + torch.tensor([2.0 * stride, 0.0]).view(2, 1, 1)
+    source = torch.stack([pixels_a, pixels_b])
+    masks = torch.zeros(2, h * stride, w * stride, dtype=torch.uint8)
+    place = torch.eye(h * w).T.reshape(h * w, h, w)  # one-hot of the cell in its view
+    by_place = place.expand(2, -1, -1, -1)
+    shifted = torch.roll(place, shifts=-2, dims=2)  # one-hot of the image cell it shows
+    by_content = torch.stack([place, shifted])
+    content = dense_view_loss(by_content, source, masks, 0.1, 0.75 * stride)
+    position = dense_view_loss(by_place, source, masks, 0.1, 0.75 * stride)
+    assert content.item() < 0.01 < 1.0 < position.item()
+    masks[:] = IGNORE
+    assert dense_view_loss(by_content, source, masks, 0.1, 0.75 * stride).item() == 0.0

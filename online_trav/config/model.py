@@ -103,6 +103,20 @@ class ModelConfig(Section):
         " ranked above the unlabeled cells at the same cell location in the other views of"
         " the batch (0: the paper's objective)",
     )
+    dense_weight: float = Field(
+        0.0,
+        ge=0.0,
+        description="weight of the dense view loss: each encoder cell must find the cell of"
+        " the other view that shows the same place of the image among all cells of the batch"
+        " (0: the paper's objective)",
+    )
+    dense_temperature: float = Field(0.2, gt=0.0, description="temperature of the dense view loss")
+    dense_radius_cells: float = Field(
+        0.75,
+        gt=0.0,
+        description="cells of two views match where their source pixels lie at most this many"
+        " cells apart",
+    )
     row_rank_temperature: float = Field(
         0.1, gt=0.0, description="scale of the score differences in the ranking losses"
     )

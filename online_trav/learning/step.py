@@ -25,11 +25,15 @@ def train_step(
 ) -> dict[str, torch.Tensor]:
     """Two augmented views per image, one forward pass over the 2N views; returns losses:
     the paper's on PU labels, or with ``supervised`` the cross-entropy on gt masks."""
-    x1, m1 = augment_views(images, masks, config.augment, gen)
-    x2, m2 = augment_views(images, masks, config.augment, gen)
-    x = normalise(torch.cat([x1, x2]).to(device), config.model.pixel_mean, config.model.pixel_std)
-    m = torch.cat([m1, m2]).to(device)
+    dense = config.model.dense_weight > 0 and not supervised
+    views = [augment_views(images, masks, config.augment, gen, dense) for _ in range(2)]
+    x = torch.cat([v[0] for v in views]).to(device)
+    x = normalise(x, config.model.pixel_mean, config.model.pixel_std)
+    m = torch.cat([v[1] for v in views]).to(device)
     if supervised:
         return supervised_loss(model(x)["p"], m)
     bare = model.module if hasattr(model, "module") else model  # under DDP
-    return bare.method.loss(bare, model(x), x, m, config.model)
+    out = model(x)
+    if dense:  # where each view's pixels came from, for the dense view loss
+        out["source_pixels"] = torch.cat([v[2] for v in views]).to(device)
+    return bare.method.loss(bare, out, x, m, config.model)

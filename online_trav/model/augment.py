@@ -163,19 +163,36 @@ def gaussian_blur(images: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator
     return x.view(n, c, h, w)
 
 
+def with_source_pixels(image: torch.Tensor) -> torch.Tensor:
+    """The image with two more channels, the column and row of each pixel: the geometric
+    steps carry them along, so each pixel of a view says where in its image it came from."""
+    _, h, w = image.shape
+    rows, cols = torch.meshgrid(
+        torch.arange(h, dtype=image.dtype), torch.arange(w, dtype=image.dtype), indexing="ij"
+    )
+    return torch.cat([image, cols[None], rows[None]])
+
+
 def augment_views(
     images: list[torch.Tensor],
     masks: list[torch.Tensor],
     cfg: AugmentConfig,
     gen: torch.Generator,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    source_pixels: bool = False,
+) -> tuple[torch.Tensor, ...]:
     """One augmented view of each image (3 x H x W float in [0, 1]) and its mask (H x W
-    uint8): returns B x 3 x S x S views and B x S x S masks, S = ``cfg.crop_size``."""
+    uint8): returns B x 3 x S x S views and B x S x S masks, S = ``cfg.crop_size``; with
+    ``source_pixels`` also B x 2 x S x S, the image column and row each pixel came from
+    (what matches the cells of two views by content). The random draws are the same."""
+    if source_pixels:
+        images = [with_source_pixels(im) for im in images]
     pairs = [random_scale(im, m, cfg.scale, gen) for im, m in zip(images, masks, strict=True)]
     crops = [random_crop(im, m, cfg.crop_size, gen) for im, m in pairs]
     x = torch.stack([c[0] for c in crops])
     y = torch.stack([c[1] for c in crops])
     x, y = warp(x, y, random_geometry(x.shape[0], cfg, gen))
+    x, where = x[:, :3], x[:, 3:]
     x = colour_jitter(x, cfg, gen)
     x = grayscale(x, cfg.grayscale_p, gen)
-    return gaussian_blur(x, cfg, gen), y
+    x = gaussian_blur(x, cfg, gen)
+    return (x, y, where) if source_pixels else (x, y)

@@ -103,6 +103,45 @@ def location_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float
     return (F.softplus(diff) * pairs).sum() / count
 
 
+def dense_view_loss(
+    features: torch.Tensor,
+    source_pixels: torch.Tensor,
+    masks: torch.Tensor,
+    temperature: float,
+    radius: float,
+) -> torch.Tensor:
+    """Dense contrast between the two views of each image (view i and i + N): a cell's
+    feature must pick out the cell of the other view that shows the same place of the image
+    (its source pixels within ``radius``) among all cells of the other views of the batch.
+    The views crop, flip, rotate and warp the image differently, so the same content sits at
+    another place in each: a feature that encodes where a cell is in the picture, not what
+    it shows, cannot pay here."""
+    n = features.shape[0] // 2
+    size = tuple(features.shape[-2:])
+    valid = F.adaptive_avg_pool2d((masks != IGNORE).float()[:, None], size)[:, 0] > 1 - 1e-6
+    where = F.adaptive_avg_pool2d(source_pixels.to(features), size).flatten(2).transpose(1, 2)
+    z = F.normalize(features, dim=1).flatten(2).transpose(1, 2)  # B x cells x d
+    valid = valid.flatten(1)
+    ab = _matched_nce(z[:n], z[n:], where[:n], where[n:], valid[:n], valid[n:], temperature, radius)
+    ba = _matched_nce(z[n:], z[:n], where[n:], where[:n], valid[n:], valid[:n], temperature, radius)
+    return (ab + ba) / 2
+
+
+def _matched_nce(za, zb, wa, wb, va, vb, temperature: float, radius: float) -> torch.Tensor:
+    """InfoNCE of each valid cell of views a against every valid cell of views b, the
+    positive its nearest cell in source pixels of the same image (within ``radius``)."""
+    n, cells, d = za.shape
+    dist = torch.cdist(wa, wb).masked_fill(~vb[:, None, :], float("inf"))
+    nearest, match = dist.min(dim=2)  # n x cells
+    keep = (va & (nearest < radius)).flatten()
+    if not keep.any():
+        return za.sum() * 0.0
+    logits = za.reshape(-1, d)[keep] @ zb.reshape(-1, d).t() / temperature
+    logits = logits.masked_fill(~vb.flatten()[None, :], float("-inf"))
+    target = (match + cells * torch.arange(n, device=match.device)[:, None]).flatten()[keep]
+    return F.cross_entropy(logits, target)
+
+
 def nt_xent(a: torch.Tensor, b: torch.Tensor, temperature: float) -> torch.Tensor:
     """SimCLR's NT-Xent over the 2N L2-normalised views; a[i] and b[i] are positives."""
     z = torch.cat([a, b], dim=0)
@@ -139,12 +178,18 @@ def total_loss(
         rank = rank + cfg.location_rank_weight * location_rank_loss(
             out["p"], labels, cfg.row_rank_temperature
         )
-    view = zero
+    if cfg.dense_weight > 0 and "source_pixels" in out:
+        view = cfg.dense_weight * dense_view_loss(
+            out["features"], out["source_pixels"], masks, cfg.dense_temperature,
+            cfg.dense_radius_cells * cfg.output_stride,
+        )
+    else:
+        view = zero
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
-        view = nt_xent(a, b, cfg.contrastive_temperature)
+        view = view + nt_xent(a, b, cfg.contrastive_temperature)
     elif "reconstruction" in out:
-        view = F.mse_loss(out["reconstruction"], inputs)
+        view = view + F.mse_loss(out["reconstruction"], inputs)
     total = occ + ce + rank + view
     return {
         "total": total,
