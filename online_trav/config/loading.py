@@ -62,12 +62,15 @@ class ConfigError(ValueError):
     """A configuration file or override is invalid; the message names the key."""
 
 
-def _format_validation(err: ValidationError, origin: str) -> str:
+def format_validation(err: ValidationError, origin: str) -> str:
+    """One line naming ``origin`` (a file, the defaults and their ``--set``) and each bad
+    key: what ``--set`` errors say, and what a run's model.json or a checkpoint's settings
+    say when read back."""
     lines = []
     for e in err.errors():
         key = ".".join(str(p) for p in e["loc"])
         msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
-        lines.append(f"{key}: {msg}")
+        lines.append(f"{key}: {msg.removeprefix('Value error, ')}")
     return f"invalid configuration ({origin}): " + "; ".join(lines)
 
 
@@ -85,7 +88,11 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
         if not isinstance(child, dict):
             raise ConfigError(f"override {key}: {part} is not a section")
         node = child
-    node[parts[-1]] = yaml.safe_load(raw) if raw.strip() else None
+    try:
+        node[parts[-1]] = yaml.safe_load(raw) if raw.strip() else None
+    except (yaml.YAMLError, RecursionError) as exc:  # '[' ended in a yaml ParserError
+        problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"override {key}: {raw!r} is not a YAML value ({problem})") from None
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple = ()) -> Config:
@@ -95,11 +102,13 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple = (
     if path is not None:
         path = Path(path)
         origin = str(path)
+        if path.is_dir():
+            raise ConfigError(f"config file {path} is a folder: give a YAML file in it")
         if not path.is_file():
             raise ConfigError(f"config file {path} does not exist")
         try:
             loaded = yaml.safe_load(path.read_text()) or {}
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:  # the latter: a binary file
+        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:  # binary, deep
             raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
         if not isinstance(loaded, dict):
             raise ConfigError(f"config file {path} must hold a mapping at the top level")
@@ -111,4 +120,4 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple = (
     try:
         return Config.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_validation(exc, origin)) from None
+        raise ConfigError(format_validation(exc, origin)) from None

@@ -8,7 +8,7 @@ import logging
 import time
 from pathlib import Path
 
-from online_trav.learning.checkpoint import load_checkpoint, save_checkpoint
+from online_trav.learning.checkpoint import RESUME_ADVICE, load_checkpoint, save_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,7 @@ def read_state(path: Path, resume: bool, warm: bool, stored: int) -> dict | None
             stored,
         )
         return None
-    return load_checkpoint(path)
+    return load_checkpoint(path, RESUME_ADVICE)
 
 
 class CheckpointedTrainer:
