@@ -69,6 +69,8 @@ model:
   unlabeled_loss: true  # False: ablation 'without unlabeled pixels'
   row_rank_weight: 1.0  # weight of the within-row PU ranking loss: each positive cell's p ranked above the unlabeled cells of the same row (0: the paper's objective, configs/paper.yaml; off for corridor labels, see for_labeler)
   location_rank_weight: 0.0  # weight of the position-free PU ranking loss: each positive cell's p ranked above the unlabeled cells at the same cell location in the other views of the batch (0: the paper's objective)
+  pu_weight: 0.0  # weight of the PU classification of p: labeled positives against unlabeled cells, binary cross-entropy (0: the paper's objective)
+  pu_prior: 0.0  # share of traversable cells among the unlabeled for the non-negative PU risk (0: unlabeled cells count as negatives)
   dense_weight: 0.0  # weight of the dense view loss: each encoder cell must find the cell of the other view that shows the same place of the image among all cells of the batch (0: the paper's objective)
   dense_temperature: 0.2  # temperature of the dense view loss
   dense_radius_cells: 0.75  # cells of two views match where their source pixels lie at most this many cells apart

@@ -496,3 +496,20 @@ def test_dense_view_loss_pays_for_content_not_for_place_in_the_view():
     assert content.item() < 0.01 < 1.0 < position.item()
     masks[:] = IGNORE
     assert dense_view_loss(by_content, source, masks, 0.1, 0.75 * stride).item() == 0.0
+
+
+def test_pu_classification_ranks_the_labeled_above_the_unlabeled_at_any_prior():
+    """Scores that put labeled cells high and unlabeled low cost less than the reverse, at
+    prior 0 (unlabeled as negatives) and under the non-negative PU risk; a batch without
+    both kinds gives no gradient."""
+    from online_trav.model.loss import pu_classification_loss
+
+    labels = torch.tensor([[[1, 1, 0, 0], [0, 0, IGNORE, 1]]])
+    right = torch.where(labels == 1, 0.9, 0.1).float()
+    for prior in (0.0, 0.3):
+        good = pu_classification_loss(right, labels, prior)
+        bad = pu_classification_loss(1 - right, labels, prior)
+        assert good.item() < bad.item()
+    p = torch.full((1, 2, 4), 0.5, requires_grad=True)
+    pu_classification_loss(p, torch.ones(1, 2, 4, dtype=torch.long), 0.0).backward()
+    assert p.grad is None or torch.all(p.grad == 0)

@@ -103,6 +103,19 @@ class ModelConfig(Section):
         " ranked above the unlabeled cells at the same cell location in the other views of"
         " the batch (0: the paper's objective)",
     )
+    pu_weight: float = Field(
+        0.0,
+        ge=0.0,
+        description="weight of the PU classification of p: labeled positives against"
+        " unlabeled cells, binary cross-entropy (0: the paper's objective)",
+    )
+    pu_prior: float = Field(
+        0.0,
+        ge=0.0,
+        lt=1.0,
+        description="share of traversable cells among the unlabeled for the non-negative PU"
+        " risk (0: unlabeled cells count as negatives)",
+    )
     dense_weight: float = Field(
         0.0,
         ge=0.0,

@@ -139,6 +139,7 @@ ADDED_SETTINGS = {
     ("model", "location_rank_weight"): 0.0,
     ("model", "padding"): "zeros",
     ("model", "dense_weight"): 0.0,
+    ("model", "pu_weight"): 0.0,
 }
 
 
@@ -166,6 +167,8 @@ LOSS_SETTINGS = (
     "unlabeled_loss",
     "row_rank_weight",
     "location_rank_weight",
+    "pu_weight",
+    "pu_prior",
     "dense_weight",
     "dense_temperature",
     "dense_radius_cells",

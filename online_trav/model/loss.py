@@ -88,6 +88,25 @@ def row_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> 
     return total / max(pairs, 1)
 
 
+def pu_classification_loss(p: torch.Tensor, labels: torch.Tensor, prior: float) -> torch.Tensor:
+    """Labeled positives against unlabeled cells as a classifier of p: with ``prior`` 0 the
+    unlabeled cells are taken for negatives (labeled against unlabeled), else the
+    non-negative PU risk of Kiryo et al. (2017) with that share of traversable cells among
+    the unlabeled. Where labels are chosen by place (the wheels' path), the odds of a cell
+    being labeled are its odds of being traversable times a factor of its place, so at any
+    one place the two rank the same: the ranking the position-free AUROC asks for."""
+    eps = 1e-6
+    pos, unl = labels == 1, labels == 0
+    if not pos.any() or not unl.any():
+        return p.sum() * 0.0
+    q = p.clamp(eps, 1 - eps)
+    as_positive, as_negative = -torch.log(q), -torch.log(1 - q)
+    if prior == 0:
+        return (as_positive[pos].sum() + as_negative[unl].sum()) / (pos.sum() + unl.sum())
+    negative_risk = as_negative[unl].mean() - prior * as_negative[pos].mean()
+    return prior * as_positive[pos].mean() + negative_risk.clamp(min=0)
+
+
 def location_rank_loss(p: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
     """Position-free PU ranking: mean softplus((p_u - p_l) / temperature) over (labeled
     positive, unlabeled) cell pairs at *the same cell location* in two views of the batch.
@@ -174,6 +193,8 @@ def total_loss(
     rank = zero
     if cfg.row_rank_weight > 0:
         rank = cfg.row_rank_weight * row_rank_loss(out["p"], labels, cfg.row_rank_temperature)
+    if cfg.pu_weight > 0:
+        rank = rank + cfg.pu_weight * pu_classification_loss(out["p"], labels, cfg.pu_prior)
     if cfg.location_rank_weight > 0:
         rank = rank + cfg.location_rank_weight * location_rank_loss(
             out["p"], labels, cfg.row_rank_temperature
