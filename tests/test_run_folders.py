@@ -53,7 +53,7 @@ def test_a_second_process_cannot_take_a_held_run_folder(drive, tmp_path):
     assert (run / LOCK_NAME).read_text().strip() == str(holder.pid)
     result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--out", str(run)])
     assert result.exit_code == 0, result.output
-    assert (run / "summary.json").is_file() and (run / LOCK_NAME).read_text() == ""
+    assert (run / "summary.json").is_file() and not (run / LOCK_NAME).exists()  # released
 
 
 def test_a_report_folder_has_one_owner_too(tmp_path):
@@ -88,7 +88,7 @@ def test_the_lock_names_its_owner_warns_on_a_stale_one_and_leaves_no_empty_folde
     with caplog.at_level(logging.WARNING), run_lock(run):
         pass
     assert any("process 999999 ended" in r.message for r in caplog.records)
-    assert run.is_dir() and (run / LOCK_NAME).read_text() == ""
+    assert run.is_dir() and not (run / LOCK_NAME).exists()
 
 
 # --- a run killed before its first checkpoint resumes with its frames (row 2) -----------
