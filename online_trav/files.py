@@ -1,5 +1,6 @@
 """Text and JSON files (calibration, presets, run folders, label sets, reports): read with
-errors that name the file; JSON (and, through ``replaced``, any file) written atomically.
+errors that name the file; text, JSON (and, through ``replaced``, any file) written
+atomically, with errors that name the file too (a full disk's names none).
 
 A truncated ``plan.json`` or ``summary.json`` used to end in ``Unterminated string``, a
 binary calibration file in ``'utf-8' codec can't decode``, with no file named; and a
@@ -52,11 +53,20 @@ def replaced(path: Path, tmp_suffix: str = ".tmp") -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk's write names no file: "[Errno 28] No space left"
+        if exc.errno is not None and exc.filename in (None, str(tmp)):
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
 
 
+def write_text(path: Path, text: str) -> None:
+    """``text`` in ``path``, written atomically (``replaced``); an error names the file."""
+    with replaced(path) as tmp:
+        tmp.write_text(text)
+
+
 def write_json(path: Path, value: Any, indent: int | None = 2, **dump: Any) -> None:
     """``value`` as JSON in ``path``, written atomically (``replaced``)."""
-    with replaced(path) as tmp:
-        tmp.write_text(json.dumps(value, indent=indent, **dump) + "\n")
+    write_text(path, json.dumps(value, indent=indent, **dump) + "\n")

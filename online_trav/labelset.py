@@ -14,7 +14,6 @@ Layout (one name ``NNNNNN`` per frame, the frame's source index, six digits):
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -25,10 +24,10 @@ import torch
 from torch.utils.data import Dataset
 
 from online_trav.config import ModelConfig
-from online_trav.files import read_json
+from online_trav.files import read_json, write_json, write_text
 from online_trav.frames import IGNORE, Frame, LabeledFrame
 from online_trav.model.preprocess import to_working_size
-from online_trav.runlock import LOCK_NAME
+from online_trav.ownership import LABEL_SET
 from online_trav.sources.io import read_image, read_mask
 
 PU_CODES = (0, 1, IGNORE)
@@ -41,7 +40,7 @@ def _name(index: int) -> str:
 
 def _write_png(path: Path, array: np.ndarray) -> None:
     if not cv2.imwrite(str(path), array):
-        raise OSError(f"{path}: could not write the image")
+        raise OSError(f"{path}: could not write the image (a full disk?)")
 
 
 class LabelSetWriter:
@@ -88,42 +87,27 @@ class LabelSetWriter:
 
     def close(self) -> dict:
         if self.poses:
-            (self.root / "poses.txt").write_text("\n".join(self.poses) + "\n")
+            write_text(self.root / "poses.txt", "\n".join(self.poses) + "\n")
         summary = {**self.meta, "count": len(self.entries), "per_frame": self.entries}
-        (self.root / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+        write_json(self.root / "summary.json", summary, indent=1, default=str)
         return summary
 
     def __enter__(self) -> LabelSetWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:  # a set cut short gets no summary: it is no label set
+            self.close()
 
 
-def claim_folder(root: Path, overwrite: bool = False) -> None:
-    """Make ``root`` ready for a new label set: a second set written into the folder of a
-    first mixed them (19 images, 14 listed) and ``train`` read all of them. An existing
-    set (with a recording of its labelling, ``*.rrd``) is replaced only with ``overwrite``;
-    a folder holding anything else (a stream run, whose summary.json the set would replace)
-    is refused."""
-    if not root.exists():
-        return
+def remove_label_set(root: Path) -> None:
+    """Remove what a label set holds from ``root`` (what ``label --overwrite`` replaces,
+    and what a failed ``label`` wrote), leaving anything else there."""
     if not root.is_dir():
-        raise ValueError(f"--out {root} is a file, not a folder")
-    held = {p.name for p in root.iterdir()} - {LOCK_NAME}
-    others = sorted(n for n in held - set(ENTRIES) if not n.endswith(".rrd"))
-    if others:
-        raise ValueError(
-            f"--out {root} holds more than a label set ({', '.join(others[:3])}): give"
-            " label a folder of its own"
-        )
-    if held and not overwrite:
-        raise ValueError(
-            f"--out {root} already holds a label set: give a new folder, or --overwrite to"
-            " replace it"
-        )
-    for name in held:
-        path = root / name
+        return
+    for path in root.iterdir():
+        if not LABEL_SET.writes(path.name):
+            continue
         if path.is_dir():
             shutil.rmtree(path)
         else:

@@ -146,7 +146,8 @@ def test_close_stops_the_server_and_what_it_started(port):
 
 def test_sigterm_of_a_serving_stream_stops_its_server(drive, tmp_path, port):
     command = [sys.executable, "-m", "online_trav.cli", "stream", f"kitti:{drive}?rate=0.5"]
-    command += ["--realtime", "--no-learn", "--viz", f"serve:{port}", "--out", str(tmp_path)]
+    run = tmp_path / "run"  # tmp_path holds the drive: a folder of the user's own
+    command += ["--realtime", "--no-learn", "--viz", f"serve:{port}", "--out", str(run)]
     stream = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
@@ -157,7 +158,7 @@ def test_sigterm_of_a_serving_stream_stops_its_server(drive, tmp_path, port):
         assert stream.wait(timeout=60) == 0
     finally:
         stream.kill()
-    assert json.loads((tmp_path / "summary.json").read_text())["interrupted"] == "SIGTERM"
+    assert json.loads((run / "summary.json").read_text())["interrupted"] == "SIGTERM"
     assert not _listening_addresses(port) and not _serve_pids(port)
 
 

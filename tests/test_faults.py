@@ -12,11 +12,12 @@ import torch
 from typer.testing import CliRunner
 
 from online_trav.cli import app
+from online_trav.files import write_json
 from online_trav.online.run_folder import CHECKPOINT_NAME
 from online_trav.online.step_guard import FiniteSteps
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_online import SOURCE, TINY  # noqa: E402
+from test_online import SOURCE, TINY, tiny  # noqa: E402
 
 runner = CliRunner()
 
@@ -185,5 +186,7 @@ def test_truncated_cells_and_summaries_are_named(tmp_path):
     (run / "summary.json").write_bytes(b'{"frames": 3, "prequ')
     result = runner.invoke(app, ["compare", SOURCE, "--online", str(run), "--no-score"])
     _fails_cleanly(result, f"{run / 'summary.json'}: not valid JSON")
+    # a run killed before its first checkpoint: its model.json says it is a stream run
+    write_json(run / "model.json", tiny().model.model_dump(mode="json"))
     resumed = runner.invoke(app, ["stream", SOURCE, "--stop", "2", "--resume", str(run), *_sets()])
     _fails_cleanly(resumed, f"{run / 'summary.json'}: not valid JSON")

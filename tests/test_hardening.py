@@ -177,7 +177,8 @@ def test_stream_refuses_an_out_folder_that_holds_a_run(drive, tmp_path):
     result = runner.invoke(app, ["stream", f"kitti:{drive}", "--no-learn", "--out", str(run)])
     assert result.exit_code == 2 and "Traceback" not in result.output
     assert (
-        f"--out {run} already holds a run" in result.output and f"--resume {run}" in result.output
+        f"--out {run} already holds a stream run" in result.output
+        and f"--resume {run}" in result.output
     )
     assert (run / "replay.db").read_bytes() == b"an earlier run"
     assert not (run / "summary.json").exists()

@@ -184,7 +184,7 @@ def test_label_refuses_a_label_set_or_a_run_unless_told_to_replace_the_set(tmp_p
     _stream(tiny("online.lockstep=1"), run, frames=4)
     before = (run / "summary.json").read_text()
     into_run = _label(run, 6, "--overwrite")
-    assert into_run.exit_code == 2 and f"--out {run} holds more than a label set" in into_run.output
+    assert into_run.exit_code == 2 and f"--out {run} holds a stream run" in into_run.output
     assert (run / "summary.json").read_text() == before and not (run / "images").exists()
 
 

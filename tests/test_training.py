@@ -285,11 +285,12 @@ def test_cli_train_and_eval(labels, tmp_path):
     gt_codes = ["--set", "sources.folder.traversable_classes=[1]"]
     gt_codes += ["--set", "sources.folder.ignore_classes=[255]"]
     ckpt = str(tmp_path / "checkpoint.pt")
+    evaluation = tmp_path / "eval"  # not the training run: its summary is the run's own
     ev = CliRunner().invoke(
-        app, ["eval", source, "--model", ckpt, "--out", str(tmp_path), *gt_codes]
+        app, ["eval", source, "--model", ckpt, "--out", str(evaluation), *gt_codes]
     )
     assert ev.exit_code == 0, ev.output
-    result = json.loads((tmp_path / "summary.json").read_text())
+    result = json.loads((evaluation / "summary.json").read_text())
     assert result["frames"] == 4 and 0 <= result["auroc"] <= 1 and "reference" in result
     missing = CliRunner().invoke(app, ["eval", source, "--model", str(tmp_path / "no.pt")])
     assert missing.exit_code == 2 and "no.pt" in missing.output

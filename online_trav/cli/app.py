@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import socket
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
@@ -68,6 +69,30 @@ def error_line(exc: Exception) -> str:
     if isinstance(exc, OSError) and exc.strerror and exc.filename:
         return f"{exc.filename}: {exc.strerror}"
     return str(exc)
+
+
+def check_viz(spec: str) -> None:
+    """``--viz`` checked before anything starts, so that a bad one makes no folder: its
+    form (``viz.parse_viz``), a recording's ``.rrd`` name, and a ``serve`` host that is an
+    address of this machine (999.9.9.9 ended in ``[Errno -2] Name or service not known``,
+    naming neither the option nor the host). Parent folders of a recording are made, as
+    ``--out``'s are."""
+    from online_trav.viz import parse_viz
+
+    target = parse_viz(spec)
+    if target.kind == "save" and target.path.suffix != ".rrd":
+        raise ValueError(f"--viz {spec!r}: a rerun recording is a .rrd file; give save:PATH.rrd")
+    if target.kind != "serve":
+        return
+    try:
+        family, kind, _, _, address = socket.getaddrinfo(target.host, 0, type=socket.SOCK_STREAM)[0]
+        with socket.socket(family, kind) as probe:
+            probe.bind(address)
+    except OSError as exc:
+        raise ValueError(
+            f"--viz {spec!r}: cannot serve on {target.host} ({exc.strerror or exc}); give an"
+            f" address of this machine, e.g. serve:127.0.0.1:{target.port}"
+        ) from None
 
 
 def _finish_progress_bars() -> None:

@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from online_trav.cli.app import ConfigOpt, SetOpt, VizOpt, app, user_errors, write_summary
+from online_trav.cli.app import (
+    ConfigOpt,
+    SetOpt,
+    VizOpt,
+    app,
+    check_viz,
+    user_errors,
+    write_summary,
+)
 
 
 @app.command()
@@ -50,6 +58,7 @@ def ros2(
     traversability score, its mask and a status out, learning as the vehicle drives."""
     from online_trav.ros2.command import run_node
 
+    check_viz(viz)
     summary = run_node(
         image, points, camera_info, config, list(set_ or []), init, out, resume, domain_id,
         connect, viz, learn,

@@ -18,12 +18,21 @@ from online_trav.cli.app import (
     StrideOpt,
     VizOpt,
     app,
+    check_viz,
     progress,
     user_errors,
     write_summary,
 )
 from online_trav.config import load_config
-from online_trav.runlock import run_lock
+from online_trav.ownership import (
+    COMPARISON,
+    EVALUATION,
+    LABEL_SET,
+    REPORT,
+    TRAINING_RUN,
+    Use,
+    owned,
+)
 from online_trav.sources import open_source
 
 
@@ -71,13 +80,14 @@ def compare(
     if score:
         src = open_source(source, cfg, start, stop, stride)
         frames = progress(src, len(src), "score")
-    result = compare_runs(list(online or []), list(offline or []), frames, cfg, labels)
-    result["source"] = source
-    typer.echo(format_table(result))
-    if out is not None:
-        plot_comparison(result, out / "compare.png")
-        result["plot"] = str(out / "compare.png")
-    write_summary(result, out)
+    with owned(out, COMPARISON, Use.REPLACE, "--out", "compare"):
+        result = compare_runs(list(online or []), list(offline or []), frames, cfg, labels)
+        result["source"] = source
+        typer.echo(format_table(result))
+        if out is not None:
+            plot_comparison(result, out / "compare.png")
+            result["plot"] = str(out / "compare.png")
+        write_summary(result, out)
 
 
 @app.command()
@@ -98,16 +108,22 @@ def label(
     """Self-supervised labels from the vehicle's own trajectory: images, PU masks, poses and
     summary.json (precision and recall against ground truth where the source has it)."""
     from online_trav.labeling.run import label_source
-    from online_trav.labelset import claim_folder
+    from online_trav.labelset import remove_label_set
     from online_trav.viz import open_viewer
 
     cfg = load_config(config, set_ or [])
+    check_viz(viz)
     src = open_source(source, cfg, start, stop, stride)
-    with run_lock(out):
-        claim_folder(out, overwrite)
+    use = Use.REPLACE if overwrite else Use.NEW
+    again = "give a new folder, or --overwrite to replace it"
+    with owned(out, LABEL_SET, use, "--out", "label", again):
+        remove_label_set(out)  # the set --overwrite replaces
         viewer = open_viewer(viz, cfg.viz)
         try:
             summary = label_source(src, cfg, out, viewer)
+        except BaseException:
+            remove_label_set(out)  # a set is written whole or not at all
+            raise
         finally:
             viewer.close()
     summary.pop("empty_frames")
@@ -135,7 +151,9 @@ def train(
     from online_trav.learning.offline import train_offline
 
     cfg = load_config(config, set_ or [])
-    with run_lock(out):
+    use = Use.CONTINUE if resume else Use.NEW
+    again = "continue it with --resume, or give a new folder"
+    with owned(out, TRAINING_RUN, use, "--out", "train", again):
         write_summary(train_offline(labels, cfg, out, resume, init, supervised), out)
 
 
@@ -173,12 +191,13 @@ def evaluate(
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)
-    masks = label_masks_of(labels) if labels is not None else training_label_masks(model)
-    result = evaluate_model(
-        model, progress(src, len(src), "eval"), cfg, reference=reference, label_masks=masks
-    )
-    typer.echo(format_evaluation(result))  # the figures at a glance, then all of them
-    write_summary({"source": src.spec, **result}, out)
+    with owned(out, EVALUATION, Use.REPLACE, "--out", "eval"):
+        masks = label_masks_of(labels) if labels is not None else training_label_masks(model)
+        result = evaluate_model(
+            model, progress(src, len(src), "eval"), cfg, reference=reference, label_masks=masks
+        )
+        typer.echo(format_evaluation(result))  # the figures at a glance, then all of them
+        write_summary({"source": src.spec, **result}, out)
 
 
 @app.command()
@@ -220,7 +239,7 @@ def report(
         eval_stride=eval_stride,
         also=tuple(also or ()),
     )
-    with run_lock(out):  # two reports in one folder would train and write the same cells
+    with owned(out, REPORT, Use.CONTINUE, "--out", "report"):  # one report trains a cell
         result = run_report(plan)
     typer.echo((out / "report.md").read_text())
     typer.echo(f"computed {len(result['computed'])} cells: {', '.join(result['computed']) or '-'}")

@@ -19,6 +19,7 @@ from online_trav.cli.app import (
     StrideOpt,
     VizOpt,
     app,
+    check_viz,
     log,
     progress,
     user_errors,
@@ -27,9 +28,8 @@ from online_trav.cli.app import (
 from online_trav.cli.interrupts import FrameInterrupts
 from online_trav.config import Config, for_labeler, load_config
 from online_trav.frames import Frame
-from online_trav.online.run_folder import live_run_folder, refuse_a_second_run
+from online_trav.online.run_folder import live_run_folder, owned_run
 from online_trav.online.worker import prefetched
-from online_trav.runlock import run_lock
 from online_trav.sources import DEFAULT_SOURCE, open_source
 from online_trav.sources.base import Source
 
@@ -118,10 +118,10 @@ def stream(
         if value is not None:
             overrides.append(f"online.{key}={value}")
     cfg = load_config(config, overrides)
-    with run_lock(run_dir):  # before looking inside: a second stream must not get this far
-        refuse_a_second_run(run_dir, resume is not None)
-        src = open_source(source, cfg, start, stop, stride)
-        heldout_source = _heldout_source(src, cfg, heldout, run_dir)
+    check_viz(viz)
+    src = open_source(source, cfg, start, stop, stride)  # a bad one makes no folder
+    heldout_source = _heldout_source(src, cfg, heldout, run_dir)
+    with owned_run(run_dir, resume is not None, "stream"):
         summary = _stream_source(
             src, cfg, run_dir, viz, learn=learn, resume=resume is not None, init=init,
             realtime=realtime,

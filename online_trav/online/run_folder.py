@@ -1,10 +1,13 @@
 """The run folder of a live run (``stream``, ``ros2``): what it holds, which folder a run
-writes into, and the refusal to start a second run in one."""
+writes into, and how a run holds it (the ownership rule of ``online_trav.ownership``)."""
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
+
+from online_trav.ownership import LIVE_RUN, Use, owned
 
 REPLAY_NAME = "replay.db"
 CHECKPOINT_NAME = "online_checkpoint.pt"
@@ -26,10 +29,13 @@ def live_run_folder(out: Path | None, resume: Path | None, learn: bool, kind: st
     return run_dir
 
 
-def refuse_a_second_run(run_dir: Path | None, resuming: bool) -> None:
-    """A new run must not mix its frames into the replay memory of another."""
-    if not resuming and run_dir is not None and (run_dir / REPLAY_NAME).exists():
-        raise ValueError(
-            f"--out {run_dir} already holds a run ({REPLAY_NAME}): continue it with"
-            f" --resume {run_dir}, or give a new folder"
-        )
+def owned_run(
+    run_dir: Path | None, resuming: bool, command: str
+) -> contextlib.AbstractContextManager[None]:
+    """The run folder held for ``command`` (``stream``, ``ros2``): a new run takes a new or
+    empty folder, since it must not mix its frames into the replay memory of another;
+    ``--resume`` takes a stream run's folder."""
+    if resuming:
+        return owned(run_dir, LIVE_RUN, Use.CONTINUE, "--resume", command)
+    again = f"continue it with --resume {run_dir}, or give a new folder"
+    return owned(run_dir, LIVE_RUN, Use.NEW, "--out", command, again)

@@ -45,37 +45,37 @@ def run_node(
     from online_trav.ros2.participant import import_zenoh
 
     import_zenoh()  # the missing extra is one error line, before anything starts
-    from online_trav.online.run_folder import live_run_folder, refuse_a_second_run
+    from online_trav.online.run_folder import live_run_folder, owned_run
     from online_trav.online.session import Session
     from online_trav.ros2.node import TraversabilityNode
     from online_trav.viz import open_viewer
 
     run_dir = live_run_folder(out, resume, learn, "ros2")
-    refuse_a_second_run(run_dir, resume is not None)
     cfg = load_config(config, overrides)
-    node = TraversabilityNode(cfg, image, points, camera_info, domain_id, connect)
-    stopper = StopOnSignal(node)
-    earlier = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
-    interrupted = None
-    try:
-        session = Session(
-            cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
-            init=init, realtime=True,
-        )
-        log.warning(
-            "ros2: node /%s on domain %d; %s", node.participant.name.name,
-            node.participant.name.domain_id,
-            ", ".join(f"{role} {topic}" for role, topic in node.topics.items()),
-        )
+    with owned_run(run_dir, resume is not None, "ros2"):  # held for the node's life
+        node = TraversabilityNode(cfg, image, points, camera_info, domain_id, connect)
+        stopper = StopOnSignal(node)
+        earlier = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
+        interrupted = None
         try:
-            node.run(session)
-        except KeyboardInterrupt as exc:
-            interrupted = str(exc)
+            session = Session(
+                cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume is not None,
+                init=init, realtime=True,
+            )
+            log.warning(
+                "ros2: node /%s on domain %d; %s", node.participant.name.name,
+                node.participant.name.domain_id,
+                ", ".join(f"{role} {topic}" for role, topic in node.topics.items()),
+            )
+            try:
+                node.run(session)
+            except KeyboardInterrupt as exc:
+                interrupted = str(exc)
+            finally:
+                interrupted = interrupted or stopper.received
+                summary = session.close(extra={"interrupted": interrupted, **node.summary()})
         finally:
-            interrupted = interrupted or stopper.received
-            summary = session.close(extra={"interrupted": interrupted, **node.summary()})
-    finally:
-        node.close()
-        for signum, handler in earlier.items():
-            signal.signal(signum, handler)
-    return summary
+            node.close()
+            for signum, handler in earlier.items():
+                signal.signal(signum, handler)
+        return summary

@@ -50,10 +50,12 @@ def open_source(
     stride: int = 1,
 ) -> Source:
     """Open the source named by ``spec`` (default: the synthetic world) with a selection."""
-    spec = spec or DEFAULT_SOURCE
+    spec = DEFAULT_SOURCE if spec is None else spec
     scheme, target, params = parse_spec(spec)
     module_name, func_name = READERS[scheme].split(":")
     opener = getattr(importlib.import_module(module_name), func_name)
-    source = opener(target, params, config or Config(), Selection(start, stop, stride))
+    selection = Selection(start, stop, stride)
+    source = opener(target, params, config or Config(), selection)
     source.spec = spec
+    selection.check_within(spec, source.raw_length())
     return source

@@ -55,14 +55,29 @@ class Selection:
     def __post_init__(self) -> None:
         if self.start < 0:
             raise SourceError(f"--start must be >= 0, got {self.start}")
-        if self.stop is not None and self.stop < self.start:
-            raise SourceError(f"--stop ({self.stop}) must not be below --start ({self.start})")
+        if self.stop is not None and self.stop <= self.start:
+            raise SourceError(
+                f"--stop ({self.stop}) must be above --start ({self.start}): the range holds"
+                " no frame"
+            )
         if self.stride < 1:
             raise SourceError(f"--stride must be >= 1, got {self.stride}")
 
     def indices(self, total: int) -> range:
         stop = total if self.stop is None else min(self.stop, total)
         return range(min(self.start, stop), stop, self.stride)
+
+    def check_within(self, spec: str, total: int) -> None:
+        """A selection past the source's end is an error before anything is written: a
+        stream of a 78-frame drive from --start 100 wrote an empty run."""
+        if self.indices(total):
+            return
+        if not total:
+            raise SourceError(f"{spec}: the source holds no frame")
+        raise SourceError(
+            f"{spec}: --start {self.start} is past its last frame ({total} frames, 0 to"
+            f" {total - 1}); give a --start below {total}"
+        )
 
 
 @dataclass
