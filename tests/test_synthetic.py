@@ -79,7 +79,7 @@ def test_default_source_is_synthetic_unpaved():
         ("synthetic:unpaved@x", "@x is not a frame count"),
         ("synthetic:unpaved@0", "positive frame count"),
         ("synthetic:unpaved?seed=abc", "seed='abc' is not an integer"),
-        ("synthetic:unpaved?speed=3", "unknown parameter speed"),
+        ("synthetic:unpaved?speed=3", "unknown key .speed.; known: seed"),
     ],
 )
 def test_bad_specs_name_the_input(spec, message):

@@ -10,6 +10,7 @@ pay for rosbags or the synthetic renderer.
 from __future__ import annotations
 
 import importlib
+from collections import Counter
 from urllib.parse import parse_qsl
 
 from online_trav.config import Config
@@ -29,17 +30,39 @@ READERS = {
 }
 
 
+KEYS = {
+    "kitti": ("rate",),
+    "folder": ("images", "masks", "rate"),
+    "rellis": (),
+    "rosbag": ("image", "points", "info"),
+    "synthetic": ("seed",),
+}
+"""The query keys each kind takes: any other is refused (``kitti:DRIVE?rat=5`` had kept
+the drive's 10 Hz without a word)."""
+
+
 def parse_spec(spec: str) -> tuple[str, str, dict[str, str]]:
-    """Split ``scheme:target?k=v&k2=v2`` into its parts."""
+    """Split ``scheme:target?k=v&k2=v2`` into its parts; a SourceError names the spec and
+    what is wrong (an unknown kind or key, a key given twice, nothing to open)."""
+    if not spec.strip():
+        raise SourceError(f"source {spec!r} is empty: give KIND:TARGET, e.g. {DEFAULT_SOURCE}")
     scheme, sep, rest = spec.partition(":")
     if not sep or scheme not in READERS:
         known = ", ".join(f"{s}:..." for s in READERS)
         raise SourceError(f"source {spec!r}: unknown kind {scheme!r}; expected one of {known}")
     target, _, query = rest.partition("?")
-    params = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=False))
     if not target:
         raise SourceError(f"source {spec!r}: nothing after '{scheme}:'")
-    return scheme, target, params
+    counts = Counter(k for k, _ in parse_qsl(query, keep_blank_values=True))
+    known = KEYS[scheme]
+    unknown = [k for k in counts if k not in known]
+    if unknown:
+        takes = f"known: {', '.join(known)}" if known else f"{scheme}: takes no key"
+        raise SourceError(f"source {spec!r}: unknown key {', '.join(map(repr, unknown))}; {takes}")
+    twice = [k for k, n in counts.items() if n > 1]
+    if twice:
+        raise SourceError(f"source {spec!r}: key {', '.join(twice)} given more than once")
+    return scheme, target, dict(parse_qsl(query, keep_blank_values=True))
 
 
 def open_source(

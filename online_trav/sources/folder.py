@@ -6,13 +6,23 @@ same file names. Sub-folder names come from the config or ``?images=..&masks=..`
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from online_trav.config import Config, FolderConfig
 from online_trav.frames import Frame
-from online_trav.sources.base import Selection, Source, SourceError, existing_dir, rate_param
-from online_trav.sources.io import read_image, read_mask
+from online_trav.sources.base import (
+    FrameError,
+    Selection,
+    Source,
+    SourceError,
+    existing_dir,
+    rate_param,
+)
+from online_trav.sources.io import describe_layout, image_layout, read_image, read_mask
 from online_trav.sources.labels import traversability_mask
+
+log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
 
@@ -36,17 +46,33 @@ class FolderSource(Source):
             raise SourceError(f"folder:{root}: {image_dir} holds no images")
         self.mask_dir = mask_dir
         self.has_ground_truth = mask_dir is not None
-        self._size = read_image(self.images[0]).shape[:2]
+        self._layout = self._first_layout()
+
+    def _first_layout(self) -> tuple[int, int, int]:
+        """(height, width, channels) of the first readable image, which every frame must
+        share, as a KITTI drive's do: a corrupt one is a frame to skip."""
+        for path in self.images:
+            try:
+                return image_layout(path)
+            except FrameError as exc:
+                log.warning("%s; taking the image size from a later image", exc)
+        raise SourceError(f"folder:{self.root}: none of its {len(self.images)} images is readable")
 
     @property
     def image_size(self) -> tuple[int, int]:
-        return self._size
+        return self._layout[:2]
 
     def raw_length(self) -> int:
         return len(self.images)
 
     def read(self, index: int) -> Frame:
         path = self.images[index]
+        layout = image_layout(path)
+        if layout != self._layout:
+            raise FrameError(
+                f"{path}: image is {describe_layout(layout)}, the folder's first readable"
+                f" image is {describe_layout(self._layout)}"
+            )
         gt = None
         if self.mask_dir is not None:
             classes = read_mask(self.mask_dir / (path.stem + ".png"))

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from online_trav.sources.base import FrameError
 
@@ -26,6 +27,22 @@ def read_image(path: Path) -> np.ndarray:
         path, cv2.IMREAD_COLOR, "image", "not a readable image (corrupt or unsupported format)"
     )
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def image_layout(path: Path) -> tuple[int, int, int]:
+    """(height, width, channels) of an image file, from its header alone: what ``read_image``
+    hides, since it makes every image three-channel."""
+    try:
+        with Image.open(path) as image:
+            return image.height, image.width, len(image.getbands())
+    except OSError as exc:  # PIL's UnidentifiedImageError too
+        raise FrameError(f"{path}: not a readable image ({exc})") from None
+
+
+def describe_layout(layout: tuple[int, int, int]) -> str:
+    """``1242x375, 3 channels``."""
+    height, width, channels = layout
+    return f"{width}x{height}, {channels} channel{'s' if channels != 1 else ''}"
 
 
 def read_mask(path: Path) -> np.ndarray:

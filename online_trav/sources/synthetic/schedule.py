@@ -13,8 +13,6 @@ import numpy as np
 from online_trav.config import SyntheticConfig
 from online_trav.sources.base import SourceError
 
-PARAMS = ("seed",)
-
 
 @dataclass(frozen=True)
 class Schedule:
@@ -57,9 +55,6 @@ def parse_schedule(target: str, params: dict[str, str], cfg: SyntheticConfig) ->
             raise SourceError(f"synthetic:{target}: @{count} is not a frame count") from None
         if segment <= 0:
             raise SourceError(f"synthetic:{target}: @{count} must be a positive frame count")
-    bad = [k for k in params if k not in PARAMS]
-    if bad:
-        raise SourceError(f"synthetic:{target}: unknown parameter {', '.join(bad)}; known: seed")
     seed = cfg.seed
     if "seed" in params:
         try:
