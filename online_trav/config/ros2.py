@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from online_trav.config.base import Section
+from online_trav.ros2 import names
 
 
 class Ros2Config(Section):
@@ -19,7 +20,8 @@ class Ros2Config(Section):
         " hashes (Jazzy, Kilted and Rolling share them; Humble has none)",
     )
     domain_id: int | None = Field(
-        None, ge=0, description="ROS domain id (None: $ROS_DOMAIN_ID, else 0)"
+        None, ge=0, le=names.MAX_DOMAIN_ID,
+        description="ROS domain id (None: $ROS_DOMAIN_ID, else 0)",
     )
     connect: list[str] = Field(
         ["tcp/localhost:7447"], description="Zenoh endpoints to connect to: the rmw_zenoh router"
@@ -51,3 +53,23 @@ class Ros2Config(Section):
     inbox: int = Field(
         64, gt=0, description="received messages held for the node; beyond, the oldest drop"
     )
+
+    @field_validator("connect", "listen")
+    @classmethod
+    def _endpoints(cls, value: list[str], info) -> list[str]:
+        return [names.check_endpoint(e, "", info.field_name == "listen") for e in value]
+
+    @field_validator("score_topic", "mask_topic", "status_topic", "tf_static_topic")
+    @classmethod
+    def _topic(cls, value: str) -> str:
+        return names.check_topic(value, "")
+
+    @field_validator("node_name")
+    @classmethod
+    def _node_name(cls, value: str) -> str:
+        return names.check_node_name(value, "")
+
+    @field_validator("namespace")
+    @classmethod
+    def _namespace(cls, value: str) -> str:
+        return names.check_namespace(value, "")

@@ -12,7 +12,6 @@ longer than ``online.realtime_stale_s`` since it arrived is labeled but not scor
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import threading
 import time
@@ -83,7 +82,7 @@ class TraversabilityNode:
         image_topic: str,
         points_topic: str,
         info_topic: str | None = None,
-        domain_id: int | None = None,
+        domain_id: int = 0,
         connect: list[str] | None = None,
     ) -> None:
         settings = config.ros2
@@ -92,10 +91,6 @@ class TraversabilityNode:
             raise SourceError("ros2: give --camera-info TOPIC or sources.rosbag.K")
         self.config = config
         self.interfaces = Interfaces(settings.distro)
-        if domain_id is None:
-            domain_id = settings.domain_id
-        if domain_id is None:
-            domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
         self.participant = Participant(
             settings.node_name,
             self.interfaces,
