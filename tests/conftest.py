@@ -74,3 +74,14 @@ def drive(tmp_path):
             root / "velodyne_points" / "data" / f"{i:010d}.bin"
         )
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> Path:
+    """A stream run of 6 frames with the tiny model of test_online (lockstep), made once:
+    tests copy it or read it, never write into it."""
+    from test_online import _stream, tiny
+
+    run = tmp_path_factory.mktemp("tiny_run") / "run"
+    _stream(tiny("online.lockstep=1"), run, frames=6)
+    return run
