@@ -59,7 +59,9 @@ def test_tiny_report_end_to_end_and_resumed_after_removing_a_cell(tmp_path):
     real = text.split("## Real data")[1]
     assert "| Row prior | 2-D position prior | Label-position prior of labels/base |" in real
     also = report["other_data"][ALSO]
-    assert also["position_prior"]["position_free_auroc"] == 0.5
+    # one real frame: no location has pixels of two frames, so no position-free pair
+    assert also["position_prior"]["position_free_auroc"] is None
+    assert also["ours"]["position_free_auroc"] is None
     assert set(also) == {"ours", "supervised", "realnvp", "autoencoder", "row_prior",
                          "position_prior", "label_position_prior.base",
                          "label_position_prior.base.gt"}
