@@ -615,7 +615,7 @@ def test_stream_scores_its_final_model_on_held_out_frames_beside_the_priors(tmp_
     from typer.testing import CliRunner
 
     from online_trav.cli import app
-    from online_trav.eval.heldout import heldout_spec
+    from online_trav.experiments.heldout import heldout_spec
 
     assert heldout_spec("synthetic:unpaved@8?seed=4", None) == "synthetic:unpaved@8?seed=5"
     assert heldout_spec("synthetic:unpaved", "none") is None

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from online_trav.config import load_config
 from online_trav.eval.evaluate import evaluate_model
-from online_trav.eval.training_labels import label_masks_of
 from online_trav.experiments.compare import format_evaluation
+from online_trav.experiments.training_labels import label_masks_of
 from online_trav.labeling.corridor import label_frame
 from online_trav.labelset import write_labelset
 from online_trav.learning.offline import train_offline

@@ -186,8 +186,8 @@ def evaluate(
     position priors (row, 2-D, label position) and a reference checkpoint, overall and per
     condition."""
     from online_trav.eval.evaluate import evaluate_model
-    from online_trav.eval.training_labels import label_masks_of, training_label_masks
     from online_trav.experiments.compare import format_evaluation
+    from online_trav.experiments.training_labels import label_masks_of, training_label_masks
 
     cfg = load_config(config, set_ or [])
     src = open_source(source, cfg, start, stop, stride)

@@ -134,7 +134,7 @@ def stream(
 def _heldout_source(src: Source, cfg: Config, named: str | None, run_dir) -> str | None:
     """The spec of the frames that score the final model, opened once now so that a bad
     one fails before the stream rather than after it; None where there are none."""
-    from online_trav.eval.heldout import heldout_spec
+    from online_trav.experiments.heldout import heldout_spec
 
     spec = heldout_spec(src.spec, named)
     if spec is None or run_dir is None or not cfg.evaluation.heldout_frames:
@@ -148,7 +148,7 @@ def _heldout_source(src: Source, cfg: Config, named: str | None, run_dir) -> str
 def _with_heldout(summary: dict, src: Source, cfg: Config, run_dir: Path, spec: str) -> dict:
     """The summary with ``heldout``, the final model's figures on the held-out frames
     (written to the run's summary.json too); unchanged where no model was saved."""
-    from online_trav.eval.heldout import score_heldout
+    from online_trav.experiments.heldout import score_heldout
     from online_trav.files import write_json
     from online_trav.online.run_folder import CHECKPOINT_NAME, SUMMARY_NAME
 

@@ -28,7 +28,7 @@ from online_trav.config import Config
 from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
 from online_trav.eval.evaluate import REFERENCE as REFERENCE_MODEL
 from online_trav.eval.position_free import POSITION_ONLY
-from online_trav.eval.training_labels import label_masks_of, training_label_masks
+from online_trav.experiments.training_labels import label_masks_of, training_label_masks
 from online_trav.files import read_json
 from online_trav.frames import Frame
 from online_trav.online.run_folder import CHECKPOINT_NAME

@@ -32,7 +32,6 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
-from online_trav.eval.training_labels import label_masks_of
 from online_trav.experiments.report_output import markdown, write_grids
 from online_trav.experiments.report_plan import (
     ALL,
@@ -43,6 +42,7 @@ from online_trav.experiments.report_plan import (
     check_plan,
     eval_spec,
 )
+from online_trav.experiments.training_labels import label_masks_of
 from online_trav.files import read_json, write_json
 from online_trav.labeling.run import label_source
 from online_trav.labelset import LabelSet

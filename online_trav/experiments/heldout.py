@@ -17,7 +17,7 @@ from urllib.parse import urlencode
 
 from online_trav.config import Config
 from online_trav.eval.evaluate import evaluate_model
-from online_trav.eval.training_labels import label_masks_of
+from online_trav.experiments.training_labels import label_masks_of
 from online_trav.frames import Frame
 from online_trav.sources import open_source, parse_spec
 
