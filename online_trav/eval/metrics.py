@@ -51,15 +51,21 @@ def metrics_from_counts(tp: np.ndarray, fp: np.ndarray, thresholds: np.ndarray) 
     }
 
 
+def weighted_metrics(s: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> dict[str, float]:
+    """All metrics of scores ``s`` that stand for ``pos`` positives and ``neg`` negatives
+    each (a pixel is one of one class; a location of a fixed score map, its totals)."""
+    order = np.argsort(-s, kind="mergesort")
+    s = s[order]
+    last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
+    tp = np.cumsum(pos[order], dtype=np.float64)[last_of_tie]
+    fp = np.cumsum(neg[order], dtype=np.float64)[last_of_tie]
+    return metrics_from_counts(tp, fp, s[last_of_tie])
+
+
 def exact_metrics(scores: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     """All metrics from every pixel's score (memory grows with the pixel count)."""
     s, y = valid_pixels(scores, gt)
-    order = np.argsort(-s, kind="mergesort")
-    s, y = s[order], y[order]
-    last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
-    tp = np.cumsum(y)[last_of_tie].astype(np.float64)
-    fp = (last_of_tie + 1) - tp
-    return metrics_from_counts(tp, fp, s[last_of_tie])
+    return weighted_metrics(s, y, ~y)
 
 
 def score_bins(s: np.ndarray, bins: int) -> np.ndarray:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from online_trav.eval.metrics import grouped_auroc, metrics_from_counts
+from online_trav.eval.metrics import grouped_auroc, weighted_metrics
 from online_trav.frames import IGNORE
 
 POSITION_ONLY = 0.5
@@ -166,34 +166,28 @@ def fixed_map_figures(score_map: np.ndarray, pos: np.ndarray, neg: np.ndarray) -
     """
     if score_map.shape != pos.shape:
         raise ValueError(f"a score map of {score_map.shape} for locations {pos.shape}")
-    s, p, n = score_map.ravel(), pos.ravel().astype(np.float64), neg.ravel().astype(np.float64)
-    order = np.argsort(-s, kind="mergesort")
-    s, p, n = s[order], p[order], n[order]
-    last_of_tie = np.r_[np.flatnonzero(np.diff(s)), s.size - 1]
-    tp, fp = np.cumsum(p)[last_of_tie], np.cumsum(n)[last_of_tie]
-    metrics = metrics_from_counts(tp, fp, s[last_of_tie])
-    within = _within_row_of_map(score_map, pos, neg)
+    metrics = weighted_metrics(score_map.ravel(), pos.ravel(), neg.ravel())
     return {
         "auroc": metrics.pop("auroc"),
-        "within_row_auroc": within,
-        "position_free_auroc": POSITION_ONLY if (p * n).sum() else None,
+        "within_row_auroc": _within_row_of_map(score_map, pos, neg),
+        "position_free_auroc": POSITION_ONLY if (pos * neg).sum() else None,
         **metrics,
     }
 
 
 def _within_row_of_map(score_map: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> float | None:
-    """The within-row AUROC of a per-location score: each row's locations ranked by score."""
-    concordant = pairs = 0.0
-    for s, p, n in zip(score_map, pos.astype(np.float64), neg.astype(np.float64), strict=True):
-        if not p.sum() or not n.sum():
-            continue
-        _, inverse = np.unique(s, return_inverse=True)  # tied locations share a bin
-        pb = np.bincount(inverse, weights=p)
-        nb = np.bincount(inverse, weights=n)
-        below = np.cumsum(nb) - nb
-        concordant += float((pb * (below + 0.5 * nb)).sum())
-        pairs += float(p.sum() * n.sum())
-    return concordant / pairs if pairs else None
+    """The within-row AUROC of a per-location score: each row's locations put in the order of
+    their scores (tied ones in one bin), then ranked within rows as ``RowHistogram``'s are."""
+    rows, cols = score_map.shape
+    order = np.argsort(score_map, axis=1, kind="stable")
+    ordered = np.take_along_axis(score_map, order, axis=1)
+    steps = np.diff(ordered, axis=1, prepend=ordered[:, :1]) != 0
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.cumsum(steps, axis=1), axis=1)
+    cell = (np.arange(rows)[:, None] * cols + rank).ravel()
+    by_row = [np.bincount(cell, weights=c.ravel(), minlength=rows * cols).reshape(rows, cols)
+              for c in (pos, neg)]
+    return grouped_auroc(*by_row)
 
 
 def position_prior(pos: np.ndarray, neg: np.ndarray) -> np.ndarray:
