@@ -53,7 +53,7 @@ def _replay_masks(path: Path) -> Iterator[np.ndarray]:
 
     with ReplayMemory(path) as memory:
         ids = memory.ids()
-    for start in range(0, len(ids), 32):  # a few frames at a time: images are large
-        with ReplayMemory(path) as memory:
-            items = memory.items(ids[start : start + 32])
-        yield from (items[i].mask for i in ids[start : start + 32] if i in items)
+        for start in range(0, len(ids), 32):  # a few frames at a time: images are large
+            chunk = ids[start : start + 32]
+            items = memory.items(chunk)
+            yield from (items[i].mask for i in chunk if i in items)
