@@ -515,6 +515,7 @@ online:
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound)
   freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are (full keeps training them)
   encoder_share: 0.25  # two_speed, background trainer: share of its time spent on encoder steps
+  encoder_first_steps: 50  # two_speed from scratch, background trainer: encoder steps only until the encoder has had this many (a warm start goes straight to encoder_share)
   lockstep_encoder: 0.05  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
   feature_max_age: 10  # cached features more than this many encoder steps behind the scoring model are not trained on until refreshed
   refresh_per_encoder_step: 2  # stale or missing cached features re-encoded after each encoder step

@@ -42,6 +42,7 @@ TINY = [
     "online.min_frames=2",
     "online.snapshot_every_steps=1",
     "online.guard_frames=0",  # the guard's own tests turn it on
+    "online.encoder_first_steps=0",  # the schedule's own test turns it on
     "labeling.stride=1",  # every frame labeled, as the counts below expect
     "labeling.horizon=8",
     "synthetic.camera.height=48",

@@ -200,3 +200,22 @@ def test_recording_holds_ground_truth_the_closing_labels_and_both_step_counts(tm
     assert {f"metrics/prequential/{name}" for name in running} <= paths
     labeled = {frame for frame, path in spy.logged if path.endswith("/label")}
     assert max(labeled) == 13  # the frames the closing flush labels are in the recording
+
+
+def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_checkpoint):
+    # share 0: after the first encoder steps every step is a head step; a warm start's
+    # encoder is trained already, so it takes only the one any schedule opens with
+    config = tiny(
+        "online.lockstep=0",
+        "online.lockstep_encoder=0",
+        "online.encoder_share=0",
+        "online.encoder_first_steps=3",
+    )
+    for init, first in ((None, ["encoder"] * 3), (offline_checkpoint, ["encoder"])):
+        session, _ = _drive(config, tmp_path / f"run-{init is None}", init=init)
+        kinds = []
+        for _ in range(5):
+            session.trainer.step()
+            kinds.append(session.trainer.last_kind)
+        assert kinds == first + ["head"] * (5 - len(first))
+        session.close()

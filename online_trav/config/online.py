@@ -72,6 +72,12 @@ class OnlineConfig(Section):
         le=1,
         description="two_speed, background trainer: share of its time spent on encoder steps",
     )
+    encoder_first_steps: int = Field(
+        50,
+        ge=0,
+        description="two_speed from scratch, background trainer: encoder steps only until"
+        " the encoder has had this many (a warm start goes straight to encoder_share)",
+    )
     lockstep_encoder: float = Field(
         0.05,
         ge=0,

@@ -275,14 +275,22 @@ class OnlineTrainer(CheckpointedTrainer):
             self.refreshed += int(self.replay.put_derived(frame_id, record))
 
     # -- schedules -------------------------------------------------------------------------
+    @property
+    def encoder_first(self) -> bool:
+        """From scratch, the encoder has had fewer than ``online.encoder_first_steps``:
+        heads on features of an untrained encoder can only learn where the labels lie."""
+        return not self.warm_start and self.encoder_steps < self.config.online.encoder_first_steps
+
     def step(self) -> dict[str, float] | None:
         """One step of the kind the background schedule picks: in two_speed an encoder step
-        while encoder steps have had less than ``online.encoder_share`` of the trainer's
-        time (or when no cached features are ready), else a head step."""
+        while ``encoder_first``, or while encoder steps have had less than
+        ``online.encoder_share`` of the trainer's time (or when no cached features are
+        ready), else a head step."""
         if not self.adapt.two_speed:
             return self._fast_step()
         total = self.spent_s["head"] + self.spent_s["encoder"]
-        if total == 0 or self.spent_s["encoder"] < self.config.online.encoder_share * total:
+        share = self.config.online.encoder_share
+        if self.encoder_first or total == 0 or self.spent_s["encoder"] < share * total:
             return self.encoder_step() or self.head_step()
         return self.head_step() or self.encoder_step()
 
