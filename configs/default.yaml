@@ -564,3 +564,10 @@ ros2:
   sensor_qos: sensor_data  # QoS of the inputs and outputs: sensor_data (best effort, depth 5, as camera and LiDAR drivers publish) or reliable (depth 10)
   pair_wait_s: 0.3  # longest an image waits for its scan before it goes without
   inbox: 64  # received messages held for the node; beyond, the oldest drop
+mapping:
+  enabled: true  # fuse each scored frame's LiDAR points into a grid around the vehicle, in the odometry frame (summary.json 'grid', the viewer's world/grid)
+  cell_m: 0.2  # side of a grid cell (m)
+  extent_m: 40.0  # side of the square grid, centred on the vehicle (m)
+  min_range_m: 1.0  # fusion weight of a point is 1 / max(range, this): near returns, whose pixels are sharpest and whose cells are smallest in the image, count most
+  fuse: score  # what the points take from their pixel: the model's score, or (a check of the projection and fusion alone) the frame's ground-truth mask, 255 left out
+  truth_samples: 2  # evaluation on the ground: a cell's ground truth is sampled at this many points a side; a cell whose samples disagree straddles a border and is ignored

@@ -14,6 +14,7 @@ from online_trav.config.labeling import (
     SegmentsConfig,
 )
 from online_trav.config.loading import Config, ConfigError, for_labeler, load_config
+from online_trav.config.mapping import MappingConfig
 from online_trav.config.model import AugmentConfig, ModelConfig, TrainConfig
 from online_trav.config.online import OnlineConfig, ReplayConfig
 from online_trav.config.reporting import EvalConfig, VizConfig
@@ -48,6 +49,7 @@ __all__ = [
     "FolderConfig",
     "KittiConfig",
     "LabelingConfig",
+    "MappingConfig",
     "ModelConfig",
     "OcclusionConfig",
     "OdometryConfig",

@@ -12,6 +12,7 @@ from pydantic import ValidationError
 
 from online_trav.config.base import Section
 from online_trav.config.labeling import CorridorConfig, LabelingConfig
+from online_trav.config.mapping import MappingConfig
 from online_trav.config.model import AugmentConfig, ModelConfig, TrainConfig
 from online_trav.config.online import OnlineConfig, ReplayConfig
 from online_trav.config.reporting import EvalConfig, VizConfig
@@ -38,6 +39,7 @@ class Config(Section):
     replay: ReplayConfig = ReplayConfig()
     online: OnlineConfig = OnlineConfig()
     ros2: Ros2Config = Ros2Config()
+    mapping: MappingConfig = MappingConfig()
 
 
 def for_labeler(config: Config, labeler: str) -> Config:
