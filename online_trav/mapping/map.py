@@ -31,6 +31,7 @@ class TraversabilityMap:
         self.frames = 0
         self.points = 0
         self._closed = False
+        self._align: np.ndarray | None = None  # the last frame's odometry frame in the world
 
     def image(self, frame: Frame, score: np.ndarray | None) -> np.ndarray | None:
         """What the frame's points take their value from (``mapping.fuse``)."""
@@ -54,13 +55,14 @@ class TraversabilityMap:
         self.update_ms.append((time.perf_counter() - began) * 1e3)
         self.frames += 1
         if self.truth is not None and not self._closed:  # outside the update's time
-            self.truth.count(left)
+            self._align = _alignment(frame, T_world_lidar)
+            self.truth.count(left, self._align)
         return points
 
     def close(self) -> None:
         """Count the cells still in the grid (once: they are handed over and cleared)."""
         if self.truth is not None and not self._closed:
-            self.truth.count(self.grid.known())
+            self.truth.count(self.grid.known(), self._align)
         self._closed = True
 
     def summary(self) -> dict:
@@ -82,3 +84,11 @@ class TraversabilityMap:
         if self.truth is not None:
             out["ground_truth"] = self.truth.figures()
         return out
+
+
+def _alignment(frame: Frame, T_world_lidar: np.ndarray) -> np.ndarray | None:
+    """Where the odometry frame lies in the world at this frame: its ground-truth pose
+    times the inverse of its odometry pose (None without a ground-truth pose)."""
+    if frame.gt_pose is None:
+        return None
+    return frame.gt_pose @ np.linalg.inv(T_world_lidar)
