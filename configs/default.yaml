@@ -39,6 +39,7 @@ viz:
   max_points: 20000  # scan points logged per frame (subsampled; a 32 x 1024 scan is logged at every second point)
   jpeg_quality: 85  # camera images and score heatmaps are logged as JPEG of this quality (None: raw RGB, about 4 times the size)
   score_threshold: 0.5  # score shown as traversable in the thresholded mask
+  grid_every: 5  # the traversability grid (world/grid, a 200 x 200 RGBA texture at the default size) is logged every this many mapped frames (0: never)
 model:
   backbone: resnet18  # ResNet trunk (paper: resnet50; resnet18 is the CPU preset)
   weights: null  # local torchvision ResNet state_dict to start from (never downloaded; needs width 1, configs/full_width.yaml)

@@ -25,5 +25,11 @@ class NoViewer:
     def log_scalars(self, *args: Any) -> None:
         pass
 
+    def log_scored_points(self, *args: Any) -> None:
+        pass
+
+    def log_grid(self, *args: Any) -> None:
+        pass
+
     def close(self) -> None:
         pass

@@ -26,6 +26,7 @@ import rerun as rr
 
 from online_trav.config import VizConfig
 from online_trav.frames import Frame, LabeledFrame
+from online_trav.mapping import RollingGrid, ScoredPoints
 from online_trav.stub_viewer import NoViewer
 
 log = logging.getLogger(__name__)
@@ -143,6 +144,13 @@ def height_colors(z: np.ndarray) -> np.ndarray:
         axis=1,
     )
     return (rgb * 255).astype(np.uint8)
+
+
+def score_colors(score: np.ndarray) -> np.ndarray:
+    """Turbo RGB (N x 3 uint8) of scores in [0, 1], as the score heatmap has them."""
+    levels = (np.clip(score, 0, 1) * 255).astype(np.uint8).reshape(-1, 1)
+    bgr = cv2.applyColorMap(levels, cv2.COLORMAP_TURBO).reshape(-1, 3)
+    return np.ascontiguousarray(bgr[:, ::-1])
 
 
 LABEL_CLASSES = [
@@ -303,6 +311,45 @@ class Viewer:
         context = rr.AnnotationContext(GROUND_TRUTH_CLASSES)
         self.rec.log(f"{path}/ground_truth", context, static=True)
         self.rec.log(f"{path}/ground_truth", rr.SegmentationImage(frame.gt_mask))
+
+    def log_scored_points(self, frame: Frame, points: ScoredPoints) -> None:
+        """The points the grid fused from this frame, in the LiDAR frame, coloured by the
+        score of their pixel (turbo: blue 0, red 1), under ``world/lidar/scored``."""
+        self.set_frame(frame)
+        step = max(1, int(np.ceil(len(points.score) / self.settings.max_points)))
+        colors = score_colors(points.score[::step])
+        self.rec.log(
+            "world/lidar/scored", rr.Points3D(points.lidar[::step], colors=colors, radii=0.04)
+        )
+
+    def log_grid(self, frame: Frame, grid: RollingGrid, ground_z: float) -> None:
+        """The traversability grid as a textured square on the ground of the odometry frame
+        (``world/grid``, beside the trajectory): turbo by fused score, unknown cells
+        transparent; ``ground_z``: the height it lies at."""
+        self.set_frame(frame)
+        window = grid.window()  # rows along x, columns along y
+        known = np.isfinite(window)
+        texture = np.zeros((*window.shape, 4), np.uint8)
+        texture[known, :3] = score_colors(window[known])
+        texture[known, 3] = 255
+        (x0, y0), side = grid.origin, grid.n * grid.cell_m
+        corners = np.array(
+            [
+                [x0, y0, ground_z],
+                [x0 + side, y0, ground_z],
+                [x0 + side, y0 + side, ground_z],
+                [x0, y0 + side, ground_z],
+            ]
+        )
+        self.rec.log(
+            "world/grid",
+            rr.Mesh3D(
+                vertex_positions=corners,
+                triangle_indices=[[0, 1, 2], [0, 2, 3]],
+                vertex_texcoords=[[0, 0], [0, 1], [1, 1], [1, 0]],  # (column, row) of the texture
+                albedo_texture=texture,
+            ),
+        )
 
     def log_scalars(self, frame: Frame, values: dict[str, float | None]) -> None:
         """Time series (losses, replay size, model version, latencies, the running prequential

@@ -86,7 +86,9 @@ def test_session_predicts_labels_and_learns_in_lockstep(tmp_path):
         assert item.image.shape[0] == 32 and set(np.unique(item.mask)) <= {0, 1, 255}
     # where the foreground's time goes, stage by stage (tools/bench_online.py reports it)
     stages = summary["foreground_ms"]
-    parts = ("predict", "evaluate", "odometry", "labeling", "replay", "lockstep", "viewer")
+    parts = (
+        "predict", "evaluate", "mapping", "odometry", "labeling", "replay", "lockstep", "viewer"
+    )
     assert set(stages) == {*parts, "bookkeeping", "total"}  # lockstep: bookkeeping inline
     assert stages["predict"]["p50"] > 0 and stages["lockstep"]["p95"] > 0
     assert stages["total"]["p50"] >= max(stages[k]["p50"] for k in parts)

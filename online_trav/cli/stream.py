@@ -182,7 +182,7 @@ def _stream_source(
         with interrupts.held():
             session = Session(
                 cfg, run_dir, open_viewer(viz, cfg.viz), learn=learn, resume=resume, init=init,
-                realtime=realtime,
+                realtime=realtime, ground_truth=src.ground_truth_on_ground(),
             )
         pacer = RealtimePacer(cfg.online.realtime_stale_s) if realtime else None
         interrupted = None

@@ -24,6 +24,12 @@ class VizConfig(Section):
     score_threshold: float = Field(
         0.5, ge=0, le=1, description="score shown as traversable in the thresholded mask"
     )
+    grid_every: int = Field(
+        5,
+        ge=0,
+        description="the traversability grid (world/grid, a 200 x 200 RGBA texture at the"
+        " default size) is logged every this many mapped frames (0: never)",
+    )
 
 
 class EvalConfig(Section):

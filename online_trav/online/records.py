@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from online_trav.frames import Frame
+from online_trav.mapping.points import ScoredPoints
 from online_trav.online.predictor import Scored
 from online_trav.online.snapshots import SnapshotInfo
 
@@ -36,3 +37,4 @@ class InFlight:
     pushed: float  # perf_counter() when it was pushed
     pose: np.ndarray | None = None
     odometry_ms: float = 0.0
+    points: ScoredPoints | None = None  # its points in the grid, for the viewer

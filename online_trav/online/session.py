@@ -25,6 +25,7 @@ from online_trav.labeling import corridor
 from online_trav.labeling.labeler import Labeler
 from online_trav.learning.checkpoint import init_weights, resume_config, resume_model_file
 from online_trav.learning.device import resolve_device
+from online_trav.mapping import GroundTruthOnGround, TraversabilityMap
 from online_trav.model import TravModel
 from online_trav.odometry import Odometry
 from online_trav.online.features import relabel
@@ -56,7 +57,8 @@ class Session:
     online run (the weights it scored with); with ``learn=False`` that model scores every
     frame frozen. ``realtime`` says the frames come on the sensor clock, which decides the
     ``auto`` pacing settings (``OnlineConfig.paced``). ``viewer``: a ``viz.Viewer``, or
-    nothing shown."""
+    nothing shown. ``ground_truth``: what is traversable on the ground
+    (``Source.ground_truth_on_ground``), for the grid's figures in the summary."""
 
     def __init__(
         self,
@@ -67,6 +69,7 @@ class Session:
         resume: bool = False,
         init: Path | None = None,
         realtime: bool = False,
+        ground_truth: GroundTruthOnGround | None = None,
     ) -> None:
         if learn and run_dir is None:
             raise ValueError("online learning needs a run folder (--out RUN)")
@@ -90,6 +93,9 @@ class Session:
             config, detail=shown, provisional=learn or shown, stride=config.labeling.stride
         )
         self._open_prequential(resume)
+        self.map: TraversabilityMap | None = None  # the grid around the vehicle (mapping)
+        if config.mapping.enabled:
+            self.map = TraversabilityMap(config.mapping, ground_truth, config.evaluation.bins)
         self.stats = SessionStats()
         self._started = time.perf_counter()
         self.replay: ReplayMemory | None = None
@@ -215,6 +221,10 @@ class Session:
             if every and len(self.prequential.series) % every == 0:
                 self._save_prequential()
         mark = stats.lap("evaluate", mark)
+        if self.map is not None:
+            score = scored.score if scored is not None else None
+            flight.points = self.map.update(frame, score, flight.pose)
+            mark = stats.lap("mapping", mark)
         if scored is not None and self.writer is not None:
             self.writer.scored(frame.index, scored)
         labeled = self._labels(frame, flight.pose)
@@ -265,6 +275,12 @@ class Session:
             viewer.log_label(item)
         if flight.scored is not None:
             viewer.log_prediction(frame, flight.scored.score, self.config.viz.score_threshold)
+        if self.map is not None and flight.points is not None:
+            viewer.log_scored_points(frame, flight.points)
+            every = self.config.viz.grid_every
+            if every and self.map.frames % every == 1 % every:  # the first, then every Nth
+                ground = flight.pose[2, 3] + self.config.vehicle.ground_z
+                viewer.log_grid(frame, self.map.grid, ground)
         scalars = {"latency_ms": flight.latency_ms}
         if self.trainer is not None:
             kind = self.trainer.last_kind
@@ -331,6 +347,8 @@ class Session:
                 if self.trainer is not None:
                     self.trainer.stop()
         finally:
+            if self.map is not None:
+                self.map.close()  # the cells still in the grid count in its figures
             if self.replay is not None:
                 self.stats.replay_frames = len(self.replay)
                 self.replay.close()
@@ -348,6 +366,8 @@ class Session:
         out |= {"init": self.init, "training_start": self.training_start}
         if self.trainer is not None:
             out |= trainer_figures(self.trainer, self.stats)
+        if self.map is not None:
+            out["grid"] = self.map.summary()
         if self.prequential.segments:
             rejected = out.get("guard", {}).get("rejected_frames")
             out |= prequential_figures(

@@ -134,6 +134,12 @@ class Source(ABC):
         calib = self.calibration
         return calib.image_size if calib is not None else None
 
+    def ground_truth_on_ground(self):
+        """What is traversable at each place of the ground (a callable of N x 2 points of
+        the odometry frame giving 1 / 0 / 255 codes, ``mapping.truth.GroundTruthOnGround``),
+        for the map's figures; None for sources that know it only in their images."""
+        return None
+
     @property
     def labeler(self) -> str:
         """Where labels come from: ``lidar`` (the trajectory) or ``corridor`` (the fixed

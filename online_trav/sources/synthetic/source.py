@@ -33,6 +33,7 @@ from online_trav.sources.base import FrameError, Selection, Source
 from online_trav.sources.synthetic import effects
 from online_trav.sources.synthetic import materials as mat
 from online_trav.sources.synthetic.camera import Camera
+from online_trav.sources.synthetic.ground_truth import SyntheticGroundTruth
 from online_trav.sources.synthetic.lidar import Lidar, Scan
 from online_trav.sources.synthetic.obstacles import ObstacleField
 from online_trav.sources.synthetic.schedule import Schedule, parse_schedule
@@ -186,6 +187,11 @@ class SyntheticSource(Source):
             border = cv2.dilate(mask, k).astype(bool) & cv2.dilate(1 - mask, k).astype(bool)
             mask[border] = MASK_IGNORE
         return image, mask
+
+    def ground_truth_on_ground(self) -> SyntheticGroundTruth:
+        """The world's traversability seen from above, in the odometry frame (its own
+        window of tiles: safe beside the reader's thread)."""
+        return SyntheticGroundTruth(self)
 
     def gt_pose(self, pose_sim: np.ndarray) -> np.ndarray:
         return self._T_lidar0_sim @ pose_sim

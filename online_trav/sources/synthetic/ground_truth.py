@@ -1,0 +1,66 @@
+"""What is traversable at every place of the synthetic world, seen from above: the ground
+truth of a map (``online_trav.mapping``), from the world and not from any image.
+
+The rule is the image masks' (``source.py``): ground of a traversable material no steeper
+than ``ground.max_slope_deg``; anything standing on it (a tree's trunk and canopy, a
+bush, a rock, a car) makes it not traversable. A ray cast straight down from above the
+tallest thing finds the first surface; a place under a canopy is not traversable.
+
+It keeps a window of tiles of its own (the source's is moved by the reader, on another
+thread) over the same terrain and obstacles, which are pure functions of position.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from online_trav.frames import IGNORE
+from online_trav.sources.synthetic import materials as mat
+from online_trav.sources.synthetic.world import World
+
+
+class SyntheticGroundTruth:
+    """``truth(xy)``: codes (1 traversable, 0 not, 255 outside the world's window) at
+    points of the odometry frame's ground (the LiDAR frame at frame 0; ``ground_z`` below
+    it), as ``mapping.truth.GroundTruthOnGround`` asks."""
+
+    def __init__(self, source) -> None:
+        cfg = source.cfg
+        self.world = World(cfg, source.terrain, source.obstacles)
+        self.traversable = source.traversable
+        self.max_slope_cos = source.max_slope_cos
+        self.T_sim_world = np.linalg.inv(source._T_lidar0_sim)
+        self.ground_z = source.vehicle.ground_z
+        terrain = cfg.terrain
+        self.top = 2 * (terrain.hill_m + terrain.bump_m) + cfg.obstacles.tree_height_m[1] + 1.0
+        self.half_window = terrain.window_tiles * terrain.tile_size_m / 2
+        self._lock = threading.Lock()
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.full(len(xy), IGNORE, np.uint8)
+        if not len(xy):
+            return out
+        local = np.c_[xy, np.full(len(xy), self.ground_z)]
+        sim = local @ self.T_sim_world[:3, :3].T + self.T_sim_world[:3, 3]
+        with self._lock:
+            centre = sim[:, :2].mean(axis=0)
+            self.world.ensure(centre)
+            tile = self.world.size
+            reach = self.half_window - tile  # within the window, whatever tile the centre is in
+            inside = (np.abs(sim[:, :2] - centre) < reach).all(axis=1)
+            origins = np.c_[sim[inside, :2], np.full(inside.sum(), self.top)]
+            down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape)
+            hits = self.world.cast(origins, np.ascontiguousarray(down))
+        good = (
+            hits.ground
+            & self.traversable[hits.material]
+            & (hits.normal[:, 2] >= self.max_slope_cos)
+        )
+        codes = good.astype(np.uint8)
+        codes[~hits.hit] = IGNORE
+        codes[hits.material == mat.SKY] = IGNORE
+        out[inside] = codes
+        return out
