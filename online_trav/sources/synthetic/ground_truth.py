@@ -37,6 +37,19 @@ class SyntheticGroundTruth:
         self.top = 2 * (terrain.hill_m + terrain.bump_m) + cfg.obstacles.tree_height_m[1] + 1.0
         self.half_window = terrain.window_tiles * terrain.tile_size_m / 2
         self._lock = threading.Lock()
+        self._centre: np.ndarray | None = None  # of the window's middle tile
+
+    def _window_centre(self, xy: np.ndarray) -> np.ndarray:
+        """The middle of the window, moved (and the window rebuilt, tens of ms) only when
+        a point lies outside it: centred on every call's points, it moved on nearly every
+        frame (the cells a moving grid hands over lie on its trailing sides)."""
+        outside = self._centre is None or (np.abs(xy - self._centre) >= self.half_window).any()
+        if outside:
+            mean = xy.mean(axis=0)
+            self.world.ensure(mean)
+            tile = self.world.size
+            self._centre = (np.floor(mean / tile) + 0.5) * tile
+        return self._centre
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -46,11 +59,8 @@ class SyntheticGroundTruth:
         local = np.c_[xy, np.full(len(xy), self.ground_z)]
         sim = local @ self.T_sim_world[:3, :3].T + self.T_sim_world[:3, 3]
         with self._lock:
-            centre = sim[:, :2].mean(axis=0)
-            self.world.ensure(centre)
-            tile = self.world.size
-            reach = self.half_window - tile  # within the window, whatever tile the centre is in
-            inside = (np.abs(sim[:, :2] - centre) < reach).all(axis=1)
+            centre = self._window_centre(sim[:, :2])
+            inside = (np.abs(sim[:, :2] - centre) < self.half_window).all(axis=1)
             origins = np.c_[sim[inside, :2], np.full(inside.sum(), self.top)]
             down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape)
             hits = self.world.cast(origins, np.ascontiguousarray(down))
