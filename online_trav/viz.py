@@ -28,6 +28,7 @@ from online_trav.config import VizConfig
 from online_trav.frames import Frame, LabeledFrame
 from online_trav.mapping import RollingGrid, ScoredPoints
 from online_trav.stub_viewer import NoViewer
+from online_trav.viz_blueprint import CALIBRATED_CAMERA, UNCALIBRATED_CAMERA, blueprint
 
 log = logging.getLogger(__name__)
 
@@ -182,14 +183,20 @@ class Viewer:
         self.server: subprocess.Popen | None = None
         self.trajectory: list[np.ndarray] = []
         self.rec = rr.RecordingStream(app_id)
+        self.camera = CALIBRATED_CAMERA  # the camera entity the layout was sent for
+        layout = self.layout()
         if target.kind == "save":
             target.path.parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(target.path))
+            self.rec.save(str(target.path), default_blueprint=layout)
         elif target.kind == "serve":
-            self._serve(target.host, target.port)
+            self._serve(target.host, target.port, layout)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
-    def _serve(self, host: str, port: int) -> None:
+    def layout(self) -> rr.blueprint.Blueprint:
+        """The layout sent with the recording or stream (``viz_blueprint``)."""
+        return blueprint(self.camera, jpeg=self.settings.jpeg_quality is not None)
+
+    def _serve(self, host: str, port: int, layout: rr.blueprint.Blueprint) -> None:
         exe = rerun_executable()
         reach = host if host not in ("0.0.0.0", "::") else LOOPBACK
         if _port_in_use(reach, port):
@@ -210,7 +217,7 @@ class Viewer:
             _stop_group(self.server)
             raise
         url = f"rerun+http://{reach}:{port}/proxy"
-        self.rec.connect_grpc(url)
+        self.rec.connect_grpc(url, default_blueprint=layout)
         log.warning("rerun is serving on %s; open it with: rerun --connect %s", url, url)
 
     def set_frame(self, frame: Frame) -> None:
@@ -254,6 +261,9 @@ class Viewer:
                 "world/lidar/camera",
                 rr.Pinhole(image_from_camera=calib.K, resolution=[calib.width, calib.height]),
             )
+        elif self.camera != UNCALIBRATED_CAMERA:  # the layout's image views look elsewhere
+            self.camera = UNCALIBRATED_CAMERA
+            self.rec.send_blueprint(self.layout())
         self.rec.log(self.image_path(calib is not None), self.rgb(frame.image))
 
     def rgb(self, image: np.ndarray) -> rr.Image | rr.EncodedImage:
@@ -265,7 +275,7 @@ class Viewer:
     @staticmethod
     def image_path(has_calibration: bool = True) -> str:
         """Where the camera image lives (under the pinhole when the camera is calibrated)."""
-        return "world/lidar/camera/image" if has_calibration else "camera/image"
+        return f"{CALIBRATED_CAMERA if has_calibration else UNCALIBRATED_CAMERA}/image"
 
     def _overlays(self, frame: Frame) -> str:
         """Where the layers over the frame's image live (beside the image), at its time."""

@@ -66,6 +66,45 @@ def test_stream_writes_a_recording_rerun_accepts(kitti_dir, tmp_path):
     assert verify.returncode == 0, verify.stderr
 
 
+def _printed(rrd: Path) -> str:
+    """``rerun rrd print -vvv``: every chunk of the recording and its blueprint, with data."""
+    printed = subprocess.run(
+        [shutil.which("rerun"), "rrd", "print", "-vvv", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert printed.returncode == 0, printed.stderr
+    return printed.stdout
+
+
+def test_a_recording_carries_the_layout(tmp_path):
+    # the three camera views side by side, the running figures and the world (viz_blueprint)
+    rrd = tmp_path / "x.rrd"
+    viewer = Viewer(parse_viz(f"save:{rrd}"), Config().viz)
+    calib = Calibration(np.diag([20.0, 20.0, 1.0]), np.eye(4), (16, 24))
+    image = np.zeros((16, 24, 3), np.uint8)
+    viewer.log_frame(Frame(0, 0.0, image, calibration=calib), np.eye(4))
+    viewer.close()
+    text = _printed(rrd)
+    assert "Blueprint" in text and "make_default: true" in text
+    for name in ("score", "label", "ground truth"):
+        assert f"{name} over the image" in text
+    for overlay in ("score", "label", "ground_truth"):
+        assert f"+ world/lidar/camera/{overlay}" in text
+    assert "+ world/lidar/camera/image" in text and "EncodedImage:draw_order" in text
+    assert "metrics/prequential" in text and "+ metrics/trainer/**" in text
+    assert "+ world/**" in text and "world: trajectory, points, grid" in text
+    assert "+ camera/score" not in text
+
+    # an uncalibrated camera logs its image under camera/: the layout follows it there
+    rrd = tmp_path / "y.rrd"
+    viewer = Viewer(parse_viz(f"save:{rrd}"), Config().viz)
+    viewer.log_frame(Frame(0, 0.0, image), None)
+    viewer.close()
+    assert "+ camera/score" in _printed(rrd)
+
+
 def test_viz_specs_parse_and_default_to_loopback():
     assert parse_viz("none").kind == "none"
     assert parse_viz("save:a/b.rrd").path == Path("a/b.rrd")
