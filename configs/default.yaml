@@ -561,6 +561,11 @@ ros2:
   mask_topic: ~/mask  # thresholded score (mono8, 255 at or above viz.score_threshold)
   status_topic: ~/status  # per-frame status, JSON in std_msgs/String
   tf_static_topic: /tf_static  # static transforms (the extrinsic)
+  odom_topic: ~/odom  # the LiDAR odometry (nav_msgs/Odometry) of every posed frame
+  tf_topic: /tf  # odometry as a transform, odom_frame -> the LiDAR's
+  grid_topic: ~/grid  # the traversability grid (nav_msgs/OccupancyGrid in odom_frame, cost 100 x (1 - score), -1 unknown) after every frame that updates it (mapping.enabled)
+  odom_frame: odom  # frame id of the odometry and the grid
+  odom_child_frame: null  # child frame of the odometry (None: the scans' frame id; set it where the vehicle's own tf tree already gives the LiDAR a parent)
   image_transport: auto  # type the image subscription announces (auto: compressed when the topic ends in /compressed); either type is decoded
   sensor_qos: sensor_data  # QoS of the inputs and outputs: sensor_data (best effort, depth 5, as camera and LiDAR drivers publish) or reliable (depth 10)
   pair_wait_s: 0.3  # longest an image waits for its scan before it goes without

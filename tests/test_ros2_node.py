@@ -26,6 +26,8 @@ from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
     IMAGE,
+    OCCUPANCY_GRID,
+    ODOMETRY,
     POINT_CLOUD,
     STRING,
     TF_MESSAGE,
@@ -141,15 +143,18 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path,
     proc = subprocess.Popen([sys.executable, "-m", "online_trav.cli", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        scores, statuses = [], []
+        scores, statuses, odoms, tfs, grids = [], [], [], [], []
         player.subscribe("/online_trav/score", IMAGE, SENSOR_DATA, scores.append)
         player.subscribe("/online_trav/status", STRING, QoS(), statuses.append)
+        player.subscribe("/online_trav/odom", ODOMETRY, QoS(), odoms.append)
+        player.subscribe("/tf", TF_MESSAGE, QoS(), tfs.append)
+        player.subscribe("/online_trav/grid", OCCUPANCY_GRID, QoS(), grids.append)
 
-        def node_tokens():  # the node, its 4 subscriptions and 3 publishers
+        def node_tokens():  # the node, its 4 subscriptions and 6 publishers
             replies = player.session.liveliness().get(graph_keyexpr(DOMAIN), timeout=2)
             keys = [str(r.ok.key_expr) for r in replies if r.ok is not None]
             mine = [k for k in keys if "/online_trav" in k]
-            return mine if len(mine) == 8 else None
+            return mine if len(mine) == 11 else None
 
         tokens = _wait(node_tokens, 120, "the node's liveliness tokens", proc)
         zid = tokens[0].split("/")[2]
@@ -171,6 +176,7 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path,
             publishers[topic].put(data)
             time.sleep(0.02)
         _wait(lambda: len(scores) >= FRAMES, 240, f"{FRAMES} scores", proc)
+        _wait(lambda: len(grids) >= FRAMES, 60, f"{FRAMES} grids", proc)  # after bookkeeping
         time.sleep(0.5)  # nothing more should come
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
@@ -195,4 +201,21 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path,
     assert summary["ros2"]["published_scores"] == FRAMES and summary["head_steps"] > 0
     assert summary["ros2"]["unpaired_images"] == 0 and summary["ros2"]["bad_messages"] == 0
     assert (run / "online_checkpoint.pt").exists()
+    # a planner's inputs: the odometry, its transform and the grid of every frame, each
+    # stamped as its image, in the odometry frame
+    assert len(odoms) == len(tfs) == len(grids) == FRAMES
+    odom = [interfaces.deserialize(s.payload, ODOMETRY) for s in odoms]
+    assert [o.header.stamp for o in odom] == [i.header.stamp for i in images]
+    assert {o.header.frame_id for o in odom} == {"odom"} and odom[0].child_frame_id == "lidar"
+    last = odom[-1].pose.pose.position
+    np.testing.assert_allclose([last.x, last.y, last.z], summary["final_position_m"], atol=1e-2)
+    tf = interfaces.deserialize(tfs[-1].payload, TF_MESSAGE).transforms[0]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "lidar")
+    assert tf.transform.translation.x == last.x
+    grid = interfaces.deserialize(grids[-1].payload, OCCUPANCY_GRID)
+    cells = round(summary["grid"]["extent_m"] / summary["grid"]["cell_m"])
+    assert (grid.info.width, grid.info.height) == (cells, cells)
+    assert grid.header.frame_id == "odom" and grid.info.resolution == pytest.approx(0.2)
+    known = grid.data[grid.data >= 0]
+    assert len(known) == summary["grid"]["known_cells"] and (known <= 100).all()
     assert json.loads(out)["frames"] == FRAMES  # the summary is printed, as stream prints it

@@ -37,6 +37,21 @@ class Ros2Config(Section):
     )
     status_topic: str = Field("~/status", description="per-frame status, JSON in std_msgs/String")
     tf_static_topic: str = Field("/tf_static", description="static transforms (the extrinsic)")
+    odom_topic: str = Field(
+        "~/odom", description="the LiDAR odometry (nav_msgs/Odometry) of every posed frame"
+    )
+    tf_topic: str = Field("/tf", description="odometry as a transform, odom_frame -> the LiDAR's")
+    grid_topic: str = Field(
+        "~/grid",
+        description="the traversability grid (nav_msgs/OccupancyGrid in odom_frame, cost 100 x"
+        " (1 - score), -1 unknown) after every frame that updates it (mapping.enabled)",
+    )
+    odom_frame: str = Field("odom", description="frame id of the odometry and the grid")
+    odom_child_frame: str | None = Field(
+        None,
+        description="child frame of the odometry (None: the scans' frame id; set it where the"
+        " vehicle's own tf tree already gives the LiDAR a parent)",
+    )
     image_transport: Literal["auto", "raw", "compressed"] = Field(
         "auto",
         description="type the image subscription announces (auto: compressed when the topic"
@@ -59,7 +74,10 @@ class Ros2Config(Section):
     def _endpoints(cls, value: list[str], info) -> list[str]:
         return [names.check_endpoint(e, "", info.field_name == "listen") for e in value]
 
-    @field_validator("score_topic", "mask_topic", "status_topic", "tf_static_topic")
+    @field_validator(
+        "score_topic", "mask_topic", "status_topic", "tf_static_topic", "odom_topic", "tf_topic",
+        "grid_topic",
+    )
     @classmethod
     def _topic(cls, value: str) -> str:
         return names.check_topic(value, "")

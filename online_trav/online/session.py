@@ -10,6 +10,7 @@ reach the replay memory.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -97,6 +98,10 @@ class Session:
         if config.mapping.enabled:
             self.map = TraversabilityMap(config.mapping, ground_truth, config.evaluation.bins)
         self.stats = SessionStats()
+        self.settled: Callable[[InFlight], None] | None = None
+        """Called with each frame once its bookkeeping is done (its pose, and the grid with
+        its points in it): what a ROS 2 node publishes then. On the bookkeeping thread
+        where there is one."""
         self._started = time.perf_counter()
         self.replay: ReplayMemory | None = None
         self.trainer: OnlineTrainer | None = None
@@ -239,6 +244,8 @@ class Session:
         stats.count(frame, flight.pose, flight.latency_ms, labeled)
         self._show(flight, labeled)
         end = stats.lap("viewer", mark)
+        if self.settled is not None:
+            self.settled(flight)
         stats.record("bookkeeping", flight.odometry_ms + (end - began) * 1e3)  # work, not waits
         stats.settle_ms.append((end - flight.pushed) * 1e3)
         return sum(not item.provisional for item in labeled)

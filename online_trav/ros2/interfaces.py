@@ -18,6 +18,8 @@ POINT_CLOUD = "sensor_msgs/msg/PointCloud2"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 STRING = "std_msgs/msg/String"
+ODOMETRY = "nav_msgs/msg/Odometry"
+OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 
 NO_TYPE_HASH = "TypeHashNotSupported"
 """What rmw_zenoh writes for the type hash on Humble, which has none (REP-2016 came with

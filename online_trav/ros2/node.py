@@ -21,18 +21,28 @@ import numpy as np
 
 from online_trav.config import Config
 from online_trav.frames import Calibration
+from online_trav.online.records import InFlight
 from online_trav.online.session import Session
 from online_trav.online.stats import percentiles
 from online_trav.ros2.interfaces import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
     IMAGE,
+    OCCUPANCY_GRID,
+    ODOMETRY,
     POINT_CLOUD,
     STRING,
     TF_MESSAGE,
     Interfaces,
 )
-from online_trav.ros2.messages import mask_image, score_image, status_message
+from online_trav.ros2.messages import (
+    mask_image,
+    occupancy_grid,
+    odometry,
+    score_image,
+    status_message,
+    tf_message,
+)
 from online_trav.ros2.pairing import Stamped, StampPairer
 from online_trav.ros2.participant import Participant, Received
 from online_trav.ros2.wire import SENSOR_DATA, TF_STATIC, QoS, ros_type_name
@@ -111,6 +121,8 @@ class TraversabilityNode:
         self._images = 0  # images taken from the pairer: the frame index
         self._pushed = 0
         self._sequence = time.strftime("ros2-%Y%m%dT%H%M%S")  # a resumed run's frames apart
+        self._stamps: dict[int, tuple] = {}  # frame index: (image stamp, scan frame id)
+        self._map = None  # the session's grid, from ``run``
         self._declare_topics(image_topic, points_topic, info_topic)
 
     def _declare_topics(self, image_topic: str, points_topic: str, info_topic: str | None) -> None:
@@ -136,10 +148,16 @@ class TraversabilityNode:
         self._score = p.publisher(settings.score_topic, IMAGE, qos)
         self._mask = p.publisher(settings.mask_topic, IMAGE, qos)
         self._status = p.publisher(settings.status_topic, STRING, RELIABLE)
+        self._odom = p.publisher(settings.odom_topic, ODOMETRY, RELIABLE)
+        self._tf = p.publisher(settings.tf_topic, TF_MESSAGE, RELIABLE)
+        self._grid = p.publisher(settings.grid_topic, OCCUPANCY_GRID, RELIABLE)
         self.topics |= {
             "score": p.topic(settings.score_topic),
             "mask": p.topic(settings.mask_topic),
             "status": p.topic(settings.status_topic),
+            "odom": p.topic(settings.odom_topic),
+            "tf": p.topic(settings.tf_topic),
+            "grid": p.topic(settings.grid_topic),
         }
 
     # -- in ------------------------------------------------------------------------------
@@ -228,6 +246,8 @@ class TraversabilityNode:
     def run(self, session: Session) -> None:
         """Subscribe, then feed the session until ``stop`` (or an interrupt in the calling
         thread)."""
+        session.settled = self._publish_pose_and_grid
+        self._map = session.map
         for topic, ros_type, qos, role in self._inputs:
             any_type = role == "image"  # Image or CompressedImage, whichever comes
             self.participant.subscribe(topic, ros_type, qos, self._queue(role), any_type)
@@ -267,6 +287,7 @@ class TraversabilityNode:
             session.warm_up(frame)
         stale_after = session.config.online.realtime_stale_s
         fresh = first or time.monotonic() - image.arrival <= stale_after
+        self._stamps[index] = (msg.header.stamp, cloud.header.frame_id if cloud else None)
         prediction = session.push(frame, predict=fresh)
         self._pushed += 1
         if prediction.score is not None:
@@ -281,6 +302,26 @@ class TraversabilityNode:
             self.stats.published += 1
             self.stats.stamp_to_score_ms.append((time.time() - image.stamp) * 1e3)
         self._publish_status(session, index, prediction)
+
+    def _publish_pose_and_grid(self, flight: InFlight) -> None:
+        """Odometry, its /tf transform and the grid of a frame whose bookkeeping is done,
+        stamped as its image (called by the session, on its bookkeeping thread)."""
+        stamp, lidar_frame = self._stamps.pop(flight.frame.index, (None, None))
+        if stamp is None or flight.pose is None:
+            return
+        settings, interfaces = self.config.ros2, self.interfaces
+        header = interfaces.new("std_msgs/msg/Header", stamp=stamp, frame_id=settings.odom_frame)
+        child = settings.odom_child_frame or (lidar_frame or "").lstrip("/") or "lidar"
+        self._odom.put(interfaces.serialize(
+            odometry(interfaces, header, child, flight.pose), ODOMETRY
+        ))
+        self._tf.put(interfaces.serialize(
+            tf_message(interfaces, header, child, flight.pose), TF_MESSAGE
+        ))
+        grid = None if self._map is None else self._map.grid
+        if grid is not None and flight.points is not None:
+            message = occupancy_grid(interfaces, header, grid.window(), grid.origin, grid.cell_m)
+            self._grid.put(interfaces.serialize(message, OCCUPANCY_GRID))
 
     def _publish_status(self, session: Session, index: int, prediction) -> None:
         trainer, info, latency = session.trainer, prediction.snapshot, prediction.latency_ms

@@ -19,21 +19,10 @@ from online_trav.ros2.interfaces import (
     TF_MESSAGE,
     Interfaces,
 )
+from online_trav.ros2.messages import transform_stamped
 
 CAMERA_FRAME, LIDAR_FRAME = "camera", "lidar"
 _FIELDS = ("x", "y", "z", "intensity", "t")
-
-
-def quaternion(R: np.ndarray) -> dict[str, float]:
-    """The unit quaternion of a proper rotation matrix."""
-    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
-    y = np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
-    z = np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
-    x = np.copysign(x, R[2, 1] - R[1, 2])
-    y = np.copysign(y, R[0, 2] - R[2, 0])
-    z = np.copysign(z, R[1, 0] - R[0, 1])
-    return {"w": float(w), "x": float(x), "y": float(y), "z": float(z)}
 
 
 def header(interfaces: Interfaces, stamp_ns: int, frame_id: str) -> Any:
@@ -48,16 +37,8 @@ def calibration_messages(
     """The /tf_static message (LiDAR parent, camera child) and the CameraInfo."""
     new = interfaces.new
     T_lidar_cam = np.linalg.inv(calibration.T_cam_lidar)
-    x, y, z = (float(v) for v in T_lidar_cam[:3, 3])
-    transform = new(
-        "geometry_msgs/msg/TransformStamped",
-        header=header(interfaces, stamp_ns, LIDAR_FRAME),
-        child_frame_id=CAMERA_FRAME,
-        transform=new(
-            "geometry_msgs/msg/Transform",
-            translation=new("geometry_msgs/msg/Vector3", x=x, y=y, z=z),
-            rotation=new("geometry_msgs/msg/Quaternion", **quaternion(T_lidar_cam[:3, :3])),
-        ),
+    transform = transform_stamped(
+        interfaces, header(interfaces, stamp_ns, LIDAR_FRAME), CAMERA_FRAME, T_lidar_cam
     )
     K = calibration.K
     info = new(
