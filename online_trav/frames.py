@@ -19,6 +19,11 @@ ROTATION_TOLERANCE = 1e-2
 """Largest deviation of ``R R^T`` from the identity accepted as a rotation (calibration files
 round their matrices to a few digits)."""
 
+PREFILTER_MARGIN_M = 0.01
+"""``Calibration.project`` transforms exactly every point whose depth, taken in the points'
+own precision, is above ``min_depth`` less this (float32 rounds a 100 m depth by under
+1e-5 m), so the prefilter drops no point the exact test keeps."""
+
 
 def check_intrinsics(K: np.ndarray, what: str = "K") -> None:
     """ValueError naming ``what`` when a camera matrix cannot project: a NaN or a zero focal
@@ -91,9 +96,18 @@ class Calibration:
         Returns pixel coordinates ``uv`` (M x 2, float), their camera depth (M,) and the
         indices (M,) of the input points that lie in front of the camera and inside the image.
         """
-        cam = self.to_camera(points_lidar)
+        points = np.asarray(points_lidar)[:, :3]
+        if points.dtype.kind != "f":
+            points = points.astype(np.float64)
+        # depth alone first, in the points' own precision, with a margin for its rounding:
+        # a 360-degree scan has most of its points behind the camera, and the float64
+        # transform of all of them was most of the time (10 ms of a 114 000-point scan)
+        row = self.T_cam_lidar[2]
+        rough = points @ row[:3].astype(points.dtype) + points.dtype.type(row[3])
+        near = np.flatnonzero(rough > min_depth - PREFILTER_MARGIN_M)
+        cam = self.to_camera(points[near])
         in_front = cam[:, 2] > min_depth
-        idx = np.flatnonzero(in_front)
+        idx = near[in_front]
         cam = cam[in_front]
         pix = cam @ self.K.T
         uv = pix[:, :2] / pix[:, 2:3]
