@@ -20,11 +20,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import rerun as rr
 
 from online_trav.config import VizConfig
+from online_trav.eval.score_images import score_image
 from online_trav.frames import Frame, LabeledFrame
 from online_trav.mapping import RollingGrid, ScoredPoints
 from online_trav.stub_viewer import NoViewer
@@ -149,9 +149,7 @@ def height_colors(z: np.ndarray) -> np.ndarray:
 
 def score_colors(score: np.ndarray) -> np.ndarray:
     """Turbo RGB (N x 3 uint8) of scores in [0, 1], as the score heatmap has them."""
-    levels = (np.clip(score, 0, 1) * 255).astype(np.uint8).reshape(-1, 1)
-    bgr = cv2.applyColorMap(levels, cv2.COLORMAP_TURBO).reshape(-1, 3)
-    return np.ascontiguousarray(bgr[:, ::-1])
+    return score_image(np.ravel(score)[:, None]).reshape(-1, 3)
 
 
 LABEL_CLASSES = [
@@ -306,8 +304,7 @@ class Viewer:
     def log_prediction(self, frame: Frame, score: np.ndarray, threshold: float) -> None:
         """The score heatmap and the thresholded traversable mask over the frame's image."""
         path = self._overlays(frame)
-        heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
-        self.rec.log(f"{path}/score", self.rgb(cv2.cvtColor(heat, cv2.COLOR_BGR2RGB)))
+        self.rec.log(f"{path}/score", self.rgb(score_image(score)))
         self.rec.log(f"{path}/traversable", rr.AnnotationContext(LABEL_CLASSES), static=True)
         self.rec.log(
             f"{path}/traversable", rr.SegmentationImage((score >= threshold).astype(np.uint8))

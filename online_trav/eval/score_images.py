@@ -9,9 +9,9 @@ import numpy as np
 
 
 def score_image(score: np.ndarray) -> np.ndarray:
-    """A score map in [0, 1] as an RGB image (turbo colour map)."""
+    """A score map in [0, 1] as an RGB image (turbo colour map: blue 0, red 1)."""
     gray = np.clip(score * 255, 0, 255).astype(np.uint8)
-    return cv2.applyColorMap(gray, cv2.COLORMAP_TURBO)[..., ::-1]
+    return np.ascontiguousarray(cv2.applyColorMap(gray, cv2.COLORMAP_TURBO)[..., ::-1])
 
 
 def mask_image(mask: np.ndarray) -> np.ndarray:
