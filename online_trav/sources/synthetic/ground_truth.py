@@ -29,12 +29,11 @@ class SyntheticGroundTruth:
     def __init__(self, source) -> None:
         cfg = source.cfg
         self.world = World(cfg, source.terrain, source.obstacles)
-        self.traversable = source.traversable
-        self.max_slope_cos = source.max_slope_cos
+        self.traversable_hits = source.traversable_hits
         self.T_sim_world = np.linalg.inv(source._T_lidar0_sim)
         self.ground_z = source.vehicle.ground_z
         terrain = cfg.terrain
-        self.top = 2 * (terrain.hill_m + terrain.bump_m) + cfg.obstacles.tree_height_m[1] + 1.0
+        self.top = self.world.tallest_m + 1.0
         self.half_window = terrain.window_tiles * terrain.tile_size_m / 2
         self._lock = threading.Lock()
         self._centre: np.ndarray | None = None  # of the window's middle tile
@@ -64,12 +63,7 @@ class SyntheticGroundTruth:
             origins = np.c_[sim[inside, :2], np.full(inside.sum(), self.top)]
             down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape)
             hits = self.world.cast(origins, np.ascontiguousarray(down))
-        good = (
-            hits.ground
-            & self.traversable[hits.material]
-            & (hits.normal[:, 2] >= self.max_slope_cos)
-        )
-        codes = good.astype(np.uint8)
+        codes = self.traversable_hits(hits).astype(np.uint8)
         codes[~hits.hit] = IGNORE
         codes[hits.material == mat.SKY] = IGNORE
         out[inside] = codes

@@ -42,7 +42,7 @@ from online_trav.sources.synthetic.surfaces import SurfacePlan
 from online_trav.sources.synthetic.terrain import Terrain
 from online_trav.sources.synthetic.trail import Trail
 from online_trav.sources.synthetic.vehicle import Route
-from online_trav.sources.synthetic.world import World
+from online_trav.sources.synthetic.world import Hits, World
 
 
 @dataclass
@@ -150,9 +150,7 @@ class SyntheticSource(Source):
         hits = self.world.cast(origin, dirs)
         shadowed = None
         if cfg.camera.shadows and preset.sun_intensity > 0 and look.sun[2] > 0:
-            # nothing stands higher above a point than the hills' span plus the tallest tree
-            tallest = 2 * (cfg.terrain.hill_m + cfg.terrain.bump_m) + cfg.obstacles.tree_height_m[1]
-            far = tallest / look.sun[2]
+            far = self.world.tallest_m / look.sun[2]
 
             def shadowed(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
                 start = points + normals * cfg.camera.shadow_bias_m
@@ -176,17 +174,21 @@ class SyntheticSource(Source):
         effects.sensor_noise(img, preset, rng)
         image = tonemap(img, preset.exposure, cfg.camera.gamma)
 
-        good = (
-            hits.ground
-            & self.traversable[hits.material]
-            & (hits.normal[:, 2] >= self.max_slope_cos)
-        )
-        mask = good.reshape(h, w).astype(np.uint8)
+        mask = self.traversable_hits(hits).reshape(h, w).astype(np.uint8)
         if cfg.edge_ignore_px:
             k = np.ones((2 * cfg.edge_ignore_px + 1,) * 2, np.uint8)
             border = cv2.dilate(mask, k).astype(bool) & cv2.dilate(1 - mask, k).astype(bool)
             mask[border] = MASK_IGNORE
         return image, mask
+
+    def traversable_hits(self, hits: Hits) -> np.ndarray:
+        """The ground-truth rule, per hit: ground of a traversable material no steeper than
+        ``ground.max_slope_deg`` (the image masks' and the map's)."""
+        return (
+            hits.ground
+            & self.traversable[hits.material]
+            & (hits.normal[:, 2] >= self.max_slope_cos)
+        )
 
     def ground_truth_on_ground(self) -> SyntheticGroundTruth:
         """The world's traversability seen from above, in the odometry frame (its own

@@ -99,6 +99,12 @@ class World:
             obstacles=self.obstacles.tile(tx, ty),
         )
 
+    @property
+    def tallest_m(self) -> float:
+        """Nothing stands higher above a point than the hills' span plus the tallest tree."""
+        t = self.cfg.terrain
+        return 2 * (t.hill_m + t.bump_m) + self.cfg.obstacles.tree_height_m[1]
+
     def ensure(self, xy: np.ndarray) -> None:
         """Make the window cover the tile that contains ``xy`` (rebuilding if it moved)."""
         centre = (int(np.floor(xy[0] / self.size)), int(np.floor(xy[1] / self.size)))
