@@ -135,6 +135,9 @@ class Frame:
     ``gt_mask`` (1 traversable, 0 not, 255 ignore) and ``gt_pose`` (``T_world_lidar``) are set
     only by sources that have ground truth. ``condition`` names the weather or lighting
     segment of schedules that change conditions, so metrics can be split by it.
+    ``gt_hazards`` (same size as the image, uint16) marks the pixels of hazards on the
+    vehicle's route with the hazard's number (0: none), where the source places them: the
+    hazard figure of ``eval`` scores each hazard against the traversable ground around it.
     """
 
     index: int
@@ -147,6 +150,7 @@ class Frame:
     gt_pose: np.ndarray | None = None
     condition: str | None = None
     sequence: str = ""
+    gt_hazards: np.ndarray | None = None
 
     @property
     def has_scan(self) -> bool:
