@@ -53,3 +53,17 @@ class EvalConfig(Section):
         description="held-out frames a stream's final model is scored on (another seed of a"
         " synthetic world, or --heldout SPEC), spread over the frames it streamed; 0: none",
     )
+    hazard_min_pixels: int = Field(
+        20,
+        ge=1,
+        description="the hazard figure (frames with gt_hazards): a hazard in a frame is"
+        " scored against the traversable ground around it where it has at least this many"
+        " pixels outside the ignore band",
+    )
+    hazard_window: float = Field(
+        1.0,
+        ge=0,
+        description="the hazard figure's window around a hazard: its bounding box grown on"
+        " each side by this times the box's larger side (at least 8 pixels), clipped to the"
+        " image",
+    )

@@ -7,7 +7,9 @@ position-free AUROC. The references are scores of position alone: the row prior,
 position prior P(traversable | pixel) fitted on the evaluated frames, and the
 label-position prior (how often each pixel is a positive in the labels the model learned
 from); each scores 0.5 on the position-free figure, and a model that does not beat all
-three has learned nothing an image is needed for.
+three has learned nothing an image is needed for. Where frames carry ``gt_hazards``, every
+scorer also gets the hazard figure (``eval/hazards.py``): each hazard on the route against
+the traversable ground around it, which no score of position alone can tell apart.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
+from online_trav.eval.hazards import HazardFigures, ScoreOf, location_map
 from online_trav.eval.metrics import RowHistogram, ScoreHistogram, row_prior
 from online_trav.eval.position_free import (
     POSITION_ONLY,
@@ -33,6 +36,7 @@ OVERALL = "all"
 REFERENCE = "reference_model"
 POSITION_PRIOR = "position_prior"
 LABEL_PRIOR = "label_position_prior"
+HAZARDS = "hazards"
 
 
 class Accumulator:
@@ -83,7 +87,9 @@ def evaluate_model(
     frames), ``label_position_prior`` where ``label_masks`` (the PU labels the model learned
     from) are given, ``conditions`` {name: {...}} when frames carry conditions, and the
     frame counts. A ``reference`` checkpoint (the supervised upper bound, say) is scored on
-    the same pixels and reported as ``reference_model`` at each level.
+    the same pixels and reported as ``reference_model`` at each level. Where frames carry
+    ``gt_hazards``, each scorer at each level has ``hazards`` (``HazardFigures.figures``:
+    hazard AUROC, flagged and missed shares at that scorer's MaxF threshold, counts).
     """
     if reference is None:
         return evaluate_models({"model": checkpoint}, frames, config, label_masks)["model"]
@@ -95,6 +101,15 @@ def evaluate_model(
     for name, metrics in result.get("conditions", {}).items():
         metrics[REFERENCE] = _without_prior(bound["conditions"][name])
     return result
+
+
+def picked(metrics: dict, keys: Iterable[str]) -> dict:
+    """A scorer's figures ``keys`` (None where it has none), and its ``hazards`` where the
+    frames had any: what a table of several scorers shows of each."""
+    figures = {k: metrics.get(k) for k in keys}
+    if HAZARDS in metrics:
+        figures[HAZARDS] = metrics[HAZARDS]
+    return figures
 
 
 def _without_prior(metrics: dict) -> dict:
@@ -112,8 +127,12 @@ def evaluate_models(
     """``evaluate_model`` for several checkpoints in one pass over the frames (a source is
     read, or a synthetic world rendered, once for all of them); keyed like ``checkpoints``."""
     models = {name: load_model(path)[0] for name, path in checkpoints.items()}
-    bins = config.evaluation.bins, config.evaluation.row_bins
-    ours = {name: Accumulator(*bins, config.evaluation.location_bins) for name in models}
+    settings = config.evaluation
+    bins = settings.bins, settings.row_bins
+    ours = {name: Accumulator(*bins, settings.location_bins) for name in models}
+    hazards = {
+        name: HazardFigures(settings.hazard_min_pixels, settings.hazard_window) for name in models
+    }
     prior = Accumulator(*bins)
     used = skipped = 0
     for frame in frames:
@@ -121,7 +140,12 @@ def evaluate_models(
             skipped += 1
             continue
         for name, model in models.items():
-            ours[name].add(frame.condition, model.score(frame.image)[0].numpy(), frame.gt_mask)
+            scores = model.score(frame.image)[0].numpy()
+            ours[name].add(frame.condition, scores, frame.gt_mask)
+            if frame.gt_hazards is not None:
+                hazards[name].add(
+                    frame.condition, scores, frame.gt_mask, frame.gt_hazards, frame.sequence
+                )
         prior.add(frame.condition, row_prior(*frame.gt_mask.shape), frame.gt_mask)
         used += 1
     if not used:
@@ -130,33 +154,62 @@ def evaluate_models(
     grid = first.locations(OVERALL).grid if first.location_bins else None
     label_map = label_frequency(label_masks, grid) if label_masks is not None and grid else None
     return {
-        name: _result(ours[name], prior, label_map, checkpoints[name], used, skipped)
+        name: _result(ours[name], prior, hazards[name], label_map, checkpoints[name], used,
+                      skipped)
         for name in models
     }
 
 
-def _references(ours: Accumulator, prior: Accumulator, label_map, key: str) -> dict:
+def _references(
+    ours: Accumulator, prior: Accumulator, hazards: HazardFigures, label_map, key: str
+) -> dict:
     """The row prior, and the 2-D and label-position priors on the same pixels: exact, from
-    the per-location pixel totals (each scores a location the same in every frame)."""
+    the per-location pixel totals (each scores a location the same in every frame); where
+    the frames carried hazards, each one's hazard figure at its own MaxF threshold."""
     refs = {"reference": {**prior.metrics(key), "position_free_auroc": POSITION_ONLY}}
+    maps: dict[str, ScoreOf] = {"reference": lambda shape: row_prior(*shape)}
     where = ours.locations(key)
-    if where is None:
-        return refs
-    pos, neg = where.totals()
-    refs[POSITION_PRIOR] = fixed_map_figures(position_prior(pos, neg), pos, neg)
-    if label_map is not None:
-        refs[LABEL_PRIOR] = fixed_map_figures(label_map, pos, neg)
+    if where is not None:
+        pos, neg = where.totals()
+        fitted = position_prior(pos, neg)
+        refs[POSITION_PRIOR] = fixed_map_figures(fitted, pos, neg)
+        maps[POSITION_PRIOR] = location_map(fitted)
+        if label_map is not None:
+            refs[LABEL_PRIOR] = fixed_map_figures(label_map, pos, neg)
+            maps[LABEL_PRIOR] = location_map(label_map)
+    condition = None if key == OVERALL else key
+    if hazards.seen(condition):
+        for name, score_of in maps.items():
+            threshold = refs[name]["threshold"]
+            refs[name][HAZARDS] = hazards.prior_figures(condition, score_of, threshold)
     return refs
 
 
-def _result(
-    ours: Accumulator, prior: Accumulator, label_map, checkpoint, used: int, skipped: int
+def _level(
+    ours: Accumulator, prior: Accumulator, hazards: HazardFigures, label_map, key: str
 ) -> dict:
-    result = {**ours.metrics(OVERALL), **_references(ours, prior, label_map, OVERALL)}
+    """Every scorer's figures at ``key`` (OVERALL or a condition)."""
+    level = ours.metrics(key)
+    condition = None if key == OVERALL else key
+    if hazards.seen(condition):
+        level[HAZARDS] = hazards.figures(condition, level["threshold"])
+    return {**level, **_references(ours, prior, hazards, label_map, key)}
+
+
+def _result(
+    ours: Accumulator,
+    prior: Accumulator,
+    hazards: HazardFigures,
+    label_map,
+    checkpoint,
+    used: int,
+    skipped: int,
+) -> dict:
+    result = _level(ours, prior, hazards, label_map, OVERALL)
     conditions = sorted(k for k in ours.groups if k != OVERALL)
     if conditions:
         result["conditions"] = {
-            c: {**ours.metrics(c), **_references(ours, prior, label_map, c)} for c in conditions
+            c: _level(ours, prior, hazards, label_map, c) for c in conditions
         }
     result.update(frames=used, frames_without_gt=skipped, checkpoint=str(checkpoint))
     return result
