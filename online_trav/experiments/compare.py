@@ -3,7 +3,9 @@ each run's prequential figures (scored before training on them), and every model
 weights scored on the frames, beside three scores of position alone (the row prior, the
 2-D position prior fitted on the frames, the label-position prior); each with its
 within-row and position-free AUROC, since a model that knows only where drivable ground
-usually lies beats plain AUROC's references without seeing the image.
+usually lies beats plain AUROC's references without seeing the image. Where the frames
+carry hazards, the final weights and the priors have the hazard figure too (hazard AUROC
+and missed share in the table, all of ``eval/hazards.py``'s figures in summary.json).
 
 A run is a folder of ``online-trav stream``: its prequential figures come from its
 summary.json, its final weights from its online checkpoint (a ``--no-learn --init`` run
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
-from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
+from online_trav.eval.evaluate import HAZARDS, LABEL_PRIOR, POSITION_PRIOR, evaluate_models, picked
 from online_trav.eval.evaluate import REFERENCE as REFERENCE_MODEL
 from online_trav.eval.position_free import POSITION_ONLY
 from online_trav.experiments.training_labels import label_masks_of, training_label_masks
@@ -42,6 +44,9 @@ HEADERS = {
 }
 """The figures of every table and summary.json, with their column headers."""
 TABLE_KEYS = tuple(HEADERS)
+HAZARD_HEADERS = {"auroc": "hazard", "missed_share": "missed"}
+"""The figures of a scorer's ``hazards`` a final-weights table adds where the frames carried
+hazards: the hazard AUROC and the share of hazards it would drive into."""
 REFERENCE = "row prior"
 PRIORS = {"reference": REFERENCE, POSITION_PRIOR: "position prior", LABEL_PRIOR: "label prior"}
 """An evaluation's scores of position alone, by the names they have in the table."""
@@ -158,11 +163,11 @@ def _per_condition(scored: dict[str, dict]) -> dict[str, dict]:
         row = {}
         for name, res in scored.items():
             group = res if condition == "all" else res["conditions"][condition]
-            row[name] = {k: group.get(k) for k in TABLE_KEYS}
+            row[name] = picked(group, TABLE_KEYS)
         group = first if condition == "all" else first["conditions"][condition]
         for key, title in PRIORS.items():
             if key in group:
-                row[title] = {k: group[key].get(k) for k in TABLE_KEYS}
+                row[title] = picked(group[key], TABLE_KEYS)
         table[condition] = row
     return table
 
@@ -219,13 +224,17 @@ def format_evaluation(result: dict, reference: str = "reference model") -> str:
 
 
 def _final_table(conditions: dict[str, dict]) -> list[str]:
-    """The final weights per condition: every scorer, then the priors (pos-free 0.5)."""
-    header = "".join(f"{h:>9}" for h in HEADERS.values())
-    lines = [f"{'condition':<16}{'scorer':<18}{header}"]
+    """The final weights per condition: every scorer, then the priors (pos-free 0.5); the
+    hazard figures where the frames had hazards."""
+    hazards = any(HAZARDS in m for row in conditions.values() for m in row.values())
+    headers = [*HEADERS.values(), *(HAZARD_HEADERS.values() if hazards else ())]
+    lines = [f"{'condition':<16}{'scorer':<18}" + "".join(f"{h:>9}" for h in headers)]
     for condition, row in conditions.items():
         for name, metrics in row.items():
-            values = "".join(_cell(metrics.get(k)) for k in TABLE_KEYS)
-            lines.append(f"{condition:<16}{name:<18}{values}")
+            values = [metrics.get(k) for k in TABLE_KEYS]
+            if hazards:
+                values += [(metrics.get(HAZARDS) or {}).get(k) for k in HAZARD_HEADERS]
+            lines.append(f"{condition:<16}{name:<18}" + "".join(_cell(v) for v in values))
     return lines
 
 

@@ -17,7 +17,9 @@ one model on all its conditions) and evaluated per preset on another seed of the
 Every table has the within-row and position-free AUROC beside the AUROC, and three scores
 of position alone beside the rows: the row prior, the 2-D position prior fitted on the
 held-out frames, and the label-position prior of each label set the rows learned from (the
-supervised bound's are its ground-truth masks); each scores 0.5 position-free. Cells are
+supervised bound's are its ground-truth masks); each scores 0.5 position-free. Where the
+held-out frames carry hazards, the tables add the hazard AUROC and the missed share
+(``eval/hazards.py``) of every row and prior. Cells are
 scored in one pass over the frames per label set, since a pass takes one label set. A cell
 cached before the position-free AUROC is scored again; one missing an older figure shows
 "–" there.
@@ -31,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from online_trav.config import Config
-from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models
+from online_trav.eval.evaluate import LABEL_PRIOR, POSITION_PRIOR, evaluate_models, picked
 from online_trav.experiments.report_output import markdown, write_grids
 from online_trav.experiments.report_plan import (
     ALL,
@@ -182,7 +184,7 @@ def _by_condition(cell: dict, prior: str | None = None) -> dict[str, dict]:
     the row prior, or POSITION_PRIOR or LABEL_PRIOR); a figure the cell predates is None."""
     levels = {ALL: cell, **cell.get("conditions", {})}
     pick = (lambda m: m.get(prior) or {}) if prior else (lambda m: m)
-    return {name: {k: pick(m).get(k) for k in MAIN_KEYS} for name, m in levels.items()}
+    return {name: picked(pick(m), MAIN_KEYS) for name, m in levels.items()}
 
 
 def _references(cells: dict[str, dict], trained: dict) -> dict[str, dict]:

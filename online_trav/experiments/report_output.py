@@ -6,9 +6,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from online_trav.eval.evaluate import HAZARDS
 from online_trav.eval.score_images import mask_image, score_image, titled
 from online_trav.experiments.report_plan import (
     ALL,
+    HAZARD_KEYS,
     HEADERS,
     MAIN_KEYS,
     PAPER_KEYS,
@@ -21,6 +23,18 @@ from online_trav.learning.checkpoint import load_model
 
 def _fmt(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
+
+
+def _with_hazards(report: dict) -> bool:
+    """Whether any row or reference has the hazard figure (its held-out frames had hazards)."""
+    levels = [*report["rows"].values(), *report["references"].values()]
+    return any(HAZARDS in m for level in levels for m in level["conditions"].values())
+
+
+def _hazard_figures(metrics: dict, shown: bool) -> list[str]:
+    """The hazard AUROC and missed share of one scorer at one level ("–" where that level had
+    no hazards), or nothing where the report has no hazards at all."""
+    return [_fmt((metrics.get(HAZARDS) or {}).get(k)) for k in HAZARD_KEYS] if shown else []
 
 
 def markdown(report: dict) -> str:
@@ -39,6 +53,10 @@ def markdown(report: dict) -> str:
         " (row, 2-D position fitted on the held-out frames, label position: how often each"
         " pixel is a positive in the labels a row learned from) score 0.5 there. A row that"
         " does not beat them on every figure has learned nothing an image is needed for.",
+        *(["", "Hazard AUROC: each hazard on the route against the traversable ground around"
+           " it, which no score of position alone can tell apart; missed: the share of"
+           " hazards whose median score is above the scorer's MaxF threshold (it would"
+           " drive into them)."] if _with_hazards(report) else []),
         *_methods_table(report),
         *_ablations_table(report),
     ]
@@ -59,20 +77,24 @@ def _short_header() -> str:
 
 def _methods_table(report: dict) -> list[str]:
     conditions = report["conditions"]
+    hazards = _with_hazards(report)
+    per_header = _short_header() + "".join(f" / {h}" for h in HAZARD_KEYS.values() if hazards)
+    overall_headers = [f"all {HEADERS[k]}" if k in SHORT_KEYS else HEADERS[k] for k in MAIN_KEYS]
+    overall_headers += [f"all {h}" for h in HAZARD_KEYS.values() if hazards]
     lines = [
         "",
         "## Methods",
         "",
-        "| method | " + " | ".join(f"{c} {_short_header()}" for c in conditions)
-        + " | " + " | ".join(f"all {HEADERS[k]}" if k in SHORT_KEYS else HEADERS[k]
-                             for k in MAIN_KEYS)
+        "| method | " + " | ".join(f"{c} {per_header}" for c in conditions)
+        + " | " + " | ".join(overall_headers)
         + f" | paper {' / '.join(HEADERS[k] for k in PAPER_KEYS)} |",
-        "|---|" + "---|" * (len(conditions) + len(MAIN_KEYS) + 1),
+        "|---|" + "---|" * (len(conditions) + len(overall_headers) + 1),
     ]
 
     def line(title: str, by: dict, paper: dict | None) -> str:
-        per = [" / ".join(_fmt(by[c][k]) for k in SHORT_KEYS) for c in conditions]
-        overall = [_fmt(by[ALL][k]) for k in MAIN_KEYS]
+        per = [" / ".join([_fmt(by[c][k]) for k in SHORT_KEYS] + _hazard_figures(by[c], hazards))
+               for c in conditions]
+        overall = [_fmt(by[ALL][k]) for k in MAIN_KEYS] + _hazard_figures(by[ALL], hazards)
         published = " / ".join(_fmt((paper or {}).get(k)) for k in PAPER_KEYS) if paper else "–"
         return f"| {title} | " + " | ".join(per + overall) + f" | {published} |"
 
@@ -84,16 +106,18 @@ def _methods_table(report: dict) -> list[str]:
 
 
 def _ablations_table(report: dict) -> list[str]:
+    hazards = _with_hazards(report)
+    headers = [HEADERS[k] for k in SHORT_KEYS] + [h for h in HAZARD_KEYS.values() if hazards]
     lines = [
         "",
         "## Ablations (all conditions)",
         "",
-        "| variant | " + " | ".join(HEADERS[k] for k in SHORT_KEYS) + " | paper AUROC |",
-        "|---|" + "---|" * (len(SHORT_KEYS) + 1),
+        "| variant | " + " | ".join(headers) + " | paper AUROC |",
+        "|---|" + "---|" * (len(headers) + 1),
     ]
 
     def line(title: str, by: dict, paper: float | None) -> str:
-        figures = " | ".join(_fmt(by[k]) for k in SHORT_KEYS)
+        figures = " | ".join([_fmt(by[k]) for k in SHORT_KEYS] + _hazard_figures(by, hazards))
         return f"| {title} | {figures} | {_fmt(paper)} |"
 
     shown = {name: row for name, row in report["rows"].items()

@@ -14,11 +14,17 @@ from online_trav.learning.checkpoint import ADDED_SETTINGS
 PLAN_NAME = "plan.json"
 SPEED_ONLY = ("train.threads", "train.workers")
 """Settings that change how fast a cell is made, not what it holds: free to differ."""
-FIGURE_SETTINGS = ("evaluation.location_bins",)
+FIGURE_SETTINGS = (
+    "evaluation.location_bins", "evaluation.hazard_min_pixels", "evaluation.hazard_window",
+)
 """Settings of figures added after a folder's cells were made: such a folder takes the
-value given now, since the cells that lack the figure are scored again with it."""
+value given now, since the cells that lack the figure are scored again with it (the
+position-free AUROC), or were scored on frames without hazards, where the hazard figure's
+settings change nothing."""
 SHORT_KEYS = ("auroc", "within_row_auroc", "position_free_auroc", "maxf", "ap")
 MAIN_KEYS = (*SHORT_KEYS, "pre", "rec", "fpr", "fnr")
+HAZARD_KEYS = {"auroc": "hazard AUROC", "missed_share": "missed"}
+"""The figures of a scorer's ``hazards`` the tables add where the frames carried hazards."""
 PAPER_KEYS = ("auroc", "maxf", "ap")
 """The figures the paper publishes (it has no within-row or position-free AUROC)."""
 HEADERS = {
