@@ -189,3 +189,38 @@ if __name__ == "__main__":  # the ChildICP process: settings JSON, request fd, r
         os.fdopen(int(sys.argv[3]), "wb"),
         int(sys.argv[4]),
     )
+
+
+class Drift:
+    """Odometry against a source's ground-truth poses (both start at the first frame's
+    LiDAR frame): the path driven and the largest and last position errors, so that a
+    change to the world or the odometry shows whether KISS-ICP still tracks."""
+
+    def __init__(self) -> None:
+        self.path_m = self.worst_m = self.final_m = 0.0
+        self.frames = 0
+        self._last: np.ndarray | None = None
+
+    def add(self, estimate: np.ndarray | None, truth: np.ndarray | None) -> None:
+        if estimate is None or truth is None:
+            return
+        position = truth[:3, 3]
+        if self._last is not None:
+            self.path_m += float(np.linalg.norm(position - self._last))
+        self._last = position
+        self.final_m = float(np.linalg.norm(estimate[:3, 3] - position))
+        self.worst_m = max(self.worst_m, self.final_m)
+        self.frames += 1
+
+    def summary(self) -> dict | None:
+        """None where no frame had both poses."""
+        if not self.frames:
+            return None
+        per_path = self.worst_m / self.path_m if self.path_m else None
+        return {
+            "frames": self.frames,
+            "path_m": round(self.path_m, 3),
+            "worst_error_m": round(self.worst_m, 4),
+            "final_error_m": round(self.final_m, 4),
+            "worst_error_per_path": per_path,
+        }

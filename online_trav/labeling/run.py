@@ -5,8 +5,9 @@ Poses come from LiDAR odometry; sources without LiDAR fall back to corridor labe
 counted in ``unlabeled_around_jumps``). Frames
 whose label is empty are not written as images but listed, with their reason, in
 ``summary.json``, which holds the overall figures at the top level (``frames``,
-``positive_fraction``, ``precision``, ``recall``, ...) and the per-frame entries
-(``per_frame``).
+``positive_fraction``, ``precision``, ``recall``, ``odometry_drift`` against ground-truth
+poses, ``hazard_pixels`` (positives on hazards, where the source marks them), ...) and the
+per-frame entries (``per_frame``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from online_trav.labeling.labeler import Labeler
 from online_trav.labeling.metrics import positive_counts, precision_recall
 from online_trav.labeling.projection import POSITIVE
 from online_trav.labelset import LabelSetWriter
-from online_trav.odometry import Odometry
+from online_trav.odometry import Drift, Odometry
 from online_trav.sources.base import Source
 from online_trav.stub_viewer import NoViewer
 
@@ -45,6 +46,7 @@ class LabelTally:
         self.tp = self.fp = self.fn = 0
         self.counts: Counter[str] = Counter()
         self.empty: dict[int, str] = {}
+        self.hazard_pixels: int | None = None  # positives on hazards, where frames mark them
 
     def add(self, labeled: LabeledFrame) -> bool:
         """Count one label (adding its precision and recall to its info); True when it has
@@ -54,6 +56,10 @@ class LabelTally:
             tp, fp, fn = positive_counts(labeled.pu_mask, gt)
             self.tp, self.fp, self.fn = self.tp + tp, self.fp + fp, self.fn + fn
             info["precision"], info["recall"] = precision_recall(tp, fp, fn)
+        hazards = labeled.frame.gt_hazards
+        if hazards is not None:
+            on = int(np.count_nonzero((labeled.pu_mask == POSITIVE) & (hazards > 0)))
+            self.hazard_pixels = (self.hazard_pixels or 0) + on
         self.counts.update({key: info.get(key, 0) for key in COUNT_KEYS})
         mask = labeled.pu_mask
         positives = int(np.count_nonzero(mask == POSITIVE))
@@ -78,6 +84,7 @@ class LabelTally:
             "empty": len(self.empty),
             "empty_reasons": dict(Counter(self.empty.values())),
             "empty_frames": {str(k): v for k, v in self.empty.items()},
+            **({} if self.hazard_pixels is None else {"hazard_pixels": self.hazard_pixels}),
         }
 
 
@@ -101,9 +108,11 @@ def label_source(
         frames = tqdm(source, total=len(source), desc="label", unit="frame")
         if source.has_lidar:
             odometry = Odometry(config.odometry)
+            drift = Drift()
             labeler = Labeler(config, detail=viz.enabled, provisional=False)  # final labels only
             for frame in frames:
                 pose = odometry.update(frame)
+                drift.add(pose, frame.gt_pose)
                 viz.log_frame(frame, pose)
                 for labeled in labeler.push(frame, pose):
                     emit(labeled)
@@ -112,6 +121,7 @@ def label_source(
             extra = {
                 "odometry_jumps": odometry.jumps,
                 "unlabeled_around_jumps": labeler.unlabeled_around_jumps,
+                **({"odometry_drift": d} if (d := drift.summary()) else {}),
             }
         else:
             for frame in frames:
