@@ -20,7 +20,12 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.metrics import above_ground_share, positive_counts, precision_recall
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
-from online_trav.labeling.segments import grow_to_segments, lidar_pixels
+from online_trav.labeling.segments import (
+    grow_to_segments,
+    lidar_pixels,
+    segment_labels,
+    trim_raised_segments,
+)
 
 GROUND_Z = -1.73
 TRAIL_HALF_WIDTH = 1.5
@@ -297,6 +302,27 @@ def test_strips_grow_over_the_surface_they_lie_on_and_no_further():
     hit[::8, ::8] = True
     raised = hit & (np.arange(128) > 76)[None, :]  # the LiDAR sees the trail's right part rise
     assert grow_to_segments(image, strip, Config().labeling.segments, (hit, raised)) == 0
+
+
+def test_strips_lose_the_segments_the_lidar_sees_standing():
+    """A strip drawn over a log (a segment whose returns are mostly raised) loses those
+    pixels; the strip on the ground beside it, with no raised return, keeps its own."""
+    image = np.zeros((64, 96, 3), np.uint8)
+    image[:, :] = (40, 110, 30)  # grass
+    image[20:30, 10:50] = (90, 60, 35)  # a log
+    ids = segment_labels(image, Config().labeling.segments).astype(np.int32)
+    mask = np.zeros((64, 96), np.uint8)
+    mask[15:40, 30:70] = 1  # the strip, partly over the log
+    hit = np.zeros((64, 96), bool)
+    hit[::3, ::3] = True
+    raised = hit.copy()
+    raised[:20] = raised[30:] = False
+    raised[:, 50:] = False  # only the log's returns rise
+    share = Config().labeling.segments.trim_raised_share
+    removed = trim_raised_segments(mask, (hit, raised), ids, share)
+    assert removed > 0
+    assert not mask[22:28, 32:48].any()  # segments are made at half size: edges blur
+    assert mask[32:40, 30:70].all()
 
 
 def test_lidar_pixels_mark_returns_above_the_wheels_ground_plane():

@@ -97,6 +97,13 @@ class SegmentsConfig(Section):
     max_raised_share: float = Field(
         0.05, ge=0, le=1, description="share of a segment's LiDAR-hit pixels that may be raised"
     )
+    trim_raised_share: float | None = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="a segment whose LiDAR-hit pixels are at least this share raised loses its"
+        " strip pixels (the top of a low rock or log the path runs behind); null: keep them",
+    )
 
 
 class LabelingConfig(Section):

@@ -21,7 +21,12 @@ from online_trav.labeling.contacts import wheel_contacts
 from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
-from online_trav.labeling.segments import grow_to_segments, lidar_pixels, segment_labels
+from online_trav.labeling.segments import (
+    grow_to_segments,
+    lidar_pixels,
+    segment_labels,
+    trim_raised_segments,
+)
 from online_trav.odometry import implausible_step
 
 
@@ -144,19 +149,23 @@ def _grown(
     info: dict,
     segment_cache: dict[int, np.ndarray] | None,
 ) -> int:
-    """Grow the strips in ``mask`` over the image segments they touch, told by where the
-    returns project and which stand above the plane of the kept contacts (K x 3); the
-    pixels gained. A frame's segments are made once per ``segment_cache``."""
+    """Trim the strips in ``mask`` off the segments that stand above the plane of the kept
+    contacts (K x 3), then grow them over the segments they mostly cover, told by where
+    the returns project and which are raised; the pixels gained less those trimmed. A
+    frame's segments are made once per ``segment_cache``."""
     start = time.perf_counter()
     lidar = lidar_pixels(frame.scan[:, :3], frame.calibration, kept, lab.segments.max_height_m)
     cache = {} if segment_cache is None else segment_cache
     if frame.index not in cache:
         cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
+    share = lab.segments.trim_raised_share
+    trimmed = 0 if share is None else trim_raised_segments(mask, lidar, cache[frame.index], share)
+    info["trimmed_pixels"] = trimmed
     info["grown_pixels"] = grow_to_segments(
         frame.image, mask, lab.segments, lidar, cache[frame.index]
     )
     info["timing_ms"]["segments"] = _ms(start)
-    return info["grown_pixels"]
+    return info["grown_pixels"] - trimmed
 
 
 def _no_positive_reason(in_view: np.ndarray, visible: np.ndarray) -> str:

@@ -55,6 +55,23 @@ def lidar_pixels(
     return hit.reshape(h, w), raised.reshape(h, w)
 
 
+def trim_raised_segments(
+    mask: np.ndarray, lidar: tuple[np.ndarray, np.ndarray], ids: np.ndarray, share: float
+) -> int:
+    """Unmark, in place, the positives of every segment whose LiDAR-hit pixels are at least
+    ``share`` raised: a strip drawn where the path runs behind a low rock or log covers
+    the top of it in the picture, and the LiDAR's occlusion test, between two beams,
+    misses it. Returns how many pixels were unmarked."""
+    flat_ids = ids.ravel()
+    count = int(flat_ids.max()) + 1
+    hit = np.bincount(flat_ids, weights=lidar[0].ravel(), minlength=count)
+    raised = np.bincount(flat_ids, weights=lidar[1].ravel(), minlength=count)
+    standing = (hit > 0) & (raised >= share * hit)
+    removed = standing[ids] & (mask == 1)
+    mask[removed] = 0
+    return int(removed.sum())
+
+
 def grow_to_segments(
     image: np.ndarray,
     mask: np.ndarray,
