@@ -119,6 +119,8 @@ evaluation:
   row_bins: 1000  # score bins per image row of the within-row AUROC's histograms (memory: rows x row_bins x 2 counts)
   location_bins: 64  # score bins per pixel location of the position-free AUROC's histograms in eval, compare and report (memory: H x W x location_bins x 2 int32 counts per scorer and condition); 0 leaves the figure and the 2-D priors out
   heldout_frames: 100  # held-out frames a stream's final model is scored on (another seed of a synthetic world, or --heldout SPEC), spread over the frames it streamed; 0: none
+  hazard_min_pixels: 20  # the hazard figure (frames with gt_hazards): a hazard in a frame is scored against the traversable ground around it where it has at least this many pixels outside the ignore band
+  hazard_window: 1.0  # the hazard figure's window around a hazard: its bounding box grown on each side by this times the box's larger side (at least 8 pixels), clipped to the image
 labeling:
   horizon: 100  # future frames per label (paper's alpha)
   max_seconds: null  # also stop the future after this
@@ -156,6 +158,7 @@ labeling:
     min_positive_fraction: 0.3  # share of a segment's valid pixels that must be positive
     max_height_m: 0.3  # a return this far above the wheels' ground plane is raised (m)
     max_raised_share: 0.05  # share of a segment's LiDAR-hit pixels that may be raised
+    trim_raised_share: 0.5  # a segment whose LiDAR-hit pixels are at least this share raised loses its strip pixels (the top of a low rock or log the path runs behind); null: keep them
 synthetic:
   seed: 0  # world seed when the spec gives none
   frames: 2000  # frames per condition when the spec has no @N
@@ -200,6 +203,12 @@ synthetic:
       texture_scale_m: 0.3
       reflectivity: 0.35
       specular: 0.0
+    mud:
+      color: [0.2, 0.14, 0.09]
+      texture_contrast: 0.25
+      texture_scale_m: 0.4
+      reflectivity: 0.15
+      specular: 0.15
     bark:
       color: [0.25, 0.17, 0.11]
       texture_contrast: 0.4
@@ -471,6 +480,24 @@ synthetic:
     conifer_share: 0.5  # share of trees that are conifers
     segments: 10  # facets around round shapes
     jitter: 0.25  # relative shape noise of rocks and bushes
+  hazards:
+    enabled: false  # on for every synthetic source
+    per_100m: 8.0  # hazards on the trail per 100 m of route
+    mix:  # relative frequency of each hazard kind (rock, log, puddle, mud)
+      {rock: 1.0, log: 1.0, puddle: 1.0, mud: 1.0}
+    rock_radius_m: [0.3, 0.55]  # half width of a rock
+    log_length_m: [0.9, 1.4]
+    log_radius_m: [0.12, 0.22]
+    pool_radius_m: [0.35, 0.6]  # half width of a puddle or mud hole across the trail
+    pool_length: [1.0, 2.5]  # a pool's length along the trail over its width
+    inner_edge_m: [0.4, 0.6]  # how far the hazard's inner edge stays off the centreline
+    clearance_m: 0.3  # gap between the wheel track and it
+    edge_margin_m: 0.35  # the wheel track keeps this inside the trail's edge, else no hazard
+    swerve_m: 6.0  # the path leaves and rejoins over this
+    meadow_share: 0.3  # share of trail stretches that cross an open meadow
+    meadow_blend_m: 6.0  # meadow edges fade in over this
+    max_heading_deg: 65.0  # the trail's largest turn off the mean, in this world
+    bend_wavelength_m: 40.0  # the trail's bends, in this world
   camera:
     height: 192
     width: 512

@@ -27,7 +27,7 @@ app = typer.Typer(
 
 SOURCE_HELP = (
     "kitti:DIR | folder:DIR | rellis:DIR | rosbag:BAG?image=T&points=T[&info=T] | "
-    "synthetic:PRESET[,PRESET...]\\[@N]\\[?seed=S]"
+    "synthetic:PRESET[,PRESET...]\\[@N]\\[?seed=S&hazards=1]"
 )
 SourceArg = Annotated[str, typer.Argument(help=SOURCE_HELP)]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="YAML preset")]

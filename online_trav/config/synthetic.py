@@ -95,6 +95,44 @@ class SynthObstacleConfig(Section):
     jitter: float = Field(0.25, ge=0, description="relative shape noise of rocks and bushes")
 
 
+class SynthHazardConfig(Section):
+    """Hazards on the route, open meadows and sharper bends (``synthetic:PRESET?hazards=1``
+    or ``enabled``): a world where a map of where the trail usually lies in the picture
+    cannot score the pixels a vehicle most needs right."""
+
+    enabled: bool = Field(False, description="on for every synthetic source")
+    per_100m: float = Field(8.0, ge=0, description="hazards on the trail per 100 m of route")
+    mix: dict[str, float] = Field(
+        default_factory=lambda: {"rock": 1.0, "log": 1.0, "puddle": 1.0, "mud": 1.0},
+        description="relative frequency of each hazard kind (rock, log, puddle, mud)",
+    )
+    rock_radius_m: PositiveRange = Field((0.3, 0.55), description="half width of a rock")
+    log_length_m: PositiveRange = Field((0.9, 1.4))
+    log_radius_m: PositiveRange = Field((0.12, 0.22))
+    pool_radius_m: PositiveRange = Field(
+        (0.35, 0.6), description="half width of a puddle or mud hole across the trail"
+    )
+    pool_length: PositiveRange = Field(
+        (1.0, 2.5), description="a pool's length along the trail over its width"
+    )
+    inner_edge_m: PositiveRange = Field(
+        (0.4, 0.6), description="how far the hazard's inner edge stays off the centreline"
+    )
+    clearance_m: float = Field(0.3, ge=0, description="gap between the wheel track and it")
+    edge_margin_m: float = Field(
+        0.35, ge=0, description="the wheel track keeps this inside the trail's edge, else no hazard"
+    )
+    swerve_m: float = Field(6.0, gt=0, description="the path leaves and rejoins over this")
+    meadow_share: float = Field(
+        0.3, ge=0, le=1, description="share of trail stretches that cross an open meadow"
+    )
+    meadow_blend_m: float = Field(6.0, gt=0, description="meadow edges fade in over this")
+    max_heading_deg: float = Field(
+        65.0, gt=0, lt=90, description="the trail's largest turn off the mean, in this world"
+    )
+    bend_wavelength_m: float = Field(40.0, gt=0, description="the trail's bends, in this world")
+
+
 class SynthCameraConfig(Section):
     height: int = Field(192, gt=0)
     width: int = Field(512, gt=0)
@@ -148,6 +186,7 @@ class SyntheticConfig(Section):
     trail: SynthTrailConfig = SynthTrailConfig()
     ground: SynthGroundConfig = SynthGroundConfig()
     obstacles: SynthObstacleConfig = SynthObstacleConfig()
+    hazards: SynthHazardConfig = SynthHazardConfig()
     camera: SynthCameraConfig = SynthCameraConfig()
     lidar: SynthLidarConfig = SynthLidarConfig()
     headlights: SynthHeadlightConfig = SynthHeadlightConfig()

@@ -40,6 +40,13 @@ def default_materials() -> dict[str, SynthMaterialConfig]:
         "rocks": m(
             color=(0.3, 0.29, 0.27), texture_contrast=0.6, texture_scale_m=0.3, reflectivity=0.35
         ),
+        "mud": m(
+            color=(0.2, 0.14, 0.09),
+            texture_contrast=0.25,
+            texture_scale_m=0.4,
+            reflectivity=0.15,
+            specular=0.15,
+        ),
         "bark": m(
             color=(0.25, 0.17, 0.11), texture_contrast=0.4, texture_scale_m=0.2, reflectivity=0.3
         ),

@@ -35,7 +35,7 @@ KEYS = {
     "folder": ("images", "masks", "rate"),
     "rellis": (),
     "rosbag": ("image", "points", "info"),
-    "synthetic": ("seed",),
+    "synthetic": ("seed", "hazards"),
 }
 """The query keys each kind takes: any other is refused (``kitti:DRIVE?rat=5`` had kept
 the drive's 10 Hz without a word)."""

@@ -28,7 +28,7 @@ class SyntheticGroundTruth:
 
     def __init__(self, source) -> None:
         cfg = source.cfg
-        self.world = World(cfg, source.terrain, source.obstacles)
+        self.world = World(cfg, source.terrain, source.obstacles, source.hazards)
         self.traversable_hits = source.traversable_hits
         self.T_sim_world = np.linalg.inv(source._T_lidar0_sim)
         self.ground_z = source.vehicle.ground_z

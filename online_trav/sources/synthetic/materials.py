@@ -7,7 +7,7 @@ import numpy as np
 from online_trav.config import SyntheticConfig
 from online_trav.sources.base import SourceError
 
-GROUND = ("dirt", "asphalt", "grass", "tall_grass", "water", "rocks")
+GROUND = ("dirt", "asphalt", "grass", "tall_grass", "water", "rocks", "mud")
 ROAD = ("dirt", "asphalt", "grass")
 """Ground materials a trail can be made of (``synthetic.presets.*.surfaces``)."""
 OBJECTS = ("bark", "foliage", "stone", "bush", "metal", "wood", "car", "concrete")

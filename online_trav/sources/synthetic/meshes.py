@@ -76,6 +76,18 @@ def jitter(v: np.ndarray, amount: float, rng: np.random.Generator) -> np.ndarray
     return centre + (v - centre) * (1.0 + amount * rng.uniform(-1, 1, (len(v), 1)))
 
 
+ROCK_SHAPE = (1.0, 0.8, 0.6)
+"""A rock's radii as shares of its size (long, wide, high)."""
+
+
+def rock_mesh(
+    size: float, segments: int, amount: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """An irregular rock of radius ``size`` resting on z = 0 (beside or on the trail)."""
+    v, t = ellipsoid(tuple(size * np.array(ROCK_SHAPE)), segments)
+    return jitter(v, amount, rng), t
+
+
 class MeshBuilder:
     """Accumulates placed primitives into one vertex / triangle / material array."""
 
@@ -95,6 +107,11 @@ class MeshBuilder:
         self._tris.append(t + self._count)
         self._mats.append(np.full(len(t), material, dtype=np.uint8))
         self._count += len(v)
+
+    @property
+    def triangles(self) -> int:
+        """Triangles added so far (callers number what they add by it)."""
+        return sum(len(t) for t in self._tris)
 
     def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self._verts:

@@ -17,7 +17,14 @@ import numpy as np
 from online_trav.config import SyntheticConfig, SynthObstacleConfig
 from online_trav.sources.base import SourceError
 from online_trav.sources.synthetic import materials as mat
-from online_trav.sources.synthetic.meshes import MeshBuilder, box, cylinder, ellipsoid, jitter
+from online_trav.sources.synthetic.meshes import (
+    MeshBuilder,
+    box,
+    cylinder,
+    ellipsoid,
+    jitter,
+    rock_mesh,
+)
 from online_trav.sources.synthetic.terrain import Terrain
 
 COMPACT = ("tree", "rock", "bush", "pole")
@@ -34,7 +41,6 @@ class Proportions:
     trunk_taper: float = 0.7
     crown_base: float = 0.35
     """The crown starts at this share of the tree height (and a round crown is this tall)."""
-    rock: tuple[float, float, float] = (1.0, 0.8, 0.6)
     bush: tuple[float, float, float] = (1.0, 1.0, 0.7)
     car_body: float = 0.55
     car_clearance_m: float = 0.25
@@ -186,8 +192,8 @@ class ObstacleField:
     def _rock(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
         o = self.ocfg
         size = _uniform(rng, o.rock_size_m)
-        v, t = ellipsoid(tuple(size * np.array(SHAPE.rock)), o.segments)
-        b.add((jitter(v, o.jitter, rng), t), mat.ID["stone"], yaw, base - [0, 0, SHAPE.sink * size])
+        mesh = rock_mesh(size, o.segments, o.jitter, rng)
+        b.add(mesh, mat.ID["stone"], yaw, base - [0, 0, SHAPE.sink * size])
 
     def _bush(self, b: MeshBuilder, base: np.ndarray, yaw: float, rng) -> None:
         o = self.ocfg

@@ -29,11 +29,12 @@ import numpy as np
 from online_trav.config import Config
 from online_trav.frames import IGNORE as MASK_IGNORE
 from online_trav.frames import Calibration, Frame
-from online_trav.sources.base import FrameError, Selection, Source
+from online_trav.sources.base import FrameError, Selection, Source, SourceError
 from online_trav.sources.synthetic import effects
 from online_trav.sources.synthetic import materials as mat
 from online_trav.sources.synthetic.camera import Camera
 from online_trav.sources.synthetic.ground_truth import SyntheticGroundTruth
+from online_trav.sources.synthetic.hazards import HazardField
 from online_trav.sources.synthetic.lidar import Lidar, Scan
 from online_trav.sources.synthetic.obstacles import ObstacleField
 from online_trav.sources.synthetic.schedule import Schedule, parse_schedule
@@ -56,6 +57,8 @@ class Sample:
     image: np.ndarray | None
     mask: np.ndarray | None
     scan: Scan | None
+    hazards: np.ndarray | None = None
+    """Hazard number of each pixel (0: none), where the world has hazards."""
 
 
 class SyntheticSource(Source):
@@ -64,11 +67,17 @@ class SyntheticSource(Source):
     has_ground_truth = True
 
     def __init__(
-        self, config: Config, schedule: Schedule, selection: Selection | None = None
+        self,
+        config: Config,
+        schedule: Schedule,
+        selection: Selection | None = None,
+        hazards: bool | None = None,
     ) -> None:
         super().__init__(selection)
         cfg = config.synthetic
         mat.check(cfg)
+        hz = cfg.hazards
+        self.has_hazards = hz.enabled if hazards is None else hazards
         self.cfg = cfg
         self.vehicle = config.vehicle
         self.schedule = schedule
@@ -76,7 +85,14 @@ class SyntheticSource(Source):
         seed = schedule.seed
         self.seed = seed
         route_m = schedule.length * cfg.speed_mps / cfg.rate_hz
-        self.trail = Trail(cfg.trail, route_m, seed)
+        trail_cfg = cfg.trail
+        if self.has_hazards:  # sharper bends: the driven ground sweeps across the picture
+            bends = {
+                "max_heading_deg": hz.max_heading_deg,
+                "bend_wavelength_m": hz.bend_wavelength_m,
+            }
+            trail_cfg = trail_cfg.model_copy(update=bends)
+        self.trail = Trail(trail_cfg, route_m, seed)
         step_m = cfg.speed_mps / cfg.rate_hz
         self.surfaces = SurfacePlan(
             cfg.trail,
@@ -84,8 +100,10 @@ class SyntheticSource(Source):
             lambda s: schedule.condition_index(s / step_m),
             (float(self.trail.s[0]), float(self.trail.s[-1])),
             seed,
+            hz.meadow_share if self.has_hazards else 0.0,
+            hz.meadow_blend_m,
         )
-        self.terrain = Terrain(cfg, self.trail, seed, self.surfaces)
+        self.terrain = Terrain(cfg, self.trail, seed, self.surfaces, self.surfaces.openness)
         mixes = [cfg.presets[p].obstacle_mix for p in schedule.presets]
         self.obstacles = ObstacleField(
             cfg,
@@ -93,8 +111,9 @@ class SyntheticSource(Source):
             seed,
             lambda s: mixes[int(schedule.condition_index(np.array([s / step_m]))[0])],
         )
-        self.world = World(cfg, self.terrain, self.obstacles)
-        self.route = Route(config.vehicle, self.terrain, cfg.speed_mps)
+        self.hazards = HazardField(cfg, self.has_hazards, self.trail, config.vehicle, seed)
+        self.world = World(cfg, self.terrain, self.obstacles, self.hazards)
+        self.route = Route(config.vehicle, self.terrain, cfg.speed_mps, self.hazards.offset)
         self.camera = Camera(cfg.camera)
         self.lidar = Lidar(cfg)
         self.looks = {p: Look(cfg, cfg.presets[p], seed) for p in schedule.presets}
@@ -123,13 +142,13 @@ class SyntheticSource(Source):
         self.world.ensure(pose[:2, 3])
         condition = self.schedule.condition(index)
         preset = self.cfg.presets[condition]
-        image = mask = scan = None
+        image = mask = scan = hazards = None
         if camera:
-            image, mask = self._render(index, pose, condition)
+            image, mask, hazards = self._render(index, pose, condition)
         if lidar:
             rng = np.random.default_rng([self.seed, index, 2])
             scan = self.lidar.scan(self.world, self.route.poses, t, preset, rng, self.max_slope_cos)
-        return Sample(index, condition, pose, image, mask, scan)
+        return Sample(index, condition, pose, image, mask, scan, hazards)
 
     def material_map(self, index: int) -> np.ndarray:
         """Material id of each camera pixel of frame ``index`` (``materials.SKY``: no hit),
@@ -141,7 +160,7 @@ class SyntheticSource(Source):
 
     def _render(
         self, index: int, pose: np.ndarray, condition: str
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         cfg = self.cfg
         look = self.looks[condition]
         preset = look.preset
@@ -179,7 +198,8 @@ class SyntheticSource(Source):
             k = np.ones((2 * cfg.edge_ignore_px + 1,) * 2, np.uint8)
             border = cv2.dilate(mask, k).astype(bool) & cv2.dilate(1 - mask, k).astype(bool)
             mask[border] = MASK_IGNORE
-        return image, mask
+        hazards = hits.hazard.reshape(h, w) if self.has_hazards else None
+        return image, mask, hazards
 
     def traversable_hits(self, hits: Hits) -> np.ndarray:
         """The ground-truth rule, per hit: ground of a traversable material no steeper than
@@ -216,6 +236,7 @@ class SyntheticSource(Source):
             gt_pose=self.gt_pose(sample.pose_sim),
             condition=sample.condition,
             sequence=self.spec,
+            gt_hazards=sample.hazards,
         )
 
 
@@ -223,6 +244,18 @@ def open_synthetic(
     target: str, params: dict[str, str], config: Config, selection: Selection
 ) -> SyntheticSource:
     """Opener of the ``synthetic:`` scheme (see online_trav.sources.READERS)."""
-    source = SyntheticSource(config, parse_schedule(target, params, config.synthetic), selection)
+    schedule = parse_schedule(target, params, config.synthetic)
+    hazards = _switch(params["hazards"], f"synthetic:{target}") if "hazards" in params else None
+    source = SyntheticSource(config, schedule, selection, hazards)
     source.spec = f"synthetic:{target}"
     return source
+
+
+_ON, _OFF = ("1", "on", "true", "yes"), ("0", "off", "false", "no")
+
+
+def _switch(value: str, spec: str) -> bool:
+    """``?hazards=1`` or ``0`` (also on/off, true/false, yes/no)."""
+    if value.lower() in _ON + _OFF:
+        return value.lower() in _ON
+    raise SourceError(f"{spec}: hazards={value!r} is not one of 1, 0, on, off, true, false")

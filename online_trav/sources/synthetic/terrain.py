@@ -41,7 +41,8 @@ class GroundFields:
 
 class Terrain:
     """Height and ground material of the world; ``surface_at(s)`` gives the trail's
-    material id by arc length (stretches of each condition's trail materials)."""
+    material id by arc length (stretches of each condition's trail materials), ``openness(s)``
+    where the rough ground gives way to an open meadow (0: none, 1: all grass)."""
 
     def __init__(
         self,
@@ -49,11 +50,13 @@ class Terrain:
         trail: Trail,
         seed: int,
         surface_at: Callable[[np.ndarray], np.ndarray],
+        openness: Callable[[np.ndarray], np.ndarray],
     ) -> None:
         self.cfg = cfg
         self.trail = trail
         self.seed = seed
         self.surface_at = surface_at
+        self.openness = openness
         g = cfg.ground
         self.reach = cfg.trail.half_width_m + max(cfg.trail.bank_m, g.shoulder_m)
         trail.set_grade(self._hills(trail.xy[:, 0], trail.xy[:, 1]))
@@ -73,6 +76,7 @@ class Terrain:
         q = self.trail.query(xy, reach=self.reach)
         shoulder = 1.0 - smoothstep(hw, hw + g.shoulder_m, np.abs(q.lateral))
         cover = fbm(x, y, g.patch_wavelength_m, 2, self.seed + 17) + g.shoulder_bias * shoulder
+        cover *= 1.0 - self.openness(q.s)
         u = value_noise(x, y, g.kind_wavelength_m, self.seed + 19)
         kind = (u >= g.water_share).astype(np.uint8) + (u >= g.water_share + g.rocks_share)
         fields = GroundFields(q.lateral, cover, kind, self.surface_at(q.s))

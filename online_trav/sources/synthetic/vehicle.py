@@ -1,4 +1,8 @@
-"""The vehicle: drives the trail's centreline at constant speed, resting on its wheels.
+"""The vehicle: drives the trail at constant speed, resting on its wheels.
+
+It keeps to the centreline except where a hazard lies on the trail: there its path takes
+the lateral offset the hazards give (``hazards.HazardField.offset``), and its heading turns
+with the path.
 
 Pitch and roll come from a plane through the terrain heights under the four wheels
 (``config.vehicle``, the geometry the labeler uses), so the wheel contact points the labeler
@@ -28,11 +32,18 @@ def _rotation(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarra
 class Route:
     """Poses ``T_sim_lidar`` along the trail (sim frame: the world's own x, y, z-up axes)."""
 
-    def __init__(self, vehicle: VehicleConfig, terrain: Terrain, speed_mps: float) -> None:
+    def __init__(
+        self, vehicle: VehicleConfig, terrain: Terrain, speed_mps: float, offset: np.ndarray
+    ) -> None:
         self.vehicle = vehicle
         self.terrain = terrain
-        self.trail = terrain.trail
+        self.trail = trail = terrain.trail
         self.speed = speed_mps
+        # the path at each trail sample: the centreline moved sideways by ``offset``, heading
+        # along its tangent t (1 - curvature offset) + offset' n
+        self.xy = trail.xy + offset[:, None] * trail.normal
+        slope = np.gradient(offset, trail.cfg.sample_step_m)
+        self.heading = trail.heading + np.arctan2(slope, 1.0 - trail.curvature * offset)
         half = vehicle.track_width / 2
         self._wheels = np.array(
             [
@@ -51,8 +62,8 @@ class Route:
         f = np.interp(s, self.trail.s, np.arange(len(self.trail.s)))
         i = np.clip(np.floor(f).astype(np.int64), 0, len(self.trail.s) - 2)
         w = (f - i)[:, None]
-        xy = self.trail.xy[i] * (1 - w) + self.trail.xy[i + 1] * w
-        yaw = self.trail.heading[i] * (1 - w[:, 0]) + self.trail.heading[i + 1] * w[:, 0]
+        xy = self.xy[i] * (1 - w) + self.xy[i + 1] * w
+        yaw = self.heading[i] * (1 - w[:, 0]) + self.heading[i + 1] * w[:, 0]
         c, sn = np.cos(yaw), np.sin(yaw)
         wx = xy[:, None, 0] + c[:, None] * self._wheels[:, 0] - sn[:, None] * self._wheels[:, 1]
         wy = xy[:, None, 1] + sn[:, None] * self._wheels[:, 0] + c[:, None] * self._wheels[:, 1]

@@ -16,6 +16,7 @@ import numpy as np
 from online_trav._open3d import import_open3d
 from online_trav.config import SyntheticConfig
 from online_trav.sources.synthetic import materials as mat
+from online_trav.sources.synthetic.hazards import HazardField
 from online_trav.sources.synthetic.obstacles import ObstacleField
 from online_trav.sources.synthetic.terrain import GroundFields, Terrain
 
@@ -30,6 +31,8 @@ class Tile:
     fields: GroundFields
     """Material fields at the raster's cell centres (raster x raster, row = y)."""
     obstacles: tuple[np.ndarray, np.ndarray, np.ndarray]
+    hazards: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    """Rocks and logs on the trail: vertices, triangles, materials, hazard numbers."""
 
 
 _FIELDS = ("lateral", "cover", "kind", "surface")
@@ -40,7 +43,8 @@ _SMOOTH = ("lateral", "cover")
 @dataclass
 class Hits:
     """Result of casting rays: distance (inf: no hit), hit point, material id (SKY: no hit),
-    unit normal facing the ray, lateral offset from the trail (NaN off the ground)."""
+    unit normal facing the ray, lateral offset from the trail (NaN off the ground), whether
+    it hit the ground, and the number of the hazard it hit (0: none)."""
 
     t: np.ndarray
     points: np.ndarray
@@ -48,6 +52,7 @@ class Hits:
     normal: np.ndarray
     lateral: np.ndarray
     ground: np.ndarray
+    hazard: np.ndarray
 
     @property
     def hit(self) -> np.ndarray:
@@ -65,10 +70,17 @@ def _grid_triangles(n: int) -> np.ndarray:
 class World:
     """Tiles of terrain and obstacles around the vehicle, and ray queries against them."""
 
-    def __init__(self, cfg: SyntheticConfig, terrain: Terrain, obstacles: ObstacleField) -> None:
+    def __init__(
+        self,
+        cfg: SyntheticConfig,
+        terrain: Terrain,
+        obstacles: ObstacleField,
+        hazards: HazardField,
+    ) -> None:
         self.cfg = cfg
         self.terrain = terrain
         self.obstacles = obstacles
+        self.hazards = hazards
         self.o3d = import_open3d()
         t = cfg.terrain
         if t.window_tiles % 2 == 0:
@@ -97,6 +109,7 @@ class World:
             triangles=self._grid,
             fields=GroundFields(*(getattr(fields, n).reshape(shape) for n in _FIELDS)),
             obstacles=self.obstacles.tile(tx, ty),
+            hazards=self.hazards.tile(lo, self.size, self.terrain.height),
         )
 
     @property
@@ -127,7 +140,7 @@ class World:
             name: np.zeros((side, side), np.float32 if name in _SMOOTH else np.uint8)
             for name in _FIELDS
         }
-        tv, tt, ov, ot, om = [], [], [], [], []
+        tv, tt, ov, ot, om, on = [], [], [], [], [], []
         count = ocount = 0
         for k in keys:
             tile = tiles[k]
@@ -140,11 +153,18 @@ class World:
             tt.append(tile.triangles + count)
             count += len(tile.vertices)
             v, t, m = tile.obstacles
-            ov.append(v - self.origin)
-            ot.append(t + ocount)
-            om.append(m)
-            ocount += len(v)
+            hv, ht, hm, hn = tile.hazards
+            for verts, tris, mats, numbers in (
+                (v, t, m, np.zeros(len(t), np.uint16)),
+                (hv, ht, hm, hn),
+            ):
+                ov.append(verts - self.origin)
+                ot.append(tris + ocount)
+                om.append(mats)
+                on.append(numbers)
+                ocount += len(verts)
         self._obstacle_material = np.concatenate(om)
+        self._obstacle_hazard = np.concatenate(on)
         o3c = self.o3d.core
         scene = self.o3d.t.geometry.RaycastingScene()
         scene.add_triangles(
@@ -175,13 +195,20 @@ class World:
         normal[flip] *= -1
         material = np.full(len(t), mat.SKY, dtype=np.uint8)
         lateral = np.full(len(t), np.nan, dtype=np.float32)
+        hazard = np.zeros(len(t), dtype=np.uint16)
         ground = hit & (geom == TERRAIN_GEOMETRY)
         obstacle = hit & (geom == OBSTACLE_GEOMETRY)
         material[obstacle] = self._obstacle_material[prim[obstacle]]
+        hazard[obstacle] = self._obstacle_hazard[prim[obstacle]]
         fields = self._lookup(points[ground, :2])
-        material[ground] = self.terrain.classify(fields)
+        classified = self.terrain.classify(fields)
+        pool, number = self.hazards.pools_at(points[ground, :2])
+        in_pool = number > 0
+        classified[in_pool] = pool[in_pool]
+        material[ground] = classified
+        hazard[ground] = number
         lateral[ground] = fields.lateral
-        return Hits(t, points, material, normal, lateral, ground)
+        return Hits(t, points, material, normal, lateral, ground, hazard)
 
     def _lookup(self, xy: np.ndarray) -> GroundFields:
         """Material fields at world points: smooth ones bilinear, categories nearest."""
