@@ -49,7 +49,7 @@ from online_trav.files import read_json, write_json
 from online_trav.labeling.run import label_source
 from online_trav.labelset import LabelSet
 from online_trav.learning.offline import CHECKPOINT_NAME, train_offline
-from online_trav.sources import open_source
+from online_trav.sources import open_source, parse_spec
 
 SUMMARY_NAME = "train_summary.json"
 NEWEST_FIGURE = "position_free_auroc"
@@ -129,7 +129,8 @@ def run_report(plan: ReportPlan) -> dict:
     cells_dir = plan.out / "cells"
     cells_dir.mkdir(parents=True, exist_ok=True)
     presets = list(open_source(plan.spec, plan.config).schedule.presets)
-    spec = eval_spec(presets, plan.eval_frames, plan.eval_seed)
+    hazards = parse_spec(plan.spec)[2].get("hazards")
+    spec = eval_spec(presets, plan.eval_frames, plan.eval_seed, hazards)
     cells = _score_missing(
         {r.name: cells_dir / f"{r.name}.json" for r in plan.rows},
         trained,

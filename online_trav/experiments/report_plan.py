@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import urlencode
 
 from online_trav.config import Config
 from online_trav.files import read_json, write_json
@@ -108,9 +109,11 @@ class ReportPlan:
     """Further sources with ground truth (real data) every main-table row is scored on."""
 
 
-def eval_spec(presets: list[str], frames: int, seed: int) -> str:
-    """The spec's presets on another seed of the world: held-out frames of each."""
-    return f"synthetic:{','.join(presets)}@{frames}?seed={seed}"
+def eval_spec(presets: list[str], frames: int, seed: int, hazards: str | None = None) -> str:
+    """The spec's presets on another seed of the world: held-out frames of each, with the
+    spec's hazards where it asks for them (``?hazards=1``)."""
+    query = urlencode({"seed": seed, **({} if hazards is None else {"hazards": hazards})})
+    return f"synthetic:{','.join(presets)}@{frames}?{query}"
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
