@@ -482,7 +482,7 @@ synthetic:
     jitter: 0.25  # relative shape noise of rocks and bushes
   hazards:
     enabled: false  # on for every synthetic source
-    per_100m: 8.0  # hazards on the trail per 100 m of route
+    per_100m: 12.0  # hazards on the trail per 100 m of route
     mix:  # relative frequency of each hazard kind (rock, log, puddle, mud)
       {rock: 1.0, log: 1.0, puddle: 1.0, mud: 1.0}
     rock_radius_m: [0.3, 0.55]  # half width of a rock
@@ -494,7 +494,7 @@ synthetic:
     clearance_m: 0.3  # gap between the wheel track and it
     edge_margin_m: 0.35  # the wheel track keeps this inside the trail's edge, else no hazard
     swerve_m: 6.0  # the path leaves and rejoins over this
-    meadow_share: 0.3  # share of trail stretches that cross an open meadow
+    meadow_share: 0.15  # share of trail stretches that cross an open meadow
     meadow_blend_m: 6.0  # meadow edges fade in over this
     max_heading_deg: 65.0  # the trail's largest turn off the mean, in this world
     bend_wavelength_m: 40.0  # the trail's bends, in this world

@@ -101,7 +101,7 @@ class SynthHazardConfig(Section):
     cannot score the pixels a vehicle most needs right."""
 
     enabled: bool = Field(False, description="on for every synthetic source")
-    per_100m: float = Field(8.0, ge=0, description="hazards on the trail per 100 m of route")
+    per_100m: float = Field(12.0, ge=0, description="hazards on the trail per 100 m of route")
     mix: dict[str, float] = Field(
         default_factory=lambda: {"rock": 1.0, "log": 1.0, "puddle": 1.0, "mud": 1.0},
         description="relative frequency of each hazard kind (rock, log, puddle, mud)",
@@ -124,7 +124,7 @@ class SynthHazardConfig(Section):
     )
     swerve_m: float = Field(6.0, gt=0, description="the path leaves and rejoins over this")
     meadow_share: float = Field(
-        0.3, ge=0, le=1, description="share of trail stretches that cross an open meadow"
+        0.15, ge=0, le=1, description="share of trail stretches that cross an open meadow"
     )
     meadow_blend_m: float = Field(6.0, gt=0, description="meadow edges fade in over this")
     max_heading_deg: float = Field(
