@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from online_trav.eval.metrics import _rank_u
+from online_trav.eval.metrics import rank_u
 from online_trav.eval.position_free import location_index
 from online_trav.frames import IGNORE
 
@@ -91,7 +91,7 @@ def _view_stats(part: np.ndarray, hazard: np.ndarray, traversable: np.ndarray):
     """(U of the traversable pixels over the hazard's, pairs, median hazard score) of the
     scores ``part`` of one view's window."""
     below, above = part[traversable], part[hazard]
-    return _rank_u(below, above), float(below.size) * above.size, float(np.median(above))
+    return rank_u(below, above), float(below.size) * above.size, float(np.median(above))
 
 
 def _figures(u, pairs, medians, threshold: float, ids, pixels) -> dict:

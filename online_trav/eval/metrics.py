@@ -269,7 +269,7 @@ def row_prior_within_row(hist: RowHistogram) -> float | None:
     return ROW_ONLY_WITHIN_ROW if hist.pairs else None
 
 
-def _rank_u(positive: np.ndarray, negative: np.ndarray) -> float:
+def rank_u(positive: np.ndarray, negative: np.ndarray) -> float:
     """Mann-Whitney U of positives over negatives (ties count half), from joint ranks."""
     joint = np.concatenate([positive, negative])
     order = np.argsort(joint, kind="mergesort")
@@ -295,7 +295,7 @@ def pair_auroc(
     is_pos, is_neg = labels == positive, labels == negative
     pooled = None
     if is_pos.any() and is_neg.any():
-        pooled = _rank_u(scores[is_pos], scores[is_neg]) / float(is_pos.sum() * is_neg.sum())
+        pooled = rank_u(scores[is_pos], scores[is_neg]) / float(is_pos.sum() * is_neg.sum())
     u = pairs = 0.0
     for s, p, n in zip(
         scores.reshape(-1, scores.shape[-1]),
@@ -304,6 +304,6 @@ def pair_auroc(
         strict=True,
     ):
         if p.any() and n.any():
-            u += _rank_u(s[p], s[n])
+            u += rank_u(s[p], s[n])
             pairs += float(p.sum()) * float(n.sum())
     return {"auroc": pooled, "within_row_auroc": u / pairs if pairs else None}
