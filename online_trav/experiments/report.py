@@ -174,9 +174,9 @@ def _score_elsewhere(plan: ReportPlan, trained: dict, computed: list[str]) -> di
             paths, trained, lambda spec=spec: open_source(spec, plan.config), plan.config,
             computed,
         )
-        out[spec] = {name: {k: r.get(k) for k in SHORT_KEYS} for name, r in results.items()}
+        out[spec] = {name: picked(r, SHORT_KEYS) for name, r in results.items()}
         for key, ref in _references(results, trained).items():
-            out[spec][key] = {k: ref["conditions"][ALL][k] for k in SHORT_KEYS}
+            out[spec][key] = picked(ref["conditions"][ALL], SHORT_KEYS)
     return out
 
 
