@@ -108,6 +108,18 @@ def test_cli_errors_are_one_line_without_traceback(drive):
     assert kind.exit_code == 2 and "unknown kind 'lidar'" in kind.output
 
 
+@pytest.mark.parametrize(
+    "spec", ["kitti:~no_such_user_xyz/drive", "rosbag:~no_such_user_xyz/b?image=i&points=p"]
+)
+def test_a_home_that_cannot_be_expanded_is_one_error_line(spec, monkeypatch):
+    """``~user`` naming no user, or ``~`` without HOME, raised RuntimeError from pathlib
+    (found by the spec property test); it is a source error naming the spec."""
+    monkeypatch.delenv("HOME", raising=False)
+    result = CliRunner().invoke(app, ["info", spec])
+    assert result.exit_code == 2, (result.output, result.exception)
+    assert "cannot expand '~'" in result.output and "Traceback" not in result.output
+
+
 def test_empty_image_folder_is_an_error(tmp_path):
     with pytest.raises(SourceError, match="holds no images"):
         open_source(f"folder:{tmp_path}")

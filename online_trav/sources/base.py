@@ -21,9 +21,18 @@ class FrameError(ValueError):
     """One frame cannot be read; the message names the file and the problem."""
 
 
+def expanded(scheme: str, target: str) -> Path:
+    """The spec's path with ``~`` expanded; a ``~user`` that names no user, or a home that
+    cannot be found (no HOME), is a SourceError naming the spec, not a RuntimeError."""
+    try:
+        return Path(target).expanduser()
+    except RuntimeError as err:
+        raise SourceError(f"{scheme}:{target}: cannot expand '~': {err}") from None
+
+
 def existing_dir(scheme: str, target: str) -> Path:
     """The folder a spec names; a missing one is a SourceError naming the spec."""
-    path = Path(target).expanduser()
+    path = expanded(scheme, target)
     if not path.is_dir():
         raise SourceError(f"{scheme}:{target}: folder does not exist")
     return path

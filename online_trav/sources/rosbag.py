@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 from online_trav.config import Config, RosbagConfig
 from online_trav.frames import Calibration, Frame
-from online_trav.sources.base import FrameError, Selection, Source, SourceError
+from online_trav.sources.base import FrameError, Selection, Source, SourceError, expanded
 from online_trav.sources.ros_messages import (
     camera_matrix,
     decode_image,
@@ -193,7 +193,7 @@ class RosbagSource(Source):
 
 
 def open_rosbag(target: str, params: dict, config: Config, selection: Selection) -> RosbagSource:
-    bag = Path(target).expanduser()
+    bag = expanded("rosbag", target)
     if not bag.exists():
         raise SourceError(f"rosbag:{target}: bag does not exist")
     if "image" not in params:
