@@ -18,7 +18,10 @@ from online_trav.sources import SourceError, open_source
 from online_trav.sources.synthetic import materials as mat
 
 SPEC = "synthetic:unpaved@400?seed=1&hazards=1"
-HAZARD_LABEL_SHARE_MAX = 0.002
+HAZARD_LABEL_SHARE_MAX = 0.01
+"""At this test's small camera and 256-step LiDAR 0.46 % of the positives fell on hazards
+(0.03 % at full resolution, docs/measurements.md); a path driven straight through them
+put 2.0 % there."""
 DRIFT_MAX = 0.02
 
 
