@@ -193,11 +193,12 @@ if __name__ == "__main__":  # the ChildICP process: settings JSON, request fd, r
 
 class Drift:
     """Odometry against a source's ground-truth poses (both start at the first frame's
-    LiDAR frame): the path driven and the largest and last position errors, so that a
-    change to the world or the odometry shows whether KISS-ICP still tracks."""
+    LiDAR frame): the path driven, the largest and last position errors and their RMSE
+    over the frames, so that a change to the world or the odometry shows whether KISS-ICP
+    still tracks."""
 
     def __init__(self) -> None:
-        self.path_m = self.worst_m = self.final_m = 0.0
+        self.path_m = self.worst_m = self.final_m = self._squares = 0.0
         self.frames = 0
         self._last: np.ndarray | None = None
 
@@ -210,6 +211,7 @@ class Drift:
         self._last = position
         self.final_m = float(np.linalg.norm(estimate[:3, 3] - position))
         self.worst_m = max(self.worst_m, self.final_m)
+        self._squares += self.final_m**2
         self.frames += 1
 
     def summary(self) -> dict | None:
@@ -223,4 +225,5 @@ class Drift:
             "worst_error_m": round(self.worst_m, 4),
             "final_error_m": round(self.final_m, 4),
             "worst_error_per_path": per_path,
+            "rmse_m": round(float(np.sqrt(self._squares / self.frames)), 4),
         }

@@ -20,7 +20,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from online_trav.config import Config
-from online_trav.odometry import Odometry
+from online_trav.odometry import Drift, Odometry
 from online_trav.sources import SourceError, open_source
 from online_trav.sources.synthetic import materials as mat
 
@@ -346,3 +346,19 @@ def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures
     finally:
         child.close()
     assert child.icp._process.returncode == 0
+
+
+def test_drift_figures_of_known_errors():
+    """odometry.Drift: path from the true positions; worst, last and RMSE of the errors."""
+    drift = Drift()
+    assert drift.summary() is None
+    for x, error in ((0.0, 0.0), (3.0, 3.0), (6.0, 4.0)):
+        truth, estimate = np.eye(4), np.eye(4)
+        truth[0, 3], estimate[0, 3] = x, x + error
+        drift.add(estimate, truth)
+    drift.add(None, np.eye(4))  # a frame without an estimate is not counted
+    figures = drift.summary()
+    assert figures["frames"] == 3 and figures["path_m"] == 6.0
+    assert figures["worst_error_m"] == 4.0 and figures["final_error_m"] == 4.0
+    assert figures["worst_error_per_path"] == 4.0 / 6.0
+    assert figures["rmse_m"] == round(np.sqrt(25 / 3), 4)

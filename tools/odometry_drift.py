@@ -5,7 +5,8 @@
 Runs the odometry the labeler uses over the frames (LiDAR only, no camera where the source
 can skip it) and prints JSON: the path driven, the worst and last position errors, their
 share of the path, and the RMSE of the position error over all frames (the trajectory
-error: both trajectories start at the first frame's LiDAR frame, so no alignment).
+error: both trajectories start at the first frame's LiDAR frame, so no alignment), as
+``odometry.Drift`` gives them to the label summary too.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
 from tqdm import tqdm
 
 from online_trav.config import load_config
@@ -35,7 +35,6 @@ def main() -> None:
     if not source.has_poses:
         raise SystemExit(f"error: {args.source} has no ground-truth poses to compare with")
     odometry, drift = Odometry(cfg.odometry), Drift()
-    errors = []
     if isinstance(source, SyntheticSource):  # the LiDAR alone: no image is rendered
         frames = (source.frame(index, camera=False) for index in source.indices())
     else:
@@ -43,12 +42,9 @@ def main() -> None:
     try:
         for frame in tqdm(frames, total=len(source), desc="odometry", unit="frame"):
             drift.add(odometry.update(frame), frame.gt_pose)
-            errors.append(drift.final_m)
     finally:
         odometry.close()
-    summary = drift.summary() or {}
-    summary["rmse_m"] = round(float(np.sqrt(np.mean(np.square(errors)))), 4) if errors else None
-    print(json.dumps({"source": args.source, **summary}, indent=1))
+    print(json.dumps({"source": args.source, **(drift.summary() or {})}, indent=1))
 
 
 if __name__ == "__main__":
