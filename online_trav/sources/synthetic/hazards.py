@@ -104,6 +104,11 @@ class HazardField:
         end = s + half_length + c + AXLE_MARGIN_M - min(v.rear_axle_x, 0.0)
         return start, end
 
+    def _joins(self, start: float, end_before: float) -> bool:
+        """Whether a swerve held from ``start`` overlaps, ramps included, one held until
+        ``end_before``: the two hazards are passed on one side and share one plateau."""
+        return start - self.cfg.swerve_m < end_before + self.cfg.swerve_m
+
     def _place(self) -> list[Hazard]:
         cfg, trail = self.cfg, self.trail
         hw = trail.cfg.half_width_m
@@ -126,7 +131,7 @@ class HazardField:
                 return hazards
             half_width, half_length, turn, size = self._extent(kind, np.random.default_rng(sub))
             start, end = self._hold(s, half_length)
-            if start - cfg.swerve_m < last_end + cfg.swerve_m:
+            if self._joins(start, last_end):
                 side = last_side  # swerves overlap: pass both on the same side
             need = half_track + cfg.clearance_m - inner  # |offset| that clears the hazard
             if need + half_track > hw - cfg.edge_margin_m:
@@ -169,7 +174,7 @@ class HazardField:
         runs: list[list[float]] = []  # [start, end, offset]
         for h in self.hazards:
             start, end = self._hold(h.s, h.half_length)
-            if runs and start - ramp < runs[-1][1] + ramp:  # same side, by _place
+            if runs and self._joins(start, runs[-1][1]):  # same side, by _place
                 run = runs[-1]
                 run[1] = max(run[1], end)
                 run[2] = max(run[2], h.offset, key=abs)
