@@ -55,6 +55,16 @@ def lidar_pixels(
     return hit.reshape(h, w), raised.reshape(h, w)
 
 
+def _lidar_counts(
+    flat_ids: np.ndarray, lidar: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment id (flattened ids), its LiDAR-hit pixels and the raised ones among them."""
+    count = int(flat_ids.max()) + 1
+    hit = np.bincount(flat_ids, weights=lidar[0].ravel(), minlength=count)
+    raised = np.bincount(flat_ids, weights=lidar[1].ravel(), minlength=count)
+    return hit, raised
+
+
 def trim_raised_segments(
     mask: np.ndarray, lidar: tuple[np.ndarray, np.ndarray], ids: np.ndarray, share: float
 ) -> int:
@@ -62,10 +72,7 @@ def trim_raised_segments(
     ``share`` raised: a strip drawn where the path runs behind a low rock or log covers
     the top of it in the picture, and the LiDAR's occlusion test, between two beams,
     misses it. Returns how many pixels were unmarked."""
-    flat_ids = ids.ravel()
-    count = int(flat_ids.max()) + 1
-    hit = np.bincount(flat_ids, weights=lidar[0].ravel(), minlength=count)
-    raised = np.bincount(flat_ids, weights=lidar[1].ravel(), minlength=count)
+    hit, raised = _lidar_counts(ids.ravel(), lidar)
     standing = (hit > 0) & (raised >= share * hit)
     removed = standing[ids] & (mask == 1)
     mask[removed] = 0
@@ -90,8 +97,7 @@ def grow_to_segments(
     valid = np.bincount(ids, weights=flat != IGNORE, minlength=count)
     grown = positive >= cfg.min_positive_fraction * np.maximum(valid, 1)
     if lidar is not None:
-        hit = np.bincount(ids, weights=lidar[0].ravel(), minlength=count)
-        raised = np.bincount(ids, weights=lidar[1].ravel(), minlength=count)
+        hit, raised = _lidar_counts(ids, lidar)
         grown &= raised <= cfg.max_raised_share * hit
     added = grown[ids].reshape(mask.shape) & (mask == 0)
     mask[added] = 1  # by index, so that a non-contiguous mask is written too
