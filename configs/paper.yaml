@@ -9,6 +9,7 @@ model:
   image_height: 384       # not stated in the paper; large enough for 256 crops
   readout: centre         # the paper scores with its centre C_p (the default reads out a bank)
   row_rank_weight: 0.0    # the paper's objective alone (the default adds the within-row ranking)
+  local_weight: 0.0       # no local appearance branch (the default scores with it)
 labeling:
   segments:
     enabled: false        # the paper's wheel strips (the default grows them to segments)

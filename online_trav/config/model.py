@@ -116,6 +116,28 @@ class ModelConfig(Section):
         description="share of traversable cells among the unlabeled for the non-negative PU"
         " risk (0: unlabeled cells count as negatives)",
     )
+    local_weight: float = Field(
+        1.0,
+        ge=0.0,
+        description="weight of the local appearance branch's PU loss (0: no branch, the"
+        " paper's model): a few convolutions on the image that see a pixel's neighbourhood"
+        " and not its place in the picture, trained on labeled against unlabeled pixels"
+        " (docs/design.md, the local appearance score)",
+    )
+    local_channels: int = Field(32, gt=0, description="channels of the local branch")
+    local_dilations: list[int] = Field(
+        [1, 2, 4],
+        min_length=1,
+        description="dilation of each 3x3 convolution of the local branch: its reach is"
+        " 1 + 2 * sum of them pixels of the working image",
+    )
+    local_share: float = Field(
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="share of the local score in the published one, a weighted geometric"
+        " mean with the cells' readout (1: the local score alone)",
+    )
     dense_weight: float = Field(
         0.0,
         ge=0.0,

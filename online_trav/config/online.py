@@ -64,7 +64,8 @@ class OnlineConfig(Section):
     freeze_batchnorm: bool = Field(
         True,
         description="two_speed: encoder steps normalise with the BatchNorm running"
-        " statistics and leave them as they are (full keeps training them)",
+        " statistics and leave them as they are (full keeps training them; the local"
+        " appearance branch always does)",
     )
     encoder_share: float = Field(
         0.25,

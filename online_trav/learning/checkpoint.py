@@ -140,6 +140,7 @@ ADDED_SETTINGS = {
     ("model", "padding"): "zeros",
     ("model", "dense_weight"): 0.0,
     ("model", "pu_weight"): 0.0,
+    ("model", "local_weight"): 0.0,
 }
 
 

@@ -96,11 +96,26 @@ def pu_classification_loss(p: torch.Tensor, labels: torch.Tensor, prior: float) 
     being labeled are its odds of being traversable times a factor of its place, so at any
     one place the two rank the same: the ranking the position-free AUROC asks for."""
     eps = 1e-6
+    q = p.clamp(eps, 1 - eps)
+    return _pu_risk(-torch.log(q), -torch.log(1 - q), labels, prior)
+
+
+def local_pu_loss(logits: torch.Tensor, masks: torch.Tensor, prior: float) -> torch.Tensor:
+    """The local appearance branch's objective: its per-pixel logits (B x H x W) as a PU
+    classifier of the views' pixel masks (1 labeled, 0 unlabeled, 255 ignore), as
+    ``pu_classification_loss`` takes p."""
+    return _pu_risk(F.softplus(-logits), F.softplus(logits), masks, prior)
+
+
+def _pu_risk(
+    as_positive: torch.Tensor, as_negative: torch.Tensor, labels: torch.Tensor, prior: float
+) -> torch.Tensor:
+    """Cross-entropy of labeled (1) against unlabeled (0) elements given each one's loss as
+    a positive and as a negative: unlabeled taken for negatives with ``prior`` 0, else
+    Kiryo et al.'s non-negative PU risk."""
     pos, unl = labels == 1, labels == 0
     if not pos.any() or not unl.any():
-        return p.sum() * 0.0
-    q = p.clamp(eps, 1 - eps)
-    as_positive, as_negative = -torch.log(q), -torch.log(1 - q)
+        return as_positive.sum() * 0.0
     if prior == 0:
         return (as_positive[pos].sum() + as_negative[unl].sum()) / (pos.sum() + unl.sum())
     negative_risk = as_negative[unl].mean() - prior * as_negative[pos].mean()
@@ -180,7 +195,8 @@ def total_loss(
 ) -> dict[str, torch.Tensor]:
     """Sum of the three means for a batch of 2N views (view i and i + N are one image).
 
-    Returns ``total`` and the terms ``occ``, ``ce``, ``view`` (detached copies for logging).
+    Returns ``total`` and the terms ``occ``, ``ce``, ``rank``, ``view``, ``local`` (detached
+    copies for logging).
     """
     labels = cell_labels(masks, tuple(out["p"].shape[-2:]))
     occ = occ_loss(
@@ -206,18 +222,22 @@ def total_loss(
         )
     else:
         view = zero
+    local = zero
+    if "local" in out:
+        local = cfg.local_weight * local_pu_loss(out["local"], masks, cfg.pu_prior)
     if "embedding" in out:
         a, b = out["embedding"].chunk(2, dim=0)
         view = view + nt_xent(a, b, cfg.contrastive_temperature)
     elif "reconstruction" in out:
         view = view + F.mse_loss(out["reconstruction"], inputs)
-    total = occ + ce + rank + view
+    total = occ + ce + rank + view + local
     return {
         "total": total,
         "occ": occ.detach(),
         "ce": ce.detach(),
         "rank": rank.detach(),
         "view": view.detach(),
+        "local": local.detach(),
     }
 
 

@@ -19,6 +19,7 @@ from online_trav.model.heads import (
     Prototypes,
     ReconstructionHead,
 )
+from online_trav.model.local import LocalAppearance
 from online_trav.model.loss import autoencoder_loss, per_dim_nll, realnvp_loss, total_loss
 from online_trav.model.readout import BankReadout
 
@@ -43,7 +44,7 @@ class Ours:
     trained on PU labels (L_OCC, L_CE, the within-row ranking and the view loss)."""
 
     name = "ours"
-    loss_terms = ("occ", "ce", "rank", "view")
+    loss_terms = ("occ", "ce", "rank", "view", "local")
     learns_online = True  # its heads adapt on cached features
     traceable = True  # the predictor's traced encoder and flow
 
@@ -53,6 +54,8 @@ class Ours:
         if cfg.readout != "centre":
             model.bank = BankReadout(d, cfg.bank_size, cfg.bank_k, cfg.readout == "contrast")
         model.prototypes = Prototypes(d, cfg.prototypes)
+        if cfg.local_weight > 0:
+            model.local = LocalAppearance(cfg.local_channels, cfg.local_dilations)
         if cfg.view_loss == "contrastive":
             model.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
         elif cfg.view_loss == "reconstruction":
@@ -60,6 +63,8 @@ class Ours:
 
     def forward(self, model: nn.Module, features: torch.Tensor, x: torch.Tensor) -> dict:
         out = model.heads(features)
+        if model.local is not None:
+            out["local"] = model.local(x)
         if isinstance(model.view_head, ContrastiveHead):
             out["embedding"] = model.view_head(features)
         elif isinstance(model.view_head, ReconstructionHead):

@@ -48,6 +48,20 @@ def pad_borders(model: nn.Module, mode: str) -> None:
             module.padding_mode = mode
 
 
+def _resized(maps: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """B x h x w maps bilinearly resized to ``size``."""
+    return F.interpolate(maps[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+
+
+def blend(cells: torch.Tensor, local: torch.Tensor, share: float) -> torch.Tensor:
+    """The published score: the weighted geometric mean cells^(1 - share) * local^share of
+    the cells' readout and the local appearance score (both in [0, 1])."""
+    if share >= 1.0:
+        return local
+    tiny = 1e-6
+    return cells.clamp(min=tiny) ** (1.0 - share) * local.clamp(min=tiny) ** share
+
+
 class TravModel(nn.Module):
     """``forward`` takes normalised images and returns everything the losses need;
     ``score`` takes raw RGB images and returns traversability in [0, 1] at their size.
@@ -68,9 +82,12 @@ class TravModel(nn.Module):
             self.backbone.out_channels, cfg.pyramid_bins, cfg.pyramid_channels, d
         )
         self.view_head: nn.Module | None = None
+        self.local: nn.Module | None = None
         self.method = method_of(cfg.method)
         self.method.build(self, cfg, d)
         pad_borders(self, cfg.padding)
+        if self.local is not None:  # its borders must not tell where in the picture it is
+            pad_borders(self.local, "replicate")
 
     def remember(self, z: torch.Tensor, cells: torch.Tensor) -> None:
         """Show the readout bank (where the readout has one) flow vectors ``z`` of frames as
@@ -168,9 +185,12 @@ class TravModel(nn.Module):
                 p = self.readout(z)
             else:
                 p, features = self._cell_scores(x)
+            local = torch.sigmoid(self.local(x)) if self.local is not None else None
         size = image_size(images)
-        p = F.interpolate(p[:, None], size=size, mode="bilinear", align_corners=False)
-        return p[:, 0].clamp(0.0, 1.0).cpu(), features
+        p = _resized(p, size).clamp(0.0, 1.0)
+        if local is not None:
+            p = blend(p, _resized(local, size), self.cfg.local_share)
+        return p.cpu(), features
 
     def _cell_scores(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(p per cell, encoder features) of normalised images, by the method's rule."""

@@ -215,8 +215,10 @@ class OnlineTrainer(CheckpointedTrainer):
         masks = [torch.from_numpy(it.mask) for it in items]
         self.model.train()
         if self.config.online.freeze_batchnorm and self.adapt.two_speed:
-            for module in self.model.modules():
-                if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            local = set(self.model.local.modules()) if self.model.local is not None else set()
+            norms = torch.nn.modules.batchnorm._BatchNorm
+            for module in self.model.modules():  # the local branch's statistics are colours
+                if isinstance(module, norms) and module not in local:
                     module.eval()
         kept = self.step_guard.keep(self.model)
         losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
