@@ -320,8 +320,8 @@ def test_bank_readout_scores_by_the_nearest_remembered_positives():
 
 def test_the_model_reads_out_with_the_centre_until_its_bank_holds_cells():
     torch.manual_seed(0)
-    model = TravModel(tiny_config()).eval()
-    centre = TravModel(tiny_config(readout="centre")).eval()
+    model = TravModel(tiny_config(local_weight=0)).eval()  # the published score is the cells'
+    centre = TravModel(tiny_config(readout="centre", local_weight=0)).eval()
     centre.load_state_dict(model.state_dict(), strict=False)
     assert centre.bank is None and model.bank is not None
     image = torch.randint(0, 256, (32, 48, 3), dtype=torch.uint8).numpy()
@@ -464,9 +464,9 @@ def test_border_padding_other_than_zeros_tells_no_cell_where_it_is():
     Padding changes no parameter name."""
     image = np.full((32, 64, 3), 120, np.uint8)
     torch.manual_seed(0)
-    zeros = TravModel(tiny_config(readout="centre"))
+    zeros = TravModel(tiny_config(readout="centre", local_weight=0))
     torch.manual_seed(0)
-    replicate = TravModel(tiny_config(readout="centre", padding="replicate"))
+    replicate = TravModel(tiny_config(readout="centre", padding="replicate", local_weight=0))
     assert list(zeros.state_dict()) == list(replicate.state_dict())
     with torch.no_grad():
         flat = replicate.score(image)[0]
@@ -513,3 +513,72 @@ def test_pu_classification_ranks_the_labeled_above_the_unlabeled_at_any_prior():
     p = torch.full((1, 2, 4), 0.5, requires_grad=True)
     pu_classification_loss(p, torch.ones(1, 2, 4, dtype=torch.long), 0.0).backward()
     assert p.grad is None or torch.all(p.grad == 0)
+
+
+def test_the_local_branch_sees_what_a_pixel_looks_like_not_where_it_lies():
+    """Whatever ``model.padding`` the encoder takes, the local branch replicates its borders:
+    a uniform image scores one value everywhere, and content moved across the image moves
+    its scores with it (away from the borders), so no pixel learns its place."""
+    torch.manual_seed(0)
+    model = TravModel(tiny_config(padding="zeros")).eval()
+    flat = torch.full((1, 3, 32, 48), 0.3)
+    with torch.no_grad():
+        scores = model.local(flat)
+        assert float(scores.max() - scores.min()) < 1e-5
+        image = torch.rand(1, 3, 32, 64)
+        moved = torch.roll(image, shifts=9, dims=3)
+        reach = 1 + sum(model.cfg.local_dilations)  # pixels from the border it can see
+        a, b = model.local(image)[0], model.local(moved)[0]
+    assert torch.allclose(a[:, reach : 64 - 9 - reach], b[:, reach + 9 : 64 - reach], atol=1e-5)
+    assert model.is_head("local.layers.0.weight")  # the online fast path trains it
+
+
+def test_the_published_score_blends_the_cells_and_the_local_score():
+    """``local_share`` 1 publishes the local score alone, 0 the cells' readout alone, and
+    between them their weighted geometric mean; without the branch the cells' readout is
+    the score, as in the paper."""
+    torch.manual_seed(0)
+    model = TravModel(tiny_config()).eval()
+    image = torch.randint(0, 256, (32, 48, 3), dtype=torch.uint8).numpy()
+    scores = {}
+    for share in (0.0, 0.5, 1.0):
+        model.cfg = model.cfg.model_copy(update={"local_share": share})
+        scores[share] = model.score(image)
+    x = model.prepare(image)
+    with torch.no_grad():
+        local = F.interpolate(torch.sigmoid(model.local(x))[:, None], size=(32, 48),
+                              mode="bilinear", align_corners=False)[:, 0]
+    assert torch.allclose(scores[1.0], local, atol=1e-6)
+    assert torch.allclose(scores[0.5], (scores[0.0] * scores[1.0]).sqrt(), atol=1e-5)
+    bare = TravModel(tiny_config(local_weight=0))
+    assert bare.local is None and not any(n.startswith("local.") for n in bare.state_dict())
+
+
+def test_local_loss_teaches_the_colour_of_the_labeled_pixels_wherever_they_lie():
+    """Labeled pixels of one colour in the lower middle of every image, the same colour
+    unlabeled elsewhere too, and another colour around them: trained on the pixel masks as
+    a PU classifier, the branch scores that colour above the other at every place, at the
+    top of the image where no pixel was ever labeled as at the bottom."""
+    from online_trav.model.local import LocalAppearance
+    from online_trav.model.loss import local_pu_loss
+
+    torch.manual_seed(0)
+    branch = LocalAppearance(8, [1, 2])
+    optimiser = torch.optim.Adam(branch.parameters(), lr=1e-2)
+    rows, cols = torch.meshgrid(torch.arange(24), torch.arange(32), indexing="ij")
+    for _ in range(60):
+        ground = torch.rand(4, 1, 24, 32) < 0.5  # where the ground colour lies
+        image = torch.where(ground, torch.tensor([0.2, 0.6, 0.1]).view(1, 3, 1, 1),
+                            torch.tensor([0.6, 0.5, 0.2]).view(1, 3, 1, 1))
+        image = image + 0.05 * torch.randn_like(image)
+        labeled = ground[:, 0] & (rows >= 16) & (cols >= 8) & (cols < 24)
+        masks = labeled.to(torch.uint8)
+        loss = local_pu_loss(branch(image), masks, 0.0)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    branch.eval()
+    with torch.no_grad():
+        top = branch(torch.tensor([0.2, 0.6, 0.1]).view(1, 3, 1, 1).expand(1, 3, 24, 32))
+        other = branch(torch.tensor([0.6, 0.5, 0.2]).view(1, 3, 1, 1).expand(1, 3, 24, 32))
+    assert float(top[0, :8].min()) > float(other[0, :8].max())

@@ -20,12 +20,16 @@ from online_trav.sources import open_source  # noqa: E402
 from replay import Derived, ReplayItem, ReplayMemory  # noqa: E402
 
 GUARDED = ("model.readout=centre", "online.average_decay=0", "online.guard_frames=4",
-           "online.min_frames=1")
+           "online.min_frames=1", "model.local_weight=0")  # the cells' readout publishes
 
 
-def _separable_memory(path: Path, config, frames: int = 8) -> tuple[ReplayMemory, np.ndarray]:
+def _separable_memory(
+    path: Path, config, frames: int = 8, coloured: bool = False
+) -> tuple[ReplayMemory, np.ndarray]:
     """Frames whose cached features point along +v in the labeled cells, -v elsewhere; the
-    direction v. An identity flow and a centre at v rank every labeled cell first."""
+    direction v. An identity flow and a centre at v rank every labeled cell first.
+    ``coloured``: the images green in the labeled cells and yellow elsewhere, with their
+    pixel masks, for the local appearance branch."""
     model = config.model
     h, w = working_size(48, 128, model.image_height, model.output_stride)
     grid = (h // model.output_stride, w // model.output_stride)
@@ -39,10 +43,16 @@ def _separable_memory(path: Path, config, frames: int = 8) -> tuple[ReplayMemory
         noise = rng.normal(scale=0.05, size=(model.feature_dim, *grid))
         features = (sign * v[:, None, None] + noise).astype(np.float16)
         image = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
+        mask = np.zeros((h, w), np.uint8)
+        if coloured:
+            stride = model.output_stride
+            mask = np.kron(cells, np.ones((stride, stride), np.uint8))
+            colour = np.where(mask[..., None] == 1, (60, 150, 40), (150, 130, 60))
+            image = np.clip(colour + rng.normal(scale=8, size=(h, w, 3)), 0, 255).astype(np.uint8)
         memory.insert(
             ReplayItem(
                 image=image,
-                mask=np.zeros((h, w), np.uint8),
+                mask=mask,
                 frame_index=index,
                 derived=Derived({FEATURES: features, CELLS: cells}, 0),
             )
@@ -92,6 +102,38 @@ def test_a_harmful_update_is_rejected_and_undone_a_good_one_published(tmp_path):
     verdicts = trainer.publish_guard.summary()
     assert verdicts["head"] == {"judged": 2, "rejected": 1}
     assert verdicts["encoder"] == {"judged": 1, "rejected": 1}
+    memory.close()
+
+
+def test_the_guard_judges_the_local_branch_that_the_published_score_comes_from(tmp_path):
+    """With the local appearance branch the published score is its own, so the guard
+    judges it at head steps too: a branch that learned the labeled colour is published;
+    the same branch turned over (every logit negated) is rejected and undone."""
+    from online_trav.learning.step import local_loss
+    from online_trav.online.trainer import _images_and_masks
+
+    config = tiny(*GUARDED[:-1])
+    memory, _ = _separable_memory(tmp_path / "r.db", config, coloured=True)
+    trainer = OnlineTrainer(config, memory, tmp_path)
+    assert trainer.model.local is not None and config.model.local_share == 1.0
+    optimiser = torch.optim.Adam(trainer.model.local.parameters(), lr=1e-2)
+    images, masks = _images_and_masks(memory.sample(8))
+    for _ in range(30):
+        loss = local_loss(trainer.model, images, masks, config, trainer.gen, trainer.device)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    assert trainer._offer("head")
+    good = {k: v.clone() for k, v in trainer.model.local.state_dict().items()}
+    last = trainer.model.local.layers[-1]
+    with torch.no_grad():
+        last.weight.neg_()
+        last.bias.neg_()
+    assert not trainer._offer("head")
+    for key, value in trainer.model.local.state_dict().items():
+        assert torch.equal(value, good[key]), key  # undone
+    verdicts = trainer.publish_guard.verdicts
+    assert verdicts[-1].candidate < verdicts[-1].published
     memory.close()
 
 

@@ -106,6 +106,7 @@ def test_checkpoint_round_trips_to_identical_scores(tmp_path):
     [
         ("width", 1.0, lambda old, new: old.backbone.out_channels == new.backbone.out_channels),
         ("readout", "centre", lambda old, new: new.bank is None),
+        ("local_weight", 0.0, lambda old, new: new.local is None),
     ],
 )
 def test_a_checkpoint_from_before_a_setting_keeps_the_value_it_was_made_with(
@@ -318,8 +319,10 @@ def test_flow_beats_the_mlp_ablation(tmp_path):
     ground from obstacles (the default's within-row ranking would separate them anyway)."""
     toy_labelset(tmp_path / "train", count=8, seed=0)
     toy_labelset(tmp_path / "test", count=4, seed=1)
-    flow_auroc, flow_contrast = _toy_run(tmp_path, "flow", row_rank_weight=0.0)
-    mlp_auroc, mlp_contrast = _toy_run(tmp_path, "mlp", flow="mlp", row_rank_weight=0.0)
+    flow_auroc, flow_contrast = _toy_run(tmp_path, "flow", row_rank_weight=0.0, local_weight=0.0)
+    mlp_auroc, mlp_contrast = _toy_run(
+        tmp_path, "mlp", flow="mlp", row_rank_weight=0.0, local_weight=0.0
+    )
     figures = (
         f"flow {flow_auroc:.3f} / {flow_contrast:.3f}, mlp {mlp_auroc:.3f} / {mlp_contrast:.3f}"
     )

@@ -21,6 +21,7 @@ TINY_MODEL = dict(  # every size pinned, so that the tests' models do not follow
     prototypes=8,
     contrastive_hidden=8,
     contrastive_dim=8,
+    local_channels=8,
 )
 GROUND, OBSTACLE, SKY = (120, 95, 60), (60, 110, 50), (140, 170, 210)
 

@@ -8,7 +8,7 @@ import torch
 
 from online_trav.config import Config
 from online_trav.model.augment import augment_views
-from online_trav.model.loss import supervised_loss
+from online_trav.model.loss import local_pu_loss, supervised_loss
 from online_trav.model.preprocess import normalise
 
 SUPERVISED_TERMS = ("bce",)
@@ -37,3 +37,21 @@ def train_step(
     if dense:  # where each view's pixels came from, for the dense view loss
         out["source_pixels"] = torch.cat([v[2] for v in views]).to(device)
     return bare.method.loss(bare, out, x, m, config.model)
+
+
+def local_loss(
+    model: torch.nn.Module,
+    images: list[torch.Tensor],
+    masks: list[torch.Tensor],
+    config: Config,
+    gen: torch.Generator,
+    device: torch.device,
+) -> torch.Tensor:
+    """The local appearance branch's loss on one augmented view of each image: the online
+    fast path's share of it. It reads images, not cached encoder features, and costs a
+    fraction of an encoder step, so head steps train it too."""
+    x, m = augment_views(images, masks, config.augment, gen)
+    x = normalise(x.to(device), config.model.pixel_mean, config.model.pixel_std)
+    model.local.train()  # its BatchNorm statistics learn with it
+    logits = model.local(x)
+    return config.model.local_weight * local_pu_loss(logits, m.to(device), config.model.pu_prior)

@@ -23,7 +23,9 @@ from online_trav.model.preprocess import (
 from online_trav.model.pspnet import PyramidPooling
 from online_trav.model.readout import BankReadout
 
-HEAD_MODULES = ("flow", "centre", "prototypes", "bank")
+HEAD_MODULES = ("flow", "centre", "prototypes", "bank", "local")
+"""What the online fast path trains: the heads on cached features, and the local appearance
+branch, which is small enough to train on images at a head step's cadence."""
 
 
 @contextmanager

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from online_trav.eval.metrics import pair_auroc
-from online_trav.model.torch_model import TravModel, evaluating
+from online_trav.model.torch_model import TravModel, blend, evaluating
 from online_trav.online.adaptation import KINDS
 from online_trav.online.features import CELLS, FEATURES, feature_record, grid_cells
 from replay import ReplayMemory
@@ -53,6 +54,19 @@ def cell_scores(model: TravModel, features: torch.Tensor) -> np.ndarray:
     """The model's readout (B x h x w) of encoder features."""
     with evaluating(model):
         return model.readout(model.flow(features)[0]).cpu().numpy()
+
+
+@torch.no_grad()
+def with_local(model: TravModel, cells: np.ndarray, images: list[np.ndarray]) -> np.ndarray:
+    """Cell scores (B x h x w) of stored frames blended with the model's local appearance
+    score averaged over each cell, as the published score blends them (as they are without
+    the branch): either kind of step changes the branch."""
+    if model.local is None:
+        return cells
+    with evaluating(model):
+        local = torch.sigmoid(model.local(model.prepare(images)))
+    local = F.adaptive_avg_pool2d(local[:, None], cells.shape[-2:])[:, 0]
+    return blend(torch.from_numpy(cells).to(local), local, model.cfg.local_share).cpu().numpy()
 
 
 @torch.no_grad()
@@ -111,24 +125,31 @@ class PublishGuard:
         ids = self.replay.newest(self.frames)
         derived = self.replay.derived_of(ids)
         stale = [i for i in ids if i not in derived or derived[i].version != published_encoder]
-        images = self.replay.items(stale if kind == "head" else ids)
+        whole = kind == "encoder" or candidate.local is not None  # needs every frame's image
+        images = self.replay.items(ids if whole else stale)
         features = self._published_features(
             ids, stale, derived, images, published, published_encoder
         )
-        ids = [i for i in ids if i in features and (kind == "head" or i in images)]
+        ids = [i for i in ids if i in features and (not whole or i in images)]
         if not ids:
             return self._record(kind, None, None, None)
         grid = features[ids[0]].shape[-2:]
         cells = np.stack([self._cells(i, derived, images, grid) for i in ids])
         pub = self._published_scores(published, published_version, ids, features)
+        anchored = self._anchor_scores(ids) if self.anchor is not None else None
         if kind == "encoder":
             fresh = encoded(candidate, [images[i].image for i in ids])
             self._encoded = (ids, fresh, [images[i].mask for i in ids])
             cand = cell_scores(candidate, fresh)
         else:
             cand = cell_scores(candidate, torch.cat([features[i] for i in ids]))
+        if whole:  # the local branch changes at either kind of step
+            frames = [images[i].image for i in ids]
+            cand = with_local(candidate, cand, frames)
+            pub = with_local(published, pub, frames)
+            if anchored is not None:
+                anchored = with_local(self.anchor, anchored, frames)
         floor = None
-        anchored = self._anchor_scores(ids) if self.anchor is not None else None
         if anchored is not None:
             floor = measure(anchored, cells, 1, 0)
         change = self._true_change(ids, cand, pub, grid)

@@ -30,7 +30,7 @@ import torch
 
 from online_trav.config import Config
 from online_trav.learning.device import resolve_device
-from online_trav.learning.step import train_step
+from online_trav.learning.step import local_loss, train_step
 from online_trav.model import TravModel, total_loss
 from online_trav.model.methods import method_of
 from online_trav.online.adaptation import KINDS, Adaptation
@@ -194,6 +194,12 @@ class OnlineTrainer(CheckpointedTrainer):
         kept = self.step_guard.keep(self.model, self.model.is_head)
         out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
         losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
+        if self.model.local is not None:
+            items = self.replay.sample(online.head_batch_size)
+            if items:
+                local = local_loss(self.model, *_images_and_masks(items), self.config, self.gen,
+                                   self.device)
+                losses["local"], losses["total"] = local.detach(), losses["total"] + local
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         if not self.step_guard.step(losses["total"], [self.head_optimizer], kept):
@@ -211,8 +217,7 @@ class OnlineTrainer(CheckpointedTrainer):
             return None
         start = time.perf_counter()
         items = self.replay.sample(self.config.online.batch_size)
-        images = [torch.from_numpy(it.image).permute(2, 0, 1).float() / 255.0 for it in items]
-        masks = [torch.from_numpy(it.mask) for it in items]
+        images, masks = _images_and_masks(items)
         self.model.train()
         if self.config.online.freeze_batchnorm and self.adapt.two_speed:
             local = set(self.model.local.modules()) if self.model.local is not None else set()
@@ -398,3 +403,8 @@ class OnlineTrainer(CheckpointedTrainer):
         ordered = sorted(times)
         return 1.0 / ordered[len(ordered) // 2]
 
+
+def _images_and_masks(items: list) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Stored frames as the training steps take them: 3 x H x W floats in [0, 1], masks."""
+    images = [torch.from_numpy(it.image).permute(2, 0, 1).float() / 255.0 for it in items]
+    return images, [torch.from_numpy(it.mask) for it in items]
