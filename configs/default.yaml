@@ -72,6 +72,10 @@ model:
   location_rank_weight: 0.0  # weight of the position-free PU ranking loss: each positive cell's p ranked above the unlabeled cells at the same cell location in the other views of the batch (0: the paper's objective)
   pu_weight: 0.0  # weight of the PU classification of p: labeled positives against unlabeled cells, binary cross-entropy (0: the paper's objective)
   pu_prior: 0.0  # share of traversable cells among the unlabeled for the non-negative PU risk (0: unlabeled cells count as negatives)
+  local_weight: 1.0  # weight of the local appearance branch's PU loss (0: no branch, the paper's model): a few convolutions on the image that see a pixel's neighbourhood and not its place in the picture, trained on labeled against unlabeled pixels (docs/design.md, the local appearance score)
+  local_channels: 32  # channels of the local branch
+  local_dilations: [1, 2, 4]  # dilation of each 3x3 convolution of the local branch: its reach is 1 + 2 * sum of them pixels of the working image
+  local_share: 1.0  # share of the local score in the published one, a weighted geometric mean with the cells' readout (1: the local score alone)
   dense_weight: 0.0  # weight of the dense view loss: each encoder cell must find the cell of the other view that shows the same place of the image among all cells of the batch (0: the paper's objective)
   dense_temperature: 0.2  # temperature of the dense view loss
   dense_radius_cells: 0.75  # cells of two views match where their source pixels lie at most this many cells apart
@@ -541,7 +545,7 @@ online:
   warm_start_lr_scale: 0.1  # --init multiplies lr and head_lr by this: a trained network is fine-tuned, not relearned
   head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound)
-  freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are (full keeps training them)
+  freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are (full keeps training them; the local appearance branch always does)
   encoder_share: 0.25  # two_speed, background trainer: share of its time spent on encoder steps
   encoder_first_steps: 50  # two_speed from scratch, background trainer: encoder steps only until the encoder has had this many (a warm start goes straight to encoder_share)
   lockstep_encoder: 0.05  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)
