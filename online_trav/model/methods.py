@@ -41,7 +41,8 @@ def _flow(cfg: ModelConfig, d: int, kernels: tuple[int, ...]) -> nn.Module:
 
 class Ours:
     """The paper's: a flow g of encoder features, the centre C_p, prototypes and a view head,
-    trained on PU labels (L_OCC, L_CE, the within-row ranking and the view loss)."""
+    trained on PU labels (L_OCC, L_CE, the within-row ranking and the view loss); beside
+    them the local appearance branch, which scores by default (``model.local_weight``)."""
 
     name = "ours"
     loss_terms = ("occ", "ce", "rank", "view", "local")

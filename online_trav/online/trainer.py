@@ -181,7 +181,7 @@ class OnlineTrainer(CheckpointedTrainer):
     # -- the two kinds of step -----------------------------------------------------------
     def head_step(self) -> dict[str, float] | None:
         """Flow, centre and prototypes on cached features (None while there are none
-        recent enough)."""
+        recent enough), and the local appearance branch on a replay batch's images."""
         if self.stopped or not self.ready or not self.adapt.takes_head_steps:
             return None
         online = self.config.online
