@@ -133,6 +133,7 @@ def test_offline_training_ends_with_the_label_sets_positives_in_the_bank(labels,
     supervised = train_offline(labels, tiny_config(), tmp_path / "sup", supervised=True)
     model, _ = load_model(supervised["checkpoint"])
     assert model.bank.positives.filled == 0  # its trained p is its score
+    assert model.local is None  # not a local branch that cross-entropy on p never trained
 
 
 def test_corridor_label_sets_train_without_the_ranking(tmp_path, caplog):

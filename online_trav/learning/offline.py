@@ -148,6 +148,10 @@ def _prepare(
         config = for_labeler(config, data.labels.labeler)
     if supervised and config.model.method != "ours":
         raise ValueError("--supervised trains the paper's network; leave model.method at ours")
+    if supervised:  # the bound's score is its p, trained by cross-entropy on ground truth
+        config = config.model_copy(
+            update={"model": config.model.model_copy(update={"local_weight": 0.0})}
+        )
     terms = SUPERVISED_TERMS if supervised else method_of(config.model.method).loss_terms
     model = TravModel(config.model)
     if weights is not None:
