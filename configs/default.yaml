@@ -75,6 +75,7 @@ model:
   local_weight: 1.0  # weight of the local appearance branch's PU loss (0: no branch, the paper's model): a few convolutions on the image that see a pixel's neighbourhood and not its place in the picture, trained on labeled against unlabeled pixels (docs/design.md, the local appearance score)
   local_channels: 32  # channels of the local branch
   local_dilations: [1, 2, 4]  # dilation of each 3x3 convolution of the local branch: its reach is 1 + 2 * sum of them pixels of the working image
+  local_context: false  # give the local branch the image's mean and spread of each colour as six more inputs at every pixel: how the scene is lit and covered, nothing of where a pixel lies
   local_share: 1.0  # share of the local score in the published one, a weighted geometric mean with the cells' readout (1: the local score alone)
   dense_weight: 0.0  # weight of the dense view loss: each encoder cell must find the cell of the other view that shows the same place of the image among all cells of the batch (0: the paper's objective)
   dense_temperature: 0.2  # temperature of the dense view loss

@@ -515,12 +515,14 @@ def test_pu_classification_ranks_the_labeled_above_the_unlabeled_at_any_prior():
     assert p.grad is None or torch.all(p.grad == 0)
 
 
-def test_the_local_branch_sees_what_a_pixel_looks_like_not_where_it_lies():
+@pytest.mark.parametrize("context", [False, True])
+def test_the_local_branch_sees_what_a_pixel_looks_like_not_where_it_lies(context):
     """Whatever ``model.padding`` the encoder takes, the local branch replicates its borders:
     a uniform image scores one value everywhere, and content moved across the image moves
-    its scores with it (away from the borders), so no pixel learns its place."""
+    its scores with it (away from the borders), so no pixel learns its place; the scene's
+    colour statistics (``local_context``) are the same for every pixel."""
     torch.manual_seed(0)
-    model = TravModel(tiny_config(padding="zeros")).eval()
+    model = TravModel(tiny_config(padding="zeros", local_context=context)).eval()
     flat = torch.full((1, 3, 32, 48), 0.3)
     with torch.no_grad():
         scores = model.local(flat)

@@ -131,6 +131,12 @@ class ModelConfig(Section):
         description="dilation of each 3x3 convolution of the local branch: its reach is"
         " 1 + 2 * sum of them pixels of the working image",
     )
+    local_context: bool = Field(
+        False,
+        description="give the local branch the image's mean and spread of each colour as six"
+        " more inputs at every pixel: how the scene is lit and covered, nothing of where a"
+        " pixel lies",
+    )
     local_share: float = Field(
         1.0,
         ge=0.0,

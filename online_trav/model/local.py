@@ -17,6 +17,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+CONTEXT_INPUTS = 6
+"""With context: the image's mean and spread of each colour channel, as inputs of every pixel."""
+
 
 class LocalAppearance(nn.Module):
     """3x3 convolutions at ``dilations`` (each BatchNorm and ReLU), then two 1x1 layers to one
@@ -27,10 +30,11 @@ class LocalAppearance(nn.Module):
     position-free 0.76 against 0.88, no normalisation 0.79). Online encoder steps that
     freeze the encoder's BatchNorm leave this branch's learning (``online.trainer``)."""
 
-    def __init__(self, channels: int, dilations: list[int]):
+    def __init__(self, channels: int, dilations: list[int], context: bool = False):
         super().__init__()
+        self.context = context
         layers: list[nn.Module] = []
-        width = 3
+        width = 3 + (CONTEXT_INPUTS if context else 0)
         for dilation in dilations:
             layers += [
                 nn.Conv2d(width, channels, 3, padding=dilation, dilation=dilation,
@@ -44,4 +48,7 @@ class LocalAppearance(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised B x 3 x H x W images -> B x H x W logits."""
+        if self.context:  # the scene's colours, the same at every pixel: nothing of place
+            stats = torch.cat([x.mean(dim=(2, 3)), x.std(dim=(2, 3))], dim=1)
+            x = torch.cat([x, stats[:, :, None, None].expand(-1, -1, *x.shape[-2:])], dim=1)
         return self.layers(x)[:, 0]

@@ -56,7 +56,9 @@ class Ours:
             model.bank = BankReadout(d, cfg.bank_size, cfg.bank_k, cfg.readout == "contrast")
         model.prototypes = Prototypes(d, cfg.prototypes)
         if cfg.local_weight > 0:
-            model.local = LocalAppearance(cfg.local_channels, cfg.local_dilations)
+            model.local = LocalAppearance(
+                cfg.local_channels, cfg.local_dilations, cfg.local_context
+            )
         if cfg.view_loss == "contrastive":
             model.view_head = ContrastiveHead(d, cfg.contrastive_hidden, cfg.contrastive_dim)
         elif cfg.view_loss == "reconstruction":
