@@ -135,7 +135,7 @@ class PublishGuard:
             return self._record(kind, None, None, None)
         grid = features[ids[0]].shape[-2:]
         cells = np.stack([self._cells(i, derived, images, grid) for i in ids])
-        pub = self._published_scores(published, published_version, ids, features)
+        pub = self._published_scores(published, published_version, ids, features, images)
         anchored = self._anchor_scores(ids) if self.anchor is not None else None
         if kind == "encoder":
             fresh = encoded(candidate, [images[i].image for i in ids])
@@ -143,12 +143,9 @@ class PublishGuard:
             cand = cell_scores(candidate, fresh)
         else:
             cand = cell_scores(candidate, torch.cat([features[i] for i in ids]))
-        if whole:  # the local branch changes at either kind of step
-            frames = [images[i].image for i in ids]
-            cand = with_local(candidate, cand, frames)
-            pub = with_local(published, pub, frames)
-            if anchored is not None:
-                anchored = with_local(self.anchor, anchored, frames)
+        # the local branch changes at either kind of step (the published and the anchor's
+        # scores are blended once a frame, where they are kept)
+        cand = with_local(candidate, cand, [images[i].image for i in ids] if whole else [])
         floor = None
         if anchored is not None:
             floor = measure(anchored, cells, 1, 0)
@@ -164,8 +161,10 @@ class PublishGuard:
         images = self.replay.items(new)
         new = [i for i in new if i in images]
         if new:
-            features = encoded(self.anchor, [images[i].image for i in new])
-            self._anchored.update(zip(new, cell_scores(self.anchor, features), strict=True))
+            frames = [images[i].image for i in new]
+            scores = with_local(self.anchor, cell_scores(self.anchor, encoded(self.anchor, frames)),
+                                frames)
+            self._anchored.update(zip(new, scores, strict=True))
         for old in [i for i in self._anchored if i not in ids]:
             del self._anchored[old]
         if any(i not in self._anchored for i in ids):
@@ -232,16 +231,19 @@ class PublishGuard:
         return grid_cells(images[frame_id].mask, grid)
 
     def _published_scores(
-        self, model: TravModel, version: int, ids: list[int], features: dict
+        self, model: TravModel, version: int, ids: list[int], features: dict, images: dict
     ) -> np.ndarray:
-        """The published weights' scores of the slice; a frame's are computed once a version."""
+        """The published weights' scores of the slice (blended with the local branch's, where
+        there is one: ``images`` then holds every frame); a frame's are computed once a
+        version."""
         if self._published[0] != version:
             self._published = (version, {})
         known = self._published[1]
         new = [i for i in ids if i not in known]
         if new:
             scores = cell_scores(model, torch.cat([features[i] for i in new]))
-            known.update(zip(new, scores, strict=True))
+            frames = [images[i].image for i in new] if model.local is not None else []
+            known.update(zip(new, with_local(model, scores, frames), strict=True))
         for old in [i for i in known if i not in ids]:
             del known[old]
         return np.stack([known[i] for i in ids])
