@@ -70,7 +70,15 @@ def test_a_diverging_trainer_stops_learning_and_scores_on_with_finite_weights(tm
     run = tmp_path / "run"
     args = ["stream", SOURCE, "--stop", "20", "--out", str(run), "--lockstep", "1"]
     result = runner.invoke(
-        app, [*args, "--encoder-steps", "0.3", *_sets("online.lr=1e30", "online.head_lr=1e30")]
+        app,
+        [
+            *args,
+            "--encoder-steps",
+            "0.3",
+            # head steps of the cell heads, which diverge too: the tiny frames' views seldom
+            # hold a labeled pixel, so the local branch's head steps would stay finite
+            *_sets("online.lr=1e30", "online.head_lr=1e30", "model.local_weight=0"),
+        ],
     )
     assert result.exit_code == 0, result.output
     assert "error: online learning stopped: 5 steps in a row" in result.output

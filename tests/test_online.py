@@ -189,7 +189,7 @@ def _first_weight(model: torch.nn.Module) -> torch.Tensor:
 
 
 def test_predictor_scores_with_the_running_average_of_the_weights(tmp_path):
-    config = tiny("online.lockstep=1")
+    config = tiny("online.lockstep=1", "model.local_weight=0")  # head steps: the cell heads
     session = Session(config, tmp_path / "run")
     for frame in open_source(SOURCE, config, stop=16):
         session.push(frame)

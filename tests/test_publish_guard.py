@@ -124,6 +124,18 @@ def test_the_guard_judges_the_local_branch_that_the_published_score_comes_from(t
         loss.backward()
         optimiser.step()
     assert trainer._offer("head")
+    # the candidate's scores of the slice are kept as the new version's: what scoring the
+    # published weights anew would give
+    guard = trainer.publish_guard
+    version, kept = guard._published
+    assert version == trainer.board.version and kept
+    _, published = trainer.board.newest(-1)
+    ids = sorted(kept)
+    derived, items = memory.derived_of(ids), memory.items(ids)
+    features = {i: torch.from_numpy(derived[i].arrays[FEATURES]).float()[None] for i in ids}
+    guard._published = (-1, {})
+    fresh = guard._published_scores(published, version, ids, features, items)
+    np.testing.assert_allclose(np.stack([kept[i] for i in ids]), fresh, atol=1e-6)
     good = {k: v.clone() for k, v in trainer.model.local.state_dict().items()}
     last = trainer.model.local.layers[-1]
     with torch.no_grad():

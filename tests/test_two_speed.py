@@ -71,7 +71,8 @@ def test_heads_mode_leaves_the_encoder_bit_identical(tmp_path, offline_checkpoin
 def test_head_steps_fill_the_readout_bank_that_the_predictor_scores_with(tmp_path):
     # the tiny frames' cells are all unlabeled (labels cover no cell's majority), so the
     # contrast readout's unlabeled bank is the one that fills here
-    session, _ = _drive(tiny("online.lockstep=1", "model.readout=contrast"), tmp_path / "run")
+    config = tiny("online.lockstep=1", "model.readout=contrast", "model.local_weight=0")
+    session, _ = _drive(config, tmp_path / "run")
     trainer = session.trainer
     assert trainer.head_steps > 0
     filled = trainer.model.bank.unlabeled
@@ -210,6 +211,7 @@ def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_c
         "online.lockstep_encoder=0",
         "online.encoder_share=0",
         "online.encoder_first_steps=3",
+        "model.local_weight=0",  # the cell heads alone: they wait for the encoder
     )
     for init, first in ((None, ["encoder"] * 3), (offline_checkpoint, ["encoder"])):
         session, _ = _drive(config, tmp_path / f"run-{init is None}", init=init)
@@ -219,3 +221,29 @@ def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_c
             kinds.append(session.trainer.last_kind)
         assert kinds == first + ["head"] * (5 - len(first))
         session.close()
+
+
+def test_with_the_branch_published_alone_head_steps_train_it_from_the_start(tmp_path):
+    # local_share 1: the published score is the branch's, which needs no trained encoder;
+    # head steps train it alone, so the cell heads stay as they were
+    config = tiny(
+        "online.lockstep=0",
+        "online.lockstep_encoder=0",
+        "online.encoder_share=0",
+        "online.encoder_first_steps=3",
+    )
+    session, _ = _drive(config, tmp_path / "run")
+    trainer = session.trainer
+    assert trainer.fast_parts == (False, True)
+    trainer.step()  # any schedule opens with an encoder step
+    before = {n: t.clone() for n, t in trainer.model.state_dict().items()}
+    kinds = []
+    for _ in range(3):
+        trainer.step()
+        kinds.append(trainer.last_kind)
+    assert kinds == ["head"] * 3 and trainer.encoder_first
+    after = trainer.model.state_dict()
+    changed = {n.split(".", 1)[0] for n, t in after.items() if not torch.equal(t, before[n])}
+    assert changed == {"local"}
+    assert set(trainer.losses) == {"local", "total"}
+    session.close()

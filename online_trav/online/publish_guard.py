@@ -102,6 +102,7 @@ class PublishGuard:
         self._published: tuple[int, dict[int, np.ndarray]] = (-1, {})  # version, id -> scores
         # the last encoder candidate's features of the slice, with the frames' masks
         self._encoded: tuple[list[int], torch.Tensor, list[np.ndarray]] | None = None
+        self._judged: tuple[list[int], np.ndarray] | None = None  # the last candidate's scores
 
     def remember_truth(self, frame_id: int, cells: np.ndarray) -> None:
         """Ground-truth cells of a stored frame, to measure the guard by (never to decide)."""
@@ -121,7 +122,7 @@ class PublishGuard:
         """Whether ``candidate`` may replace ``published`` (version ``published_version``,
         whose encoder made the features cached at ``published_encoder``). A slice without
         both labeled and unlabeled cells cannot judge: the candidate passes."""
-        self._encoded = None
+        self._encoded = self._judged = None
         ids = self.replay.newest(self.frames)
         derived = self.replay.derived_of(ids)
         stale = [i for i in ids if i not in derived or derived[i].version != published_encoder]
@@ -146,6 +147,7 @@ class PublishGuard:
         # the local branch changes at either kind of step (the published and the anchor's
         # scores are blended once a frame, where they are kept)
         cand = with_local(candidate, cand, [images[i].image for i in ids] if whole else [])
+        self._judged = (ids, cand)
         floor = None
         if anchored is not None:
             floor = measure(anchored, cells, 1, 0)
@@ -170,6 +172,15 @@ class PublishGuard:
         if any(i not in self._anchored for i in ids):
             return None
         return np.stack([self._anchored[i] for i in ids])
+
+    def published_as(self, version: int) -> None:
+        """The candidate just judged was published as ``version``: its scores of the slice
+        are the published weights' from now on (scoring the slice again with the local
+        branch took half of each verdict's time)."""
+        if self._judged is not None:
+            ids, scores = self._judged
+            self._published = (version, dict(zip(ids, scores, strict=True)))
+            self._judged = None
 
     def adopt(self, encoder_version: int) -> int:
         """Store the features the last encoder candidate made of the slice as its frames'

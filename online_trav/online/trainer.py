@@ -1,7 +1,8 @@
 """Background trainer of online learning, at two speeds (``online.adapt``, ``Adaptation``):
 
-- head steps (fast path): the flow g, the centre C_p and the prototypes on batches of cached
-  encoder features from the replay memory (L_OCC and L_CE, no backbone pass);
+- head steps (fast path): what outside the encoder the published score reads: the flow g,
+  the centre C_p and the prototypes on batches of cached encoder features from the replay
+  memory (L_OCC and L_CE, no backbone pass), the local appearance branch on replay images;
 - encoder steps (slow path): the whole network on replay images, with augmentations and the
   view loss, as offline training does.
 
@@ -180,35 +181,52 @@ class OnlineTrainer(CheckpointedTrainer):
 
     # -- the two kinds of step -----------------------------------------------------------
     def head_step(self) -> dict[str, float] | None:
-        """Flow, centre and prototypes on cached features (None while there are none
-        recent enough), and the local appearance branch on a replay batch's images."""
+        """The parts outside the encoder that the published score reads (``fast_parts``):
+        flow, centre and prototypes on cached features, the local appearance branch on a
+        replay batch's images. None while neither has anything to train on."""
         if self.stopped or not self.ready or not self.adapt.takes_head_steps:
             return None
         online = self.config.online
         start = time.perf_counter()
-        oldest = self.info.encoder_steps - online.feature_max_age
-        records = self.replay.sample_derived(online.head_batch_size, oldest)
-        if not records:
+        cells, local = self.fast_parts
+        records = []
+        if cells:
+            oldest = self.info.encoder_steps - online.feature_max_age
+            records = self.replay.sample_derived(online.head_batch_size, oldest)
+        items = self.replay.sample(online.head_batch_size) if local else []
+        if not records and not items:
             return None
-        features, cells = (t.to(self.device) for t in feature_batch(records))
         kept = self.step_guard.keep(self.model, self.model.is_head)
-        out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
-        losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
-        if self.model.local is not None:
-            items = self.replay.sample(online.head_batch_size)
-            if items:
-                local = local_loss(self.model, *_images_and_masks(items), self.config, self.gen,
-                                   self.device)
-                losses["local"], losses["total"] = local.detach(), losses["total"] + local
+        losses = {"total": torch.zeros((), device=self.device)}
+        if records:
+            features, cells_ = (t.to(self.device) for t in feature_batch(records))
+            out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
+            losses = total_loss(out, cells_, features, self.config.model, online.head_logdet_cap)
+        if items:
+            branch = local_loss(self.model, *_images_and_masks(items), self.config, self.gen,
+                                self.device)
+            losses["local"], losses["total"] = branch.detach(), losses["total"] + branch
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         if not self.step_guard.step(losses["total"], [self.head_optimizer], kept):
             return self._skipped("head")
-        self.model.remember(out["flow"], cells)  # cached features are of frames as they are
+        if records:  # cached features are of frames as they are
+            self.model.remember(out["flow"], cells_)
         if self.average is not None:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
         return self._finish("head", losses, start)
+
+    @property
+    def fast_parts(self) -> tuple[bool, bool]:
+        """What a head step trains: (the cell heads, the local appearance branch). Each
+        only where the published score reads it (``model.local_share``: at 1 the branch's
+        score alone, at 0 the cells' alone); the cell heads not while ``encoder_first``
+        either. At share 1 a head step is the branch's alone: a quarter of the time of one
+        that also trains the heads, and steps are what the branch's held-out figure grows
+        with (docs/settings.md)."""
+        share = self.config.model.local_share if self.model.local is not None else 0.0
+        return share < 1 and not self.encoder_first, share > 0
 
     def encoder_step(self) -> dict[str, float] | None:
         """One whole-network step on a replay batch of images (None while the memory is too
@@ -254,7 +272,7 @@ class OnlineTrainer(CheckpointedTrainer):
 
     def _finish(self, kind: str, losses: dict, start: float) -> dict[str, float]:
         terms = (*self.model.method.loss_terms, "total")
-        self.losses = {k: float(losses[k].detach()) for k in terms}
+        self.losses = {k: float(losses[k].detach()) for k in terms if k in losses}
         self.last_kind = kind
         if kind == "encoder" and self.adapt.two_speed:
             # a new encoder: cached features are measured against it
@@ -290,14 +308,15 @@ class OnlineTrainer(CheckpointedTrainer):
 
     def step(self) -> dict[str, float] | None:
         """One step of the kind the background schedule picks: in two_speed an encoder step
-        while ``encoder_first``, or while encoder steps have had less than
-        ``online.encoder_share`` of the trainer's time (or when no cached features are
-        ready), else a head step."""
+        while a head step would train only cell heads and ``encoder_first`` holds them, or
+        while encoder steps have had less than ``online.encoder_share`` of the trainer's
+        time (or when a head step has nothing to train on), else a head step."""
         if not self.adapt.two_speed:
             return self._fast_step()
         total = self.spent_s["head"] + self.spent_s["encoder"]
         share = self.config.online.encoder_share
-        if self.encoder_first or total == 0 or self.spent_s["encoder"] < share * total:
+        heads_wait = not any(self.fast_parts)  # the cell heads alone, while encoder_first
+        if heads_wait or total == 0 or self.spent_s["encoder"] < share * total:
             return self.encoder_step() or self.head_step()
         return self.head_step() or self.encoder_step()
 
@@ -351,6 +370,8 @@ class OnlineTrainer(CheckpointedTrainer):
                 return False
         self.version += 1
         self._publish()
+        if self.publish_guard is not None:
+            self.publish_guard.published_as(self.version)
         if self.rollback is not None:
             self.rollback.keep(kind)
         if kind == "encoder" and self.publish_guard is not None:
