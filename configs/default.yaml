@@ -73,7 +73,7 @@ model:
   pu_weight: 0.0  # weight of the PU classification of p: labeled positives against unlabeled cells, binary cross-entropy (0: the paper's objective)
   pu_prior: 0.0  # share of traversable cells among the unlabeled for the non-negative PU risk (0: unlabeled cells count as negatives)
   local_weight: 1.0  # weight of the local appearance branch's PU loss (0: no branch, the paper's model): a few convolutions on the image that see a pixel's neighbourhood and not its place in the picture, trained on labeled against unlabeled pixels (docs/design.md, the local appearance score)
-  local_channels: 32  # channels of the local branch
+  local_channels: 16  # channels of the local branch (32 scored higher offline, but a step costs 3.7 times as much, and online the steps decide)
   local_dilations: [1, 2, 4]  # dilation of each 3x3 convolution of the local branch: its reach is 1 + 2 * sum of them pixels of the working image
   local_context: false  # give the local branch the image's mean and spread of each colour as six more inputs at every pixel: how the scene is lit and covered, nothing of where a pixel lies
   local_share: 1.0  # share of the local score in the published one, a weighted geometric mean with the cells' readout (1: the local score alone)
@@ -543,7 +543,8 @@ online:
   lr: 0.001  # Adam learning rate (paper: 1e-3)
   head_batch_size: 8  # cached frames per head step
   head_lr: 0.001  # Adam learning rate of the heads in two_speed and heads (full: lr)
-  warm_start_lr_scale: 0.1  # --init multiplies lr and head_lr by this: a trained network is fine-tuned, not relearned
+  local_lr: 0.003  # Adam learning rate of the local appearance branch online (its few hundred head steps in a 300-frame run)
+  warm_start_lr_scale: 0.1  # --init multiplies lr, head_lr and local_lr by this: a trained network is fine-tuned, not relearned
   head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound)
   freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are (full keeps training them; the local appearance branch always does)
@@ -558,7 +559,7 @@ online:
   checkpoint_every_s: 10.0  # seconds between checkpoints: a kill loses the steps since the last one
   max_nonfinite_steps: 5  # training steps in a row skipped for a non-finite loss, gradient or weight before online learning stops (the stream goes on with the last good weights)
   max_update_ratio: 100.0  # a step that moves a weight tensor by more than this many times its norm (plus 1) diverged: it is skipped like a non-finite one
-  guard_frames: 8  # the publishing guard: the newest N labeled frames are held out of training, and an update is published only if it scores them no worse than the weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes every update
+  guard_frames: 8  # the publishing guard: the newest N labeled frames are held out of training, and an update is published only if it scores them no worse than the weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes every update. From scratch only where the published score reads the cells (model.local_share below 1)
   guard_anchor: true  # after a warm start (--init), a candidate must also score the held-out frames no worse than the warm start's weights
   guard_tolerance: 0.01  # the guard rejects a candidate whose PU figure on the held-out frames is more than this below the published weights'
   lockstep: null  # reproducible mode: steps per frame taken in the foreground, head steps (two_speed, heads) or whole-network steps (full); fractions accumulate

@@ -295,7 +295,8 @@ def test_trainer_exception_stops_the_stream_with_that_error(tmp_path, monkeypatc
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr("online_trav.online.trainer.train_step", broken)
+    # at local_share 1 every step is a head step of the local branch
+    monkeypatch.setattr("online_trav.online.trainer.local_loss", broken)
     with pytest.raises(TrainerError, match="disk on fire"):
         for frame in open_source(SOURCE, config, stop=30):
             session.push(frame)

@@ -12,6 +12,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from test_online import SOURCE, tiny  # noqa: E402
 
+from online_trav.model import TravModel  # noqa: E402
 from online_trav.model.preprocess import working_size  # noqa: E402
 from online_trav.online.features import CELLS, FEATURES  # noqa: E402
 from online_trav.online.session import Session  # noqa: E402
@@ -114,7 +115,10 @@ def test_the_guard_judges_the_local_branch_that_the_published_score_comes_from(t
 
     config = tiny(*GUARDED[:-1])
     memory, _ = _separable_memory(tmp_path / "r.db", config, coloured=True)
-    trainer = OnlineTrainer(config, memory, tmp_path)
+    # from scratch the branch's score alone is not guarded (``OnlineTrainer.guarded``); a
+    # warm start is, from untrained weights here so that the anchor does not decide
+    trainer = OnlineTrainer(config, memory, tmp_path, init=TravModel(config.model).state_dict())
+    assert trainer.guarded and trainer.warm_start
     assert trainer.model.local is not None and config.model.local_share == 1.0
     optimiser = torch.optim.Adam(trainer.model.local.parameters(), lr=1e-2)
     images, masks = _images_and_masks(memory.sample(8))
@@ -150,7 +154,7 @@ def test_the_guard_judges_the_local_branch_that_the_published_score_comes_from(t
 
 
 def test_a_guarded_stream_counts_and_plots_its_verdicts(tmp_path):
-    config = tiny("online.lockstep=1", "online.guard_frames=3")
+    config = tiny("online.lockstep=1", "online.guard_frames=3", "model.local_weight=0")
     session = Session(config, tmp_path / "run")
     for frame in open_source(SOURCE, config, stop=24):
         session.push(frame)
@@ -180,4 +184,16 @@ def test_after_a_warm_start_a_candidate_must_also_match_the_warm_start(tmp_path)
     assert guard._record("head", 0.80, 0.805, None, anchor=None)
     assert not guard._record("head", 0.80, 0.805, None, anchor=0.90)
     assert guard.verdicts[-1].anchor == 0.90
+    memory.close()
+
+
+def test_from_scratch_the_branch_published_alone_is_not_guarded(tmp_path):
+    """Its verdicts agreed with ground truth too seldom to hold updates back, and the
+    newest frames it held out are trained on instead."""
+    memory, _ = _separable_memory(tmp_path / "r.db", tiny(*GUARDED))
+    scratch = OnlineTrainer(tiny(*GUARDED[:-1]), memory, tmp_path)
+    assert not scratch.guarded and scratch.publish_guard is None
+    assert memory.held_back == 0
+    cells = OnlineTrainer(tiny(*GUARDED), memory, tmp_path)
+    assert cells.guarded and memory.held_back == 4
     memory.close()

@@ -204,8 +204,9 @@ def test_recording_holds_ground_truth_the_closing_labels_and_both_step_counts(tm
 
 
 def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_checkpoint):
-    # share 0: after the first encoder steps every step is a head step; a warm start's
-    # encoder is trained already, so it takes only the one any schedule opens with
+    # share 0: after the first encoder steps every step is a head step. The warm start's
+    # checkpoint publishes its local branch alone (its own model settings), so it takes
+    # head steps only
     config = tiny(
         "online.lockstep=0",
         "online.lockstep_encoder=0",
@@ -213,7 +214,7 @@ def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_c
         "online.encoder_first_steps=3",
         "model.local_weight=0",  # the cell heads alone: they wait for the encoder
     )
-    for init, first in ((None, ["encoder"] * 3), (offline_checkpoint, ["encoder"])):
+    for init, first in ((None, ["encoder"] * 3), (offline_checkpoint, [])):
         session, _ = _drive(config, tmp_path / f"run-{init is None}", init=init)
         kinds = []
         for _ in range(5):
@@ -225,23 +226,22 @@ def test_from_scratch_the_schedule_takes_encoder_steps_first(tmp_path, offline_c
 
 def test_with_the_branch_published_alone_head_steps_train_it_from_the_start(tmp_path):
     # local_share 1: the published score is the branch's, which needs no trained encoder;
-    # head steps train it alone, so the cell heads stay as they were
+    # every step is a head step of it alone, so the encoder and cell heads stay as they were
     config = tiny(
         "online.lockstep=0",
         "online.lockstep_encoder=0",
-        "online.encoder_share=0",
+        "online.encoder_share=0.5",
         "online.encoder_first_steps=3",
     )
     session, _ = _drive(config, tmp_path / "run")
     trainer = session.trainer
-    assert trainer.fast_parts == (False, True)
-    trainer.step()  # any schedule opens with an encoder step
+    assert trainer.fast_parts == (False, True) and not trainer.reads_cells
     before = {n: t.clone() for n, t in trainer.model.state_dict().items()}
     kinds = []
-    for _ in range(3):
+    for _ in range(4):
         trainer.step()
         kinds.append(trainer.last_kind)
-    assert kinds == ["head"] * 3 and trainer.encoder_first
+    assert kinds == ["head"] * 4 and trainer.encoder_steps == 0
     after = trainer.model.state_dict()
     changed = {n.split(".", 1)[0] for n, t in after.items() if not torch.equal(t, before[n])}
     assert changed == {"local"}

@@ -124,7 +124,12 @@ class ModelConfig(Section):
         " and not its place in the picture, trained on labeled against unlabeled pixels"
         " (docs/design.md, the local appearance score)",
     )
-    local_channels: int = Field(32, gt=0, description="channels of the local branch")
+    local_channels: int = Field(
+        16,
+        gt=0,
+        description="channels of the local branch (32 scored higher offline, but a step"
+        " costs 3.7 times as much, and online the steps decide)",
+    )
     local_dilations: list[int] = Field(
         [1, 2, 4],
         min_length=1,

@@ -42,12 +42,18 @@ class OnlineConfig(Section):
     head_lr: float = Field(
         1e-3, gt=0, description="Adam learning rate of the heads in two_speed and heads (full: lr)"
     )
+    local_lr: float = Field(
+        3e-3,
+        gt=0,
+        description="Adam learning rate of the local appearance branch online (its few"
+        " hundred head steps in a 300-frame run)",
+    )
     warm_start_lr_scale: float = Field(
         0.1,
         gt=0,
         le=1,
-        description="--init multiplies lr and head_lr by this: a trained network is fine-tuned,"
-        " not relearned",
+        description="--init multiplies lr, head_lr and local_lr by this: a trained network is"
+        " fine-tuned, not relearned",
     )
     head_cluster_into_flow: Literal["auto", "always", "never"] = Field(
         "auto",
@@ -127,7 +133,8 @@ class OnlineConfig(Section):
         description="the publishing guard: the newest N labeled frames are held out of"
         " training, and an update is published only if it scores them no worse than the"
         " weights that score now (PU AUROC of labeled against unlabeled cells); 0 publishes"
-        " every update",
+        " every update. From scratch only where the published score reads the cells"
+        " (model.local_share below 1)",
     )
     guard_anchor: bool = Field(
         True,

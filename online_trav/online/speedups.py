@@ -8,9 +8,10 @@ import warnings
 import torch
 
 
-def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
-    """Adam, fused where this torch has it: on the CPU since torch 2.4, a step of the heads'
-    1M parameters took 1.2 ms against 4.2."""
+def adam(params: list, lr: float) -> torch.optim.Adam:
+    """Adam (``params``: parameters or torch's parameter groups), fused where this torch has
+    it: on the CPU since torch 2.4, a step of the heads' 1M parameters took 1.2 ms against
+    4.2."""
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except RuntimeError:

@@ -108,7 +108,7 @@ class OnlineTrainer(CheckpointedTrainer):
         into = online.head_cluster_into_flow
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         self.average = self._open_average(state)
-        self.publish_guard = self._open_publish_guard() if online.guard_frames else None
+        self.publish_guard = self._open_publish_guard() if self.guarded else None
         self.board = SnapshotBoard()
         self._publish()
         # what a rejected candidate goes back to
@@ -130,12 +130,18 @@ class OnlineTrainer(CheckpointedTrainer):
         return model
 
     def _optimisers(self) -> tuple[torch.optim.Adam, torch.optim.Adam | None]:
-        """Adam for the heads, and for the encoder where it is trained; a warm start's
-        learning rates scaled down (``online.warm_start_lr_scale``)."""
+        """Adam for the heads (the local appearance branch at ``online.local_lr``), and for
+        the encoder where it is trained; a warm start's learning rates scaled down
+        (``online.warm_start_lr_scale``)."""
         online = self.config.online
         scale = online.warm_start_lr_scale if self.warm_start else 1.0
         head_lr = online.head_lr if self.adapt.takes_head_steps else online.lr
-        heads = adam(self.model.head_parameters(), head_lr * scale)
+        local = list(self.model.local.parameters()) if self.model.local is not None else []
+        mine = {id(p) for p in local}  # in the model's order: Adam's state is by position
+        groups = [{"params": [p for p in self.model.head_parameters() if id(p) not in mine]}]
+        if local:
+            groups.append({"params": local, "lr": online.local_lr * scale})
+        heads = adam(groups, head_lr * scale)
         encoder = None
         if self.adapt.takes_encoder_steps:
             encoder = adam(self.model.encoder_parameters(), online.lr * scale)
@@ -218,6 +224,21 @@ class OnlineTrainer(CheckpointedTrainer):
         return self._finish("head", losses, start)
 
     @property
+    def guarded(self) -> bool:
+        """Whether the publishing guard judges this run: with ``online.guard_frames``, after a
+        warm start or where the published score reads the cells. From scratch with the
+        local branch's score alone it judged too poorly to keep (the sign of its verdicts
+        agreed with ground truth's 0.53 to 0.81 of the time; docs/settings.md) and held
+        good updates back."""
+        return bool(self.config.online.guard_frames) and (self.warm_start or self.reads_cells)
+
+    @property
+    def reads_cells(self) -> bool:
+        """Whether the published score reads the cells (encoder, flow, centre, prototypes):
+        not where it is the local appearance branch's alone (``model.local_share`` 1)."""
+        return self.model.local is None or self.config.model.local_share < 1
+
+    @property
     def fast_parts(self) -> tuple[bool, bool]:
         """What a head step trains: (the cell heads, the local appearance branch). Each
         only where the published score reads it (``model.local_share``: at 1 the branch's
@@ -226,7 +247,7 @@ class OnlineTrainer(CheckpointedTrainer):
         that also trains the heads, and steps are what the branch's held-out figure grows
         with (docs/settings.md)."""
         share = self.config.model.local_share if self.model.local is not None else 0.0
-        return share < 1 and not self.encoder_first, share > 0
+        return self.reads_cells and not self.encoder_first, share > 0
 
     def encoder_step(self) -> dict[str, float] | None:
         """One whole-network step on a replay batch of images (None while the memory is too
@@ -307,12 +328,17 @@ class OnlineTrainer(CheckpointedTrainer):
         return not self.warm_start and self.encoder_steps < self.config.online.encoder_first_steps
 
     def step(self) -> dict[str, float] | None:
-        """One step of the kind the background schedule picks: in two_speed an encoder step
-        while a head step would train only cell heads and ``encoder_first`` holds them, or
-        while encoder steps have had less than ``online.encoder_share`` of the trainer's
-        time (or when a head step has nothing to train on), else a head step."""
+        """One step of the kind the background schedule picks. In two_speed, where the
+        published score reads the cells: an encoder step while a head step would train only
+        cell heads and ``encoder_first`` holds them, or while encoder steps have had less
+        than ``online.encoder_share`` of the trainer's time (or when a head step has nothing
+        to train on), else a head step. Where it reads the local branch alone, head steps
+        only: an encoder step trains the branch on as many views in 5 (32 channels) to 18
+        (16) times a head step's time (docs/settings.md)."""
         if not self.adapt.two_speed:
             return self._fast_step()
+        if not self.reads_cells:  # encoder steps would train nothing it reads but the branch
+            return self.head_step()
         total = self.spent_s["head"] + self.spent_s["encoder"]
         share = self.config.online.encoder_share
         heads_wait = not any(self.fast_parts)  # the cell heads alone, while encoder_first

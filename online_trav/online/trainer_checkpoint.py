@@ -50,7 +50,11 @@ class CheckpointedTrainer:
                 f"missing {missing[:3]}, unexpected {unexpected[:3]}"
             )
         if "head_optimizer" in state:
-            self.head_optimizer.load_state_dict(state["head_optimizer"])
+            groups = len(state["head_optimizer"]["param_groups"])
+            if groups == len(self.head_optimizer.param_groups):
+                self.head_optimizer.load_state_dict(state["head_optimizer"])
+            else:  # written before the local branch had a learning rate of its own
+                log.warning("%s: the heads' Adam starts afresh", self.checkpoint_path)
             if self.encoder_optimizer is not None and state.get("encoder_optimizer"):
                 self.encoder_optimizer.load_state_dict(state["encoder_optimizer"])
             self.head_steps = int(state["head_steps"])
