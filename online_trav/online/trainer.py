@@ -333,7 +333,7 @@ class OnlineTrainer(CheckpointedTrainer):
         cell heads and ``encoder_first`` holds them, or while encoder steps have had less
         than ``online.encoder_share`` of the trainer's time (or when a head step has nothing
         to train on), else a head step. Where it reads the local branch alone, head steps
-        only: an encoder step trains the branch on as many views in 5 (32 channels) to 18
+        only: an encoder step trains the branch on as many views in 3 (32 channels) to 11
         (16) times a head step's time (docs/settings.md)."""
         if not self.adapt.two_speed:
             return self._fast_step()
