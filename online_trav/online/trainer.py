@@ -194,20 +194,20 @@ class OnlineTrainer(CheckpointedTrainer):
             return None
         online = self.config.online
         start = time.perf_counter()
-        cells, local = self.fast_parts
+        trains_cells, trains_local = self.fast_parts
         records = []
-        if cells:
+        if trains_cells:
             oldest = self.info.encoder_steps - online.feature_max_age
             records = self.replay.sample_derived(online.head_batch_size, oldest)
-        items = self.replay.sample(online.head_batch_size) if local else []
+        items = self.replay.sample(online.head_batch_size) if trains_local else []
         if not records and not items:
             return None
         kept = self.step_guard.keep(self.model, self.model.is_head)
         losses = {"total": torch.zeros((), device=self.device)}
         if records:
-            features, cells_ = (t.to(self.device) for t in feature_batch(records))
+            features, cells = (t.to(self.device) for t in feature_batch(records))
             out = self.model.heads(features, self.cluster_into_flow, self._traced_flow(features))
-            losses = total_loss(out, cells_, features, self.config.model, online.head_logdet_cap)
+            losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         if items:
             branch = local_loss(self.model, *_images_and_masks(items), self.config, self.gen,
                                 self.device)
@@ -217,7 +217,7 @@ class OnlineTrainer(CheckpointedTrainer):
         if not self.step_guard.step(losses["total"], [self.head_optimizer], kept):
             return self._skipped("head")
         if records:  # cached features are of frames as they are
-            self.model.remember(out["flow"], cells_)
+            self.model.remember(out["flow"], cells)
         if self.average is not None:
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
@@ -243,9 +243,8 @@ class OnlineTrainer(CheckpointedTrainer):
         """What a head step trains: (the cell heads, the local appearance branch). Each
         only where the published score reads it (``model.local_share``: at 1 the branch's
         score alone, at 0 the cells' alone); the cell heads not while ``encoder_first``
-        either. At share 1 a head step is the branch's alone: a quarter of the time of one
-        that also trains the heads, and steps are what the branch's held-out figure grows
-        with (docs/settings.md)."""
+        either. At share 1 a head step is the branch's alone, and its steps are what the
+        branch's held-out figure grows with (docs/settings.md)."""
         share = self.config.model.local_share if self.model.local is not None else 0.0
         return self.reads_cells and not self.encoder_first, share > 0
 
