@@ -35,6 +35,7 @@ vehicle:
   front_axle_x: 1.2  # front axle position along x from the LiDAR (m)
   rear_axle_x: -1.5  # rear axle position along x from the LiDAR (m)
   ground_z: -1.73  # wheel-ground contact height below LiDAR (m)
+  height_m: 2.0  # height of the vehicle above the wheels' ground (m): what hangs higher over a place (a tree's canopy) does not block it (the map's ground truth)
 viz:
   max_points: 20000  # scan points logged per frame (subsampled; a 32 x 1024 scan is logged at every second point)
   jpeg_quality: 85  # camera images and score heatmaps are logged as JPEG of this quality (None: raw RGB, about 4 times the size)
@@ -608,5 +609,6 @@ mapping:
   cell_m: 0.2  # side of a grid cell (m)
   extent_m: 40.0  # side of the square grid, centred on the vehicle (m)
   min_range_m: 1.0  # fusion weight of a point is 1 / max(range, this): near returns, whose pixels are sharpest and whose cells are smallest in the image, count most
+  max_footprint_m: 0.5  # returns whose pixel row spans more ground than this are not fused (null: all): on flat ground the span is range^2 / (camera height x fy), so far returns take the score of a pixel that covers many cells, and odometry's heading error moves them most; the grid keeps its extent, filled as the vehicle drives
   fuse: score  # what the points take from their pixel: the model's score, or (a check of the projection and fusion alone) the frame's ground-truth mask, 255 left out
   truth_samples: 2  # evaluation on the ground: a cell's ground truth is sampled at this many points a side; a cell whose samples disagree straddles a border and is ignored

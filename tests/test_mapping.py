@@ -5,14 +5,18 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import threading
 
 import numpy as np
 import pytest
 
 from online_trav.frames import Calibration, Frame
 from online_trav.mapping import RollingGrid, TraversabilityMap, scored_points
+from online_trav.mapping.map import fused_range_m
 from online_trav.online.session import Session
 from online_trav.sources import open_source
+from online_trav.sources.synthetic.ground_truth import SyntheticGroundTruth
+from online_trav.sources.synthetic.world import Hits
 from tests.test_online import tiny
 
 R_CAM_LIDAR = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])  # x forward, z up -> camera
@@ -77,10 +81,26 @@ def test_a_point_takes_the_score_of_its_pixel_and_lands_in_its_cell():
     assert len(points.score) == 1 and points.score[0] == pytest.approx(0.9)
     np.testing.assert_allclose(points.world[0], [100.0, 60.0, 1.0], atol=1e-9)
     assert points.weight[0] == pytest.approx(1 / np.hypot(10, 1))
-    grid_map = TraversabilityMap(tiny("mapping.cell_m=0.5", "mapping.extent_m=30").mapping)
+    config = tiny("mapping.cell_m=0.5", "mapping.extent_m=30", "mapping.max_footprint_m=null")
+    grid_map = TraversabilityMap(config.mapping, config.vehicle.ground_z)
     grid_map.update(frame, score, pose)
     assert grid_map.grid.value_at(np.array([[100.2, 60.3]]))[0] == pytest.approx(0.9)
     assert np.isnan(grid_map.grid.value_at(np.array([[100.2, 59.7], [100.7, 60.3]]))).all()
+    assert np.isfinite(grid_map.grid.window()).sum() == 1
+
+
+def test_returns_whose_pixel_spans_more_ground_than_the_footprint_are_not_fused():
+    # camera at the LiDAR, 1.73 m above the wheels' ground, fy 100: a row spans 0.5 m of
+    # ground at sqrt(0.5 * 1.73 * 100) = 9.3 m
+    config = tiny("mapping.max_footprint_m=0.5")
+    assert fused_range_m(_calibration(), config.vehicle.ground_z, 0.5) == pytest.approx(
+        np.sqrt(0.5 * 1.73 * 100)
+    )
+    scan = np.array([[8.0, 0.0, -1.0, 0.5], [12.0, 0.0, -1.0, 0.5]], np.float32)
+    frame = Frame(0, 0.0, None, scan=scan, calibration=_calibration())
+    grid_map = TraversabilityMap(config.mapping, config.vehicle.ground_z)
+    points = grid_map.update(frame, np.full((48, 128), 0.7, np.float32), np.eye(4))
+    np.testing.assert_allclose(points.lidar[:, 0], [8.0])  # the far one is left out
     assert np.isfinite(grid_map.grid.window()).sum() == 1
 
 
@@ -90,6 +110,50 @@ def test_a_score_map_at_another_size_is_read_at_the_same_place():
     half = np.zeros((24, 64), np.float32)
     half[17, 32] = 0.8
     assert scored_points(frame, half, np.eye(4), 1.0).score[0] == pytest.approx(0.8)
+
+
+class _Column:
+    """A world of one column of surfaces (height, is ground) under every place: rays
+    straight down meet the first surface below their origin."""
+
+    size = 10.0
+
+    def __init__(self, surfaces: list[tuple[float, bool]]) -> None:
+        self.surfaces = sorted(surfaces, reverse=True)
+
+    def ensure(self, xy) -> None:
+        pass
+
+    def cast(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        n = len(origins)
+        z = np.full(n, np.nan)
+        ground = np.zeros(n, bool)
+        for i, oz in enumerate(origins[:, 2]):
+            z[i], ground[i] = next((h, g) for h, g in self.surfaces if h < oz)
+        points = np.c_[origins[:, :2], z]
+        up = np.tile([0.0, 0.0, 1.0], (n, 1))
+        return Hits(origins[:, 2] - z, points, np.zeros(n, np.uint8), up,
+                    np.zeros(n, np.float32), ground, np.zeros(n, np.uint16))
+
+
+def _truth_over(surfaces: list[tuple[float, bool]], clearance: float) -> SyntheticGroundTruth:
+    truth = object.__new__(SyntheticGroundTruth)  # the world's rule without rendering one
+    truth.world, truth.traversable_hits = _Column(surfaces), lambda hits: hits.ground
+    truth.T_sim_world, truth.ground_z, truth.clearance = np.eye(4), 0.0, clearance
+    truth.top, truth.half_window = 20.0, 500.0
+    truth._lock, truth._centre = threading.Lock(), None
+    return truth
+
+
+def test_on_the_map_a_canopy_higher_than_the_vehicle_does_not_block_the_ground_under_it():
+    # the image masks call the ground seen under a canopy traversable: so does the map,
+    # where the canopy hangs higher than vehicle.height_m
+    canopy = [(6.0, False), (3.0, False), (0.0, True)]  # its top, its underside, the ground
+    assert _truth_over(canopy, clearance=2.0)(np.zeros((1, 2)))[0] == 1
+    assert _truth_over(canopy, clearance=3.5)(np.zeros((1, 2)))[0] == 0  # a taller vehicle
+    rock = [(0.5, False), (0.0, False), (-0.1, True)]  # a closed mesh sunk into the ground
+    assert _truth_over(rock, clearance=2.0)(np.zeros((1, 2)))[0] == 0
+    assert _truth_over([(0.0, True)], clearance=2.0)(np.zeros((1, 2)))[0] == 1
 
 
 def _grid_stream(config, frames: int, viewer=None):

@@ -55,7 +55,7 @@ def main() -> None:
         scores.append(score)
     p50, p95, points = [], [], []
     for _ in range(args.runs):
-        grid_map = TraversabilityMap(config.mapping)
+        grid_map = TraversabilityMap(config.mapping, config.vehicle.ground_z)
         for frame, score in zip(frames, scores, strict=True):
             grid_map.update(frame, score, frame.gt_pose)
         ms = np.asarray(grid_map.update_ms)

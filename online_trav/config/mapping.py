@@ -25,6 +25,14 @@ class MappingConfig(Section):
         description="fusion weight of a point is 1 / max(range, this): near returns, whose"
         " pixels are sharpest and whose cells are smallest in the image, count most",
     )
+    max_footprint_m: float | None = Field(
+        0.5,
+        gt=0,
+        description="returns whose pixel row spans more ground than this are not fused"
+        " (null: all): on flat ground the span is range^2 / (camera height x fy), so far"
+        " returns take the score of a pixel that covers many cells, and odometry's heading"
+        " error moves them most; the grid keeps its extent, filled as the vehicle drives",
+    )
     fuse: Literal["score", "ground_truth_labels"] = Field(
         "score",
         description="what the points take from their pixel: the model's score, or (a check"

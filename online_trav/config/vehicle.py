@@ -41,3 +41,9 @@ class VehicleConfig(Section):
     front_axle_x: float = Field(1.2, description="front axle position along x from the LiDAR (m)")
     rear_axle_x: float = Field(-1.5, description="rear axle position along x from the LiDAR (m)")
     ground_z: float = Field(-1.73, lt=0, description="wheel-ground contact height below LiDAR (m)")
+    height_m: float = Field(
+        2.0,
+        gt=0,
+        description="height of the vehicle above the wheels' ground (m): what hangs higher"
+        " over a place (a tree's canopy) does not block it (the map's ground truth)",
+    )

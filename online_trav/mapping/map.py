@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from online_trav.config import MappingConfig
-from online_trav.frames import Frame
+from online_trav.frames import Calibration, Frame
 from online_trav.mapping.grid import RollingGrid
 from online_trav.mapping.points import ScoredPoints, label_scores, scored_points
 from online_trav.mapping.truth import GridTruth, GroundTruthOnGround
@@ -18,9 +18,14 @@ class TraversabilityMap:
     the ground) it also counts each cell's figures as it leaves the grid."""
 
     def __init__(
-        self, settings: MappingConfig, truth: GroundTruthOnGround | None = None, bins: int = 100000
+        self,
+        settings: MappingConfig,
+        ground_z: float,
+        truth: GroundTruthOnGround | None = None,
+        bins: int = 100000,
     ) -> None:
         self.settings = settings
+        self.ground_z = ground_z  # the wheels' ground in the LiDAR frame (vehicle.ground_z)
         self.grid = RollingGrid(settings.cell_m, settings.cells)
         self.truth = (
             GridTruth(truth, settings.cell_m, settings.truth_samples, bins)
@@ -49,7 +54,8 @@ class TraversabilityMap:
             return None
         began = time.perf_counter()
         left = self.grid.follow(T_world_lidar[:2, 3])
-        points = scored_points(frame, image, T_world_lidar, self.settings.min_range_m)
+        reach = fused_range_m(frame.calibration, self.ground_z, self.settings.max_footprint_m)
+        points = scored_points(frame, image, T_world_lidar, self.settings.min_range_m, reach)
         if points is not None:
             self.points += self.grid.add(points.world, points.score, points.weight)
         self.update_ms.append((time.perf_counter() - began) * 1e3)
@@ -84,6 +90,20 @@ class TraversabilityMap:
         if self.truth is not None:
             out["ground_truth"] = self.truth.figures()
         return out
+
+
+def fused_range_m(
+    calib: Calibration | None, ground_z: float, footprint_m: float | None
+) -> float | None:
+    """The range at which one pixel row of the camera spans ``footprint_m`` of flat ground,
+    range^2 / (height x fy) (None: no limit, or no camera above the ground)."""
+    if calib is None or footprint_m is None:
+        return None
+    R, t = calib.T_cam_lidar[:3, :3], calib.T_cam_lidar[:3, 3]
+    height = float((-R.T @ t)[2]) - ground_z  # the camera centre above the wheels' ground
+    if height <= 0:
+        return None
+    return float(np.sqrt(footprint_m * height * calib.K[1, 1]))
 
 
 def _alignment(frame: Frame, T_world_lidar: np.ndarray) -> np.ndarray | None:

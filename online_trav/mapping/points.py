@@ -29,10 +29,15 @@ def label_scores(gt_mask: np.ndarray) -> np.ndarray:
 
 
 def scored_points(
-    frame: Frame, score: np.ndarray, T_world_lidar: np.ndarray, min_range_m: float
+    frame: Frame,
+    score: np.ndarray,
+    T_world_lidar: np.ndarray,
+    min_range_m: float,
+    max_range_m: float | None = None,
 ) -> ScoredPoints | None:
     """The frame's returns that its camera sees, each with the score of its pixel and the
-    weight 1 / max(range, ``min_range_m``); None without a scan or a calibration.
+    weight 1 / max(range, ``min_range_m``); None without a scan or a calibration. Returns
+    beyond ``max_range_m`` are left out (``MappingConfig.max_range_m`` says why).
 
     Every return is used as it is, ground or not: a return on a tree trunk, a bush or a
     canopy takes the (low) score of the pixel it lies on and lands in the cell below it,
@@ -44,6 +49,8 @@ def scored_points(
     if not frame.has_scan or calib is None:
         return None
     xyz = frame.scan[:, :3]
+    if max_range_m is not None:  # before the projection, which then has fewer to do
+        xyz = xyz[np.einsum("ij,ij->i", xyz, xyz) <= max_range_m**2]
     uv, _, idx = calib.project(xyz)
     h, w = score.shape
     # the score map may be at another size than the calibrated image

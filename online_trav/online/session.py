@@ -96,7 +96,9 @@ class Session:
         self._open_prequential(resume)
         self.map: TraversabilityMap | None = None  # the grid around the vehicle (mapping)
         if config.mapping.enabled:
-            self.map = TraversabilityMap(config.mapping, ground_truth, config.evaluation.bins)
+            self.map = TraversabilityMap(
+                config.mapping, config.vehicle.ground_z, ground_truth, config.evaluation.bins
+            )
         self.stats = SessionStats()
         self.settled: Callable[[InFlight], None] | None = None
         """Called with each frame once its bookkeeping is done (its pose, and the grid with
