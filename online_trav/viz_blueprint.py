@@ -75,7 +75,8 @@ def blueprint(camera: str = CALIBRATED_CAMERA, jpeg: bool = True) -> rrb.Bluepri
         origin="metrics/prequential", name="running prequential AUROC (row prior beside)"
     )
     steps = rrb.TimeSeriesView(
-        contents=["+ metrics/trainer/**", "+ metrics/model/**"], name="trainer and model steps"
+        contents=["+ metrics/trainer/**", "+ metrics/model/**"],
+        name="trainer and model steps, guard rejections",
     )
     behind = [
         rrb.TimeSeriesView(origin="metrics/latency_ms", name="latency (ms)"),

@@ -197,6 +197,7 @@ def test_recording_holds_ground_truth_the_closing_labels_and_both_step_counts(tm
     paths = {path for _, path in spy.logged}
     assert any(p.endswith("/ground_truth") for p in paths)
     assert {"metrics/model/head_steps", "metrics/model/encoder_steps"} <= paths
+    assert "metrics/trainer/rejected" in paths  # the guard's rejections, beside the steps
     running = ("auroc", "within_row_auroc", "row_prior_auroc")
     assert {f"metrics/prequential/{name}" for name in running} <= paths
     labeled = {frame for frame, path in spy.logged if path.endswith("/label")}

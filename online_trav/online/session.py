@@ -298,6 +298,7 @@ class Session:
                 "replay_frames": len(self.replay),
                 "trainer/head_steps": self.trainer.head_steps,
                 "trainer/encoder_steps": self.trainer.encoder_steps,
+                "trainer/rejected": self.trainer.rejected,
             }
         if flight.scored is not None:  # which path made the weights that scored this frame
             info = flight.scored.info

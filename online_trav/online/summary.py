@@ -61,7 +61,7 @@ def trainer_figures(trainer: OnlineTrainer, stats: SessionStats) -> dict:
         "encoder_steps": trainer.encoder_steps,
         "refreshed_features": trainer.refreshed,
         "nonfinite_steps": trainer.step_guard.skipped,
-        "rejected_updates": trainer.publish_guard.rejected() if trainer.publish_guard else 0,
+        "rejected_updates": trainer.rejected,
         "learning_stopped": trainer.stopped,
         "model_version": trainer.version,
         "replay_frames": stats.replay_frames,

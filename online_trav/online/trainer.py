@@ -224,6 +224,11 @@ class OnlineTrainer(CheckpointedTrainer):
         return self._finish("head", losses, start)
 
     @property
+    def rejected(self) -> int:
+        """Candidates the publishing guard has rejected (0 where it judges none)."""
+        return self.publish_guard.rejected() if self.publish_guard is not None else 0
+
+    @property
     def guarded(self) -> bool:
         """Whether the publishing guard judges this run: with ``online.guard_frames``, after a
         warm start or where the published score reads the cells. From scratch with the
