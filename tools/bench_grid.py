@@ -4,9 +4,10 @@
         [--config FILE] [--set dotted.key=value ...] [--out FILE]
 
 ``--frames`` frames of the source are read first (not timed), with their poses (the
-source's ground-truth poses, as odometry would give), and a score map per frame (the
-frame's ground truth with its 255 band at 0.5: every projected point has a score, as a
-model's map gives one everywhere). Each run feeds them, in order, to a fresh
+source's ground-truth poses, as odometry would give, or KISS-ICP's where it has none), and
+a score map per frame (the frame's ground truth with its 255 band at 0.5: every projected
+point has a score, as a model's map gives one everywhere; 0.5 everywhere where the source
+has no ground truth). Each run feeds them, in order, to a fresh
 ``TraversabilityMap`` at the configured size and times each update (the grid following the
 pose, the projection, the fusion; not the ground-truth figures, which are an evaluation's).
 Reports the median over the runs of each run's p50 and p95. Threads of numpy's BLAS are
@@ -32,7 +33,26 @@ from bench_output import emit  # noqa: E402  (tools/ is on sys.path when run as 
 from online_trav.config import load_config  # noqa: E402
 from online_trav.frames import IGNORE  # noqa: E402
 from online_trav.mapping import TraversabilityMap  # noqa: E402
+from online_trav.odometry import Odometry  # noqa: E402
 from online_trav.sources import open_source  # noqa: E402
+
+
+def _score_map(frame) -> np.ndarray:
+    """The frame's ground truth with its 255 band at 0.5, or 0.5 everywhere for a source
+    without one (a KITTI drive): every projected point has a score either way."""
+    if frame.gt_mask is None:
+        return np.full(frame.image.shape[:2], 0.5, np.float32)
+    score = frame.gt_mask.astype(np.float32)
+    score[frame.gt_mask == IGNORE] = 0.5
+    return score
+
+
+def _poses(frames: list, config) -> list:
+    """The source's ground-truth poses, or KISS-ICP's where it has none (a KITTI drive)."""
+    if all(frame.gt_pose is not None for frame in frames):
+        return [frame.gt_pose for frame in frames]
+    odometry = Odometry(config.odometry)
+    return [odometry.update(frame) for frame in frames]
 
 
 def main() -> None:
@@ -48,16 +68,13 @@ def main() -> None:
         parser.error(f"--runs {args.runs}: the median needs at least 3 runs")
     config = load_config(args.config, args.overrides)
     frames = list(open_source(args.source, config, stop=args.frames))
-    scores = []
-    for frame in frames:
-        score = frame.gt_mask.astype(np.float32)
-        score[frame.gt_mask == IGNORE] = 0.5
-        scores.append(score)
+    scores = [_score_map(frame) for frame in frames]
+    poses = _poses(frames, config)
     p50, p95, points = [], [], []
     for _ in range(args.runs):
         grid_map = TraversabilityMap(config.mapping, config.vehicle.ground_z)
-        for frame, score in zip(frames, scores, strict=True):
-            grid_map.update(frame, score, frame.gt_pose)
+        for frame, score, pose in zip(frames, scores, poses, strict=True):
+            grid_map.update(frame, score, pose)
         ms = np.asarray(grid_map.update_ms)
         p50.append(float(np.percentile(ms, 50)))
         p95.append(float(np.percentile(ms, 95)))

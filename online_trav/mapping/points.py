@@ -37,7 +37,7 @@ def scored_points(
 ) -> ScoredPoints | None:
     """The frame's returns that its camera sees, each with the score of its pixel and the
     weight 1 / max(range, ``min_range_m``); None without a scan or a calibration. Returns
-    beyond ``max_range_m`` are left out (``MappingConfig.max_range_m`` says why).
+    beyond ``max_range_m`` are left out (``MappingConfig.max_footprint_m`` says why).
 
     Every return is used as it is, ground or not: a return on a tree trunk, a bush or a
     canopy takes the (low) score of the pixel it lies on and lands in the cell below it,
@@ -49,9 +49,11 @@ def scored_points(
     if not frame.has_scan or calib is None:
         return None
     xyz = frame.scan[:, :3]
-    if max_range_m is not None:  # before the projection, which then has fewer to do
-        xyz = xyz[np.einsum("ij,ij->i", xyz, xyz) <= max_range_m**2]
     uv, _, idx = calib.project(xyz)
+    if max_range_m is not None:  # on the returns in view only: a scan is mostly out of it
+        seen = xyz[idx].astype(np.float64)
+        near = np.einsum("ij,ij->i", seen, seen) <= max_range_m**2
+        uv, idx = uv[near], idx[near]
     h, w = score.shape
     # the score map may be at another size than the calibrated image
     cols = np.minimum((uv[:, 0] * (w / calib.width)).astype(np.int64), w - 1)
