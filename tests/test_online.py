@@ -120,8 +120,29 @@ def test_published_snapshot_is_a_frozen_copy_ready_to_score():
         assert snapshot.score(image).shape == (1, 48, 128)
 
 
+def test_a_score_of_the_branch_alone_runs_no_encoder():
+    # model.local_share 1 (the default): the published score reads no cell, so the
+    # predictor runs the branch alone, keeps no features and traces nothing
+    model = TravModel(tiny().model)
+    board = SnapshotBoard()
+    board.publish(model, SnapshotInfo(version=1))
+    image = np.random.default_rng(0).integers(0, 255, (48, 128, 3), dtype=np.uint8)
+    with torch.inference_mode():
+        expected = board.newest(than=-1)[1].score_with_features(image)[0][0].numpy()
+    predictor = Predictor(board)
+    snapshot_model = board.newest(than=-1)[1]
+
+    def no_encoder(*args):
+        raise AssertionError("the encoder ran")
+
+    snapshot_model.backbone.forward = no_encoder
+    scored = predictor.predict(image)
+    assert scored.features is None and predictor.cells is None
+    np.testing.assert_allclose(scored.score, expected, atol=1e-5)
+
+
 def test_the_traced_predictor_scores_as_the_model_and_takes_each_new_snapshot():
-    config = tiny()
+    config = tiny("model.local_share=0.5")  # a blend: the score reads the cells
     model = TravModel(config.model)
     board = SnapshotBoard()
     board.publish(model, SnapshotInfo(version=1))

@@ -162,10 +162,21 @@ class TravModel(nn.Module):
             x = F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)
         return normalise(x, self.cfg.pixel_mean, self.cfg.pixel_std)
 
+    @property
+    def reads_cells(self) -> bool:
+        """Whether the score reads the cells (encoder, flow, centre, prototypes): not where
+        it is the local appearance branch's alone (``model.local_share`` 1)."""
+        return self.local is None or self.cfg.local_share < 1
+
     @torch.no_grad()
     def score(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
-        """Per-pixel traversability (B x H x W, in [0, 1]) at the images' own resolution."""
-        return self.score_with_features(images)[0]
+        """Per-pixel traversability (B x H x W, in [0, 1]) at the images' own resolution;
+        where the score is the local branch's alone, without running the encoder."""
+        if self.reads_cells:
+            return self.score_with_features(images)[0]
+        with evaluating(self):
+            local = torch.sigmoid(self.local(self.prepare(images)))
+        return _resized(local, image_size(images)).clamp(0.0, 1.0).cpu()
 
     @torch.no_grad()
     def score_with_features(

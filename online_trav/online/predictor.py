@@ -15,11 +15,12 @@ from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
 @dataclass
 class Scored:
     """One frame's score and what produced it; ``features`` are the encoder features
-    (d x h x w, float16) the fast path of online learning trains on once a label exists."""
+    (d x h x w, float16) the fast path of online learning trains on once a label exists
+    (None where the score does not read the cells: the encoder is not run then)."""
 
     score: np.ndarray
     info: SnapshotInfo
-    features: np.ndarray
+    features: np.ndarray | None
 
 
 class Predictor:
@@ -51,10 +52,14 @@ class Predictor:
             self._untraced = False
 
     def predict(self, image: np.ndarray) -> Scored:
-        """H x W traversability in [0, 1], with the snapshot and the features behind it."""
+        """H x W traversability in [0, 1], with the snapshot and the features behind it.
+        Where the score is the local branch's alone, the branch alone runs: the encoder
+        took most of a score's time (docs/measurements.md)."""
         self.warm_up(image)
         with self.board.lease() as snapshot, torch.inference_mode():
             cells = snapshot.cells if self.traced else None
             self.model, self.info, self.cells = snapshot.model, snapshot.info, cells
+            if not snapshot.model.reads_cells:
+                return Scored(snapshot.model.score(image)[0].numpy(), self.info, None)
             score, features = snapshot.model.score_with_features(image, cells=cells)
         return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).cpu().numpy())

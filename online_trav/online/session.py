@@ -153,7 +153,9 @@ class Session:
         if not (self.run_dir / MODEL_NAME).exists():
             write_json(self.run_dir / MODEL_NAME, config.model.model_dump(mode="json"))
         self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume, init=weights)
-        fast_path = self.trainer.adapt.takes_head_steps
+        # the cells' head steps train on the features the predictor kept; a score that
+        # reads no cells runs no encoder, and no head step wants them
+        fast_path = self.trainer.adapt.takes_head_steps and self.trainer.reads_cells
         self.writer = ReplayWriter(self.replay, config.model, fast_path, self.trainer.publish_guard)
         self.predictor = Predictor(self.trainer.board, config.online.traced_predictor)
         if config.online.lockstep is None:

@@ -85,15 +85,16 @@ class SnapshotBoard:
         """Trace the posted model's encoder and flow on a normalised input like ``sample``
         (about 1 s, once per stream; the predictor calls it before its first score).
         Returns whether the board now scores with traced graphs: the paper's method does;
-        the baselines, whose scores need more than the flow, stay eager."""
+        the baselines, whose scores need more than the flow, stay eager, and so does a
+        score that is the local branch's alone."""
         with self._lock:
             posted = self._posted
         if posted is None:
             raise ValueError("the snapshot board has no model yet; publish one first")
         if self._graphs:
             return True
-        if not posted.model.method.traceable:
-            return False
+        if not posted.model.method.traceable or not posted.model.reads_cells:
+            return False  # the branch alone is scored eagerly: a few convolutions
         first = TracedCells(posted.model, sample)
         graphs = (first, first.copy())
         with self._publishing:  # a snapshot posted while tracing is the one the graph takes

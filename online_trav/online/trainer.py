@@ -239,9 +239,8 @@ class OnlineTrainer(CheckpointedTrainer):
 
     @property
     def reads_cells(self) -> bool:
-        """Whether the published score reads the cells (encoder, flow, centre, prototypes):
-        not where it is the local appearance branch's alone (``model.local_share`` 1)."""
-        return self.model.local is None or self.config.model.local_share < 1
+        """Whether the published score reads the cells (``TravModel.reads_cells``)."""
+        return self.model.reads_cells
 
     @property
     def fast_parts(self) -> tuple[bool, bool]:
