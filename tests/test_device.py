@@ -56,7 +56,10 @@ def _devices(module: torch.nn.Module) -> set[torch.device]:
 
 
 def test_every_part_of_the_live_system_lands_on_the_resolved_device(tmp_path):
-    config = tiny("online.device=cpu", "online.lockstep=1", "online.lockstep_encoder=0.5")
+    config = tiny(  # a blend: the predictor runs the traced encoder, which must move too
+        "online.device=cpu", "online.lockstep=1", "online.lockstep_encoder=0.5",
+        "model.local_share=0.5",
+    )
     session = Session(config, tmp_path / "run")
     trainer = session.trainer
     for frame in open_source(SOURCE, config, stop=14):
@@ -71,7 +74,10 @@ def test_every_part_of_the_live_system_lands_on_the_resolved_device(tmp_path):
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_stream_on_the_gpu(tmp_path):
-    config = tiny("online.device=cuda", "online.lockstep=1", "online.lockstep_encoder=0.5")
+    config = tiny(  # a blend: the predictor runs the traced encoder, which must move too
+        "online.device=cuda", "online.lockstep=1", "online.lockstep_encoder=0.5",
+        "model.local_share=0.5",
+    )
     session = Session(config, tmp_path / "run")
     for frame in open_source(SOURCE, config, stop=14):
         prediction = session.push(frame)

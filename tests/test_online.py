@@ -185,7 +185,9 @@ def test_the_traced_predictor_scores_as_the_model_and_takes_each_new_snapshot():
 def test_warm_up_traces_before_the_first_frame_and_the_setting_turns_it_off(tmp_path):
     frame = next(iter(open_source(SOURCE, tiny(), stop=1)))
     for traced in (True, False):
-        session = Session(tiny(f"online.traced_predictor={traced}"), tmp_path / str(traced))
+        # a blend reads the cells: the traced graph is what scores them
+        config = tiny(f"online.traced_predictor={traced}", "model.local_share=0.5")
+        session = Session(config, tmp_path / str(traced))
         try:
             session.warm_up(frame)  # what stream does before the sensor clock starts
             assert bool(session.predictor.board._graphs) == traced  # before any push
@@ -545,8 +547,9 @@ def test_resume_goes_on_after_the_frames_already_stored(tmp_path):
 
 # --- provisional labels (issue 25, point 2) ---------------------------------------------
 
+# a blend (local_share below 1) reads the cells, so the predictor keeps each frame's features
 EARLY = ["online.lockstep=1", "online.lockstep_encoder=0", "labeling.horizon=14",
-         "labeling.provisional_horizon=9"]
+         "labeling.provisional_horizon=9", "model.local_share=0.5"]
 
 
 def _stored(run: Path) -> list:
