@@ -68,6 +68,31 @@ def test_heads_mode_leaves_the_encoder_bit_identical(tmp_path, offline_checkpoin
     assert changed and all(before.is_head(n) for n in changed)  # only the heads learned
 
 
+def _branch_statistics(model) -> dict[str, torch.Tensor]:
+    return {n: t.clone() for n, t in model.local.state_dict().items() if "running" in n}
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_the_branch_keeps_its_norm_statistics_after_a_warm_start_and_learns_them_from_scratch(
+    tmp_path, offline_checkpoint, warm
+):
+    # the stream's small batches would overwrite the statistics a warm start came with
+    config = tiny("online.lockstep=0", "online.lockstep_encoder=0")
+    init = offline_checkpoint if warm else None
+    session, _ = _drive(config, tmp_path / "run", init=init)
+    trainer = session.trainer
+    assert trainer.branch_norms_learn is not warm
+    before = _branch_statistics(trainer.model)
+    for _ in range(2):
+        trainer.head_step()
+        trainer.encoder_step()
+    assert trainer.head_steps == 2 and trainer.encoder_steps == 2
+    after = _branch_statistics(trainer.model)
+    same = all(torch.equal(after[n], before[n]) for n in before)
+    assert same is warm
+    session.close()
+
+
 def test_head_steps_fill_the_readout_bank_that_the_predictor_scores_with(tmp_path):
     # the tiny frames' cells are all unlabeled (labels cover no cell's majority), so the
     # contrast readout's unlabeled bank is the one that fills here

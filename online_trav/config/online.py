@@ -71,7 +71,13 @@ class OnlineConfig(Section):
         True,
         description="two_speed: encoder steps normalise with the BatchNorm running"
         " statistics and leave them as they are (full keeps training them; the local"
-        " appearance branch always does)",
+        " appearance branch's learn, see freeze_warm_branch_norms)",
+    )
+    freeze_warm_branch_norms: bool = Field(
+        True,
+        description="after a warm start the local appearance branch normalises with the"
+        " BatchNorm statistics it came with and leaves them as they are (from scratch they"
+        " start empty and learn)",
     )
     encoder_share: float = Field(
         0.25,

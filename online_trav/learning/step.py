@@ -46,12 +46,24 @@ def local_loss(
     config: Config,
     gen: torch.Generator,
     device: torch.device,
+    frozen_norms: bool = False,
 ) -> torch.Tensor:
     """The local appearance branch's loss on one augmented view of each image: the online
     fast path's share of it. It reads images, not cached encoder features, and costs a
-    fraction of an encoder step, so head steps train it too."""
+    fraction of an encoder step, so head steps train it too. Its BatchNorm statistics learn
+    with it, unless ``frozen_norms`` (they then normalise and stay as they are)."""
     x, m = augment_views(images, masks, config.augment, gen)
     x = normalise(x.to(device), config.model.pixel_mean, config.model.pixel_std)
-    model.local.train()  # its BatchNorm statistics learn with it
+    model.local.train()
+    if frozen_norms:
+        freeze_norms(model.local)
     logits = model.local(x)
     return config.model.local_weight * local_pu_loss(logits, m.to(device), config.model.pu_prior)
+
+
+def freeze_norms(module: torch.nn.Module, keep: set[torch.nn.Module] | None = None) -> None:
+    """Every BatchNorm in ``module`` but those in ``keep`` into eval mode: it normalises with
+    its running statistics and leaves them as they are."""
+    for norm in module.modules():
+        if isinstance(norm, torch.nn.modules.batchnorm._BatchNorm) and norm not in (keep or ()):
+            norm.eval()

@@ -31,7 +31,7 @@ import torch
 
 from online_trav.config import Config
 from online_trav.learning.device import resolve_device
-from online_trav.learning.step import local_loss, train_step
+from online_trav.learning.step import freeze_norms, local_loss, train_step
 from online_trav.model import TravModel, total_loss
 from online_trav.model.methods import method_of
 from online_trav.online.adaptation import KINDS, Adaptation
@@ -210,7 +210,7 @@ class OnlineTrainer(CheckpointedTrainer):
             losses = total_loss(out, cells, features, self.config.model, online.head_logdet_cap)
         if items:
             branch = local_loss(self.model, *_images_and_masks(items), self.config, self.gen,
-                                self.device)
+                                self.device, frozen_norms=not self.branch_norms_learn)
             losses["local"], losses["total"] = branch.detach(), losses["total"] + branch
         self.head_optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -222,6 +222,14 @@ class OnlineTrainer(CheckpointedTrainer):
             self.average.update(self.model, "heads", self.model.is_head)
         self.head_steps += 1
         return self._finish("head", losses, start)
+
+    @property
+    def branch_norms_learn(self) -> bool:
+        """Whether the local branch's BatchNorm statistics learn from the stream: from
+        scratch, where they start empty; not after a warm start with
+        ``online.freeze_warm_branch_norms``, where the stream's small batches would overwrite
+        the statistics the branch was trained with (docs/settings.md)."""
+        return not (self.warm_start and self.config.online.freeze_warm_branch_norms)
 
     @property
     def rejected(self) -> int:
@@ -261,12 +269,13 @@ class OnlineTrainer(CheckpointedTrainer):
         items = self.replay.sample(self.config.online.batch_size)
         images, masks = _images_and_masks(items)
         self.model.train()
+        # the local branch's statistics are colours: they learn unless warm-started
+        branch = self.model.local
+        learning = set(branch.modules()) if branch is not None and self.branch_norms_learn else None
         if self.config.online.freeze_batchnorm and self.adapt.two_speed:
-            local = set(self.model.local.modules()) if self.model.local is not None else set()
-            norms = torch.nn.modules.batchnorm._BatchNorm
-            for module in self.model.modules():  # the local branch's statistics are colours
-                if isinstance(module, norms) and module not in local:
-                    module.eval()
+            freeze_norms(self.model, learning)
+        elif branch is not None and learning is None:
+            freeze_norms(branch)
         kept = self.step_guard.keep(self.model)
         losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
         self.encoder_optimizer.zero_grad(set_to_none=True)
