@@ -549,7 +549,7 @@ online:
   head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound)
   freeze_batchnorm: true  # two_speed: encoder steps normalise with the BatchNorm running statistics and leave them as they are (full keeps training them; the local appearance branch's learn, see freeze_warm_branch_norms)
-  freeze_warm_branch_norms: true  # after a warm start the local appearance branch normalises with the BatchNorm statistics it came with and leaves them as they are (from scratch they start empty and learn)
+  freeze_warm_branch_norms: false  # after a warm start the local appearance branch normalises with the BatchNorm statistics it came with and leaves them as they are (from scratch they start empty and always learn); docs/settings.md has what it costs and gains
   encoder_share: 0.25  # two_speed, background trainer: share of its time spent on encoder steps
   encoder_first_steps: 50  # two_speed from scratch, background trainer: encoder steps only until the encoder has had this many (a warm start goes straight to encoder_share)
   lockstep_encoder: 0.05  # two_speed with --lockstep: encoder steps per frame (fractions accumulate)

@@ -57,6 +57,8 @@ def test_cached_features_equal_a_fresh_encoder_pass_of_their_version(tmp_path):
 
 
 def test_heads_mode_leaves_the_encoder_bit_identical(tmp_path, offline_checkpoint):
+    # the toy frames give the branch's crops no labeled pixel, so what the heads learn
+    # here is the branch's norm statistics (online.freeze_warm_branch_norms off)
     config = tiny("online.lockstep=2", "online.adapt=heads")
     session, _ = _drive(config, tmp_path / "run", init=offline_checkpoint)
     summary = session.close()
@@ -77,7 +79,8 @@ def test_the_branch_keeps_its_norm_statistics_after_a_warm_start_and_learns_them
     tmp_path, offline_checkpoint, warm
 ):
     # the stream's small batches would overwrite the statistics a warm start came with
-    config = tiny("online.lockstep=0", "online.lockstep_encoder=0")
+    config = tiny("online.lockstep=0", "online.lockstep_encoder=0",
+                  "online.freeze_warm_branch_norms=true")
     init = offline_checkpoint if warm else None
     session, _ = _drive(config, tmp_path / "run", init=init)
     trainer = session.trainer

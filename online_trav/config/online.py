@@ -74,10 +74,10 @@ class OnlineConfig(Section):
         " appearance branch's learn, see freeze_warm_branch_norms)",
     )
     freeze_warm_branch_norms: bool = Field(
-        True,
+        False,
         description="after a warm start the local appearance branch normalises with the"
         " BatchNorm statistics it came with and leaves them as they are (from scratch they"
-        " start empty and learn)",
+        " start empty and always learn); docs/settings.md has what it costs and gains",
     )
     encoder_share: float = Field(
         0.25,
