@@ -257,7 +257,7 @@ class OnlineTrainer(CheckpointedTrainer):
         score alone, at 0 the cells' alone); the cell heads not while ``encoder_first``
         either. At share 1 a head step is the branch's alone, and its steps are what the
         branch's held-out figure grows with (docs/settings.md)."""
-        share = self.config.model.local_share if self.model.local is not None else 0.0
+        share = self.model.cfg.local_share if self.model.local is not None else 0.0
         return self.reads_cells and not self.encoder_first, share > 0
 
     def encoder_step(self) -> dict[str, float] | None:
@@ -269,12 +269,11 @@ class OnlineTrainer(CheckpointedTrainer):
         items = self.replay.sample(self.config.online.batch_size)
         images, masks = _images_and_masks(items)
         self.model.train()
-        # the local branch's statistics are colours: they learn unless warm-started
         branch = self.model.local
-        learning = set(branch.modules()) if branch is not None and self.branch_norms_learn else None
         if self.config.online.freeze_batchnorm and self.adapt.two_speed:
-            freeze_norms(self.model, learning)
-        elif branch is not None and learning is None:
+            # the encoder's; the local branch's statistics are colours, its own rule below
+            freeze_norms(self.model, keep=set(branch.modules()) if branch is not None else None)
+        if branch is not None and not self.branch_norms_learn:
             freeze_norms(branch)
         kept = self.step_guard.keep(self.model)
         losses = train_step(self.model, images, masks, self.config, self.gen, self.device)
