@@ -120,6 +120,29 @@ def test_published_snapshot_is_a_frozen_copy_ready_to_score():
         assert snapshot.score(image).shape == (1, 48, 128)
 
 
+def test_a_publish_after_head_steps_copies_the_heads_and_shares_the_encoder():
+    config = tiny("model.local_share=0.5")  # a score that reads the encoder and the heads
+    model = TravModel(config.model)
+    board = SnapshotBoard()
+    board.publish(model, SnapshotInfo(version=1))
+    first = board.newest(than=-1)[1]
+    with torch.no_grad():
+        for p in model.head_parameters():
+            p.mul_(1.5)  # what head steps move
+    board.publish(model, SnapshotInfo(version=2), changed=model.is_head)
+    second = board.newest(than=-1)[1]
+    assert second is not first and second.backbone is first.backbone
+    assert second.local is not first.local and second.flow is not first.flow
+    assert not second.local.training and not any(p.requires_grad for p in second.parameters())
+    whole = SnapshotBoard()
+    whole.publish(model, SnapshotInfo(version=2))
+    image = np.random.default_rng(0).integers(0, 255, (48, 128, 3), dtype=np.uint8)
+    with torch.inference_mode():
+        expected = whole.newest(than=-1)[1].score(image)
+        np.testing.assert_allclose(second.score(image), expected, atol=1e-6)
+        assert not torch.allclose(first.score(image), expected, atol=1e-4)
+
+
 def test_a_score_of_the_branch_alone_runs_no_encoder():
     # model.local_share 1 (the default): the published score reads no cell, so the
     # predictor runs the branch alone, keeps no features and traces nothing

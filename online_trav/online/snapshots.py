@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import copy
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
@@ -52,24 +52,25 @@ class SnapshotBoard:
         self._posted: Snapshot | None = None
         self._graphs: tuple[TracedCells, ...] = ()
 
-    def publish(self, model: torch.nn.Module, info: SnapshotInfo) -> None:
+    def publish(
+        self,
+        model: torch.nn.Module,
+        info: SnapshotInfo,
+        changed: Callable[[str], bool] | None = None,
+    ) -> None:
         """Post a copy of the model (so later steps do not change it), BatchNorms folded into
         their convolutions; about 70 ms of the publisher's time for the default model, and
-        10 ms more to load a traced graph."""
-        snapshot = self._inference_copy(model)
+        10 ms more to load a traced graph. ``changed``, a test on the names of the model's
+        top-level parts, says which can differ from the posted snapshot's (after head steps:
+        the heads): only those are copied and the rest are shared with it, about 3 ms."""
+        with self._lock:
+            posted = self._posted.model if self._posted is not None else None
+        if changed is None or posted is None:
+            snapshot = _prepared(copy.deepcopy(model))
+        else:
+            snapshot = _with_parts_of(posted, model, changed)
         with self._publishing:
             self._post(snapshot, info)
-
-    @staticmethod
-    def _inference_copy(model: torch.nn.Module) -> torch.nn.Module:
-        """A copy of the model to score with: eval mode, no gradients, BatchNorms folded."""
-        snapshot = copy.deepcopy(model)
-        for p in snapshot.parameters():
-            p.grad = None
-        # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
-        # frame: 147 -> 127 ms)
-        snapshot = fold_batchnorm(snapshot.eval()).requires_grad_(False)
-        return snapshot.to(memory_format=torch.channels_last)
 
     def _post(self, snapshot: torch.nn.Module, info: SnapshotInfo) -> None:
         cells = self._idle_graph()
@@ -143,3 +144,28 @@ class SnapshotBoard:
     def info(self) -> SnapshotInfo:
         with self._lock:
             return self._posted.info if self._posted is not None else SnapshotInfo()
+
+
+def _prepared(copied: torch.nn.Module) -> torch.nn.Module:
+    """A copy made to score with: eval mode, no gradients, BatchNorms folded."""
+    for p in copied.parameters():
+        p.grad = None
+    # channels-last runs the convolutions about 15% faster on CPU (1 thread, 192 x 512
+    # frame: 147 -> 127 ms)
+    copied = fold_batchnorm(copied.eval()).requires_grad_(False)
+    return copied.to(memory_format=torch.channels_last)
+
+
+def _with_parts_of(
+    posted: torch.nn.Module, model: torch.nn.Module, changed: Callable[[str], bool]
+) -> torch.nn.Module:
+    """A new snapshot sharing the posted one's unchanged parts (read-only, so sharing is
+    safe) and holding prepared copies of ``model``'s changed top-level parts."""
+    if model._parameters or model._buffers:  # state outside the parts: copy it all
+        return _prepared(copy.deepcopy(model))
+    snapshot = copy.copy(posted)  # a new module object whose part table is its own
+    snapshot.__dict__["_modules"] = dict(posted._modules)
+    for name, part in model._modules.items():
+        if changed(name):
+            snapshot._modules[name] = None if part is None else _prepared(copy.deepcopy(part))
+    return snapshot

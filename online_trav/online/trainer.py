@@ -375,9 +375,13 @@ class OnlineTrainer(CheckpointedTrainer):
                 step()
 
     # -- snapshots and checkpoints ---------------------------------------------------------
-    def _publish(self) -> None:
+    def _publish(self, kind: str | None = None) -> None:
+        """Post the scoring weights; after head steps (``kind`` "head") only the heads are
+        copied, the encoder shared with the snapshot before (none of its weights moved)."""
         self.board.publish(
-            self.scoring_model, SnapshotInfo(self.version, self.head_steps, self.encoder_steps)
+            self.scoring_model,
+            SnapshotInfo(self.version, self.head_steps, self.encoder_steps),
+            self.model.is_head if kind == "head" else None,
         )
         self._last_snapshot = time.monotonic()
         self._steps_at_snapshot = self.steps
@@ -406,7 +410,7 @@ class OnlineTrainer(CheckpointedTrainer):
                 self._last_snapshot, self._steps_at_snapshot = time.monotonic(), self.steps
                 return False
         self.version += 1
-        self._publish()
+        self._publish(kind)
         if self.publish_guard is not None:
             self.publish_guard.published_as(self.version)
         if self.rollback is not None:
