@@ -545,6 +545,7 @@ online:
   head_batch_size: 8  # cached frames per head step
   head_lr: 0.001  # Adam learning rate of the heads in two_speed and heads (full: lr)
   local_lr: 0.003  # Adam learning rate of the local appearance branch online (its few hundred head steps in a 300-frame run)
+  rehearse_labels: null  # a label set (`online-trav label` or `train`'s) stored in the replay memory before the stream's frames, so that a warm start keeps training on what it was trained on (online/rehearsal.py); null: none
   warm_start_lr_scale: 0.1  # --init multiplies lr, head_lr and local_lr by this: a trained network is fine-tuned, not relearned
   head_cluster_into_flow: auto  # head steps: let L_CE's gradient reach the flow (always, as in whole-network steps) or train only the prototypes with it (never); auto: always from scratch, never with --init
   head_logdet_cap: 1.0  # head steps reward the per-dimension log|det J| of positive cells only up to this (None: no bound)

@@ -74,6 +74,22 @@ def _branch_statistics(model) -> dict[str, torch.Tensor]:
     return {n: t.clone() for n, t in model.local.state_dict().items() if "running" in n}
 
 
+def test_a_rehearsed_label_set_is_in_the_memory_before_the_stream_and_trained_on(tmp_path):
+    from online_trav.online.rehearsal import SEQUENCE
+
+    labels = toy_labelset(tmp_path / "labels", count=4, seed=0)
+    config = tiny("online.lockstep=1", f"online.rehearse_labels={labels}")
+    session = Session(config, tmp_path / "run")
+    stored = [session.replay.get(i) for i in session.replay.ids()]
+    assert len(stored) == 4 and {item.sequence for item in stored} == {SEQUENCE}
+    assert stored[0].image.shape[0] == config.model.image_height  # at the working size
+    assert session.trainer.ready  # before any frame of the stream
+    frame = next(iter(open_source(SOURCE, config, stop=1)))
+    session.push(frame)
+    assert session.trainer.head_steps == 1  # the first frame already trains
+    assert session.close()["rehearsed_frames"] == 4
+
+
 @pytest.mark.parametrize("warm", [True, False])
 def test_the_branch_keeps_its_norm_statistics_after_a_warm_start_and_learns_them_from_scratch(
     tmp_path, offline_checkpoint, warm

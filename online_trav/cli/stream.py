@@ -28,6 +28,7 @@ from online_trav.cli.app import (
 from online_trav.cli.interrupts import FrameInterrupts
 from online_trav.config import Config, for_labeler, load_config
 from online_trav.frames import Frame
+from online_trav.labelset import LabelSet
 from online_trav.online.run_folder import live_run_folder, owned_run
 from online_trav.online.worker import prefetched
 from online_trav.sources import DEFAULT_SOURCE, open_source
@@ -121,6 +122,8 @@ def stream(
     check_viz(viz)
     src = open_source(source, cfg, start, stop, stride)  # a bad one makes no folder
     heldout_source = _heldout_source(src, cfg, heldout, run_dir)
+    if cfg.online.rehearse_labels and learn and resume is None:  # nor does a bad label set
+        LabelSet(cfg.online.rehearse_labels)
     with owned_run(run_dir, resume is not None, "stream"):
         summary = _stream_source(
             src, cfg, run_dir, viz, learn=learn, resume=resume is not None, init=init,

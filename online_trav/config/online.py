@@ -48,6 +48,12 @@ class OnlineConfig(Section):
         description="Adam learning rate of the local appearance branch online (its few"
         " hundred head steps in a 300-frame run)",
     )
+    rehearse_labels: str | None = Field(
+        None,
+        description="a label set (`online-trav label` or `train`'s) stored in the replay memory"
+        " before the stream's frames, so that a warm start keeps training on what it was"
+        " trained on (online/rehearsal.py); null: none",
+    )
     warm_start_lr_scale: float = Field(
         0.1,
         gt=0,

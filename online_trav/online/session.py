@@ -32,6 +32,7 @@ from online_trav.odometry import Odometry
 from online_trav.online.features import relabel
 from online_trav.online.predictor import Predictor
 from online_trav.online.records import InFlight, Prediction
+from online_trav.online.rehearsal import rehearse
 from online_trav.online.replay_writer import ReplayWriter
 from online_trav.online.run_folder import CHECKPOINT_NAME, MODEL_NAME, REPLAY_NAME, SUMMARY_NAME
 from online_trav.online.snapshots import SnapshotBoard, SnapshotInfo
@@ -82,6 +83,7 @@ class Session:
             self._earlier = read_json(self.run_dir / SUMMARY_NAME)
         self.config = config
         self.init = None if init is None else str(init)
+        self.rehearsed = 0  # frames of online.rehearse_labels stored in the replay memory
         self.viewer = viewer or NoViewer()
         self.learn = learn
         background = config.online.background_bookkeeping and config.online.lockstep is None
@@ -152,6 +154,8 @@ class Session:
         )
         if not (self.run_dir / MODEL_NAME).exists():
             write_json(self.run_dir / MODEL_NAME, config.model.model_dump(mode="json"))
+        if config.online.rehearse_labels and not resume:  # a resumed memory holds them
+            self.rehearsed = rehearse(self.replay, config.online.rehearse_labels, config.model)
         self.trainer = OnlineTrainer(config, self.replay, self.run_dir, resume=resume, init=weights)
         # the cells' head steps train on the features the predictor kept; a score that
         # reads no cells runs no encoder, and no head step wants them
@@ -375,7 +379,11 @@ class Session:
     def summary(self) -> dict:
         wall = time.perf_counter() - self._started
         out = stream_figures(self.stats, self.odometry, self.labeler, wall)
-        out |= {"init": self.init, "training_start": self.training_start}
+        out |= {
+            "init": self.init,
+            "rehearsed_frames": self.rehearsed,
+            "training_start": self.training_start,
+        }
         if self.trainer is not None:
             out |= trainer_figures(self.trainer, self.stats)
         if self.map is not None:
