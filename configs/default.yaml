@@ -165,6 +165,16 @@ labeling:
     max_height_m: 0.3  # a return this far above the wheels' ground plane is raised (m)
     max_raised_share: 0.05  # share of a segment's LiDAR-hit pixels that may be raised
     trim_raised_share: 0.5  # a segment whose LiDAR-hit pixels are at least this share raised loses its strip pixels (the top of a low rock or log the path runs behind); null: keep them
+  ground:
+    enabled: false  # grow positives to level segments of the strips' colours
+    tolerance_m: 0.15  # a return this close to the wheel contacts' plane is level (m)
+    max_range_m: 20.0  # returns farther than this from the LiDAR are not judged (m)
+    min_hits: 5  # returns a segment needs to be judged
+    min_share: 0.9  # share of a segment's returns level with the wheels
+    max_slope_deg: 15.0  # steepest plane of a segment's returns that is ground
+    max_roughness_m: 0.05  # largest spread (m) of a segment's returns about their plane
+    max_colour_distance: 10.0  # largest CIELAB distance (8-bit units) of a segment's mean colour from the nearest mean colour of a segment the strips grew into
+    min_reference_share: 0.05  # a segment the strips grew into gives its colour only if it holds this share of the frame's positive pixels
 synthetic:
   seed: 0  # world seed when the spec gives none
   frames: 2000  # frames per condition when the spec has no @N

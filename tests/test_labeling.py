@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from online_trav.config import Config, load_config
+from online_trav.config import Config, GroundConfig, SegmentsConfig, load_config
 from online_trav.frames import IGNORE, Calibration, Frame
 from online_trav.labeling import Labeler, label_frame
 from online_trav.labeling.buffer import TrajectoryBuffer
@@ -21,7 +21,9 @@ from online_trav.labeling.metrics import above_ground_share, positive_counts, pr
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, clip_near, draw_strips, strip_quads
 from online_trav.labeling.segments import (
+    grow_to_ground,
     grow_to_segments,
+    level_segments,
     lidar_pixels,
     segment_labels,
     trim_raised_segments,
@@ -335,6 +337,60 @@ def test_lidar_pixels_mark_returns_above_the_wheels_ground_plane():
     xyz = np.vstack([ground, [[12.0, 0.0, -1.7 + 0.24 + 1.0]]])
     hit, raised = lidar_pixels(xyz, calib, contacts, 0.3)
     assert hit.sum() == 3 and raised.sum() == 1
+
+
+def _segment_patches(kinds: list, cfg: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Segments side by side (columns of the image) and a patch of 40 returns on each, 8 m
+    ahead (``far``: beyond ``cfg.max_range_m``): level ground, a bank rising 30 degrees from
+    the wheels' height, rocks as rough as a rock field, or water 0.3 m down."""
+    rng = np.random.default_rng(0)
+    width = WIDTH // len(kinds)
+    ids = np.repeat(np.arange(len(kinds)), width)[None].repeat(HEIGHT, 0)
+    patches = []
+    for segment, kind in enumerate(kinds):
+        near = cfg.max_range_m + 5 if kind == "far" else 8.0
+        y = -((segment + 0.5) * width - 160.0) * near / 200.0  # the segment's middle column
+        dx, dy = rng.uniform(-0.5, 0.5, (2, 40))
+        z = np.full(40, GROUND_Z) + {
+            "bank": np.tan(np.radians(30.0)) * (dx + 0.5),
+            "rough": rng.normal(0.0, 0.1, 40),
+            "water": -0.3,
+        }.get(kind, 0.0)
+        patches.append(np.c_[near + dx, y + dy * 0.2, z])
+    return ids, np.vstack(patches)
+
+
+CONTACTS = np.array([[x, y, GROUND_Z] for x in (3.0, 6.0, 9.0) for y in (-0.8, 0.8)])
+
+
+def test_only_segments_the_lidar_sees_level_and_smooth_near_the_wheels_are_ground():
+    cfg = GroundConfig()
+    ids, xyz = _segment_patches(["level", "bank", "rough", "water", "far"], cfg)
+    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
+    assert level.tolist() == [True, False, False, False, False]
+
+
+def test_level_segments_of_the_driven_colour_are_grown_and_others_not():
+    """Four segments: the strips' (dirt, mostly labeled), level grass of the same colour
+    beside it, level grey gravel, and dirt-coloured ground with a raised return."""
+    cfg, segments = GroundConfig(), SegmentsConfig()
+    ids, xyz = _segment_patches(["level"] * 4, cfg)
+    width = WIDTH // 4
+    xyz = np.vstack([xyz, [[8.0, -((3.5 * width) - 160.0) * 8.0 / 200.0, GROUND_Z + 1.0]]])
+    image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    image[:, : 2 * width] = (120, 90, 60)  # dirt
+    image[:, 2 * width: 3 * width] = (128, 128, 128)  # gravel
+    image[:, 3 * width:] = (120, 90, 60)
+    mask = np.zeros((HEIGHT, WIDTH), np.uint8)
+    mask[:, : width // 2] = 1  # the strips cover half of the first segment
+    mask[:10] = IGNORE
+    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
+    lidar = lidar_pixels(xyz, CALIB, CONTACTS, segments.max_height_m)
+    added = grow_to_ground(image, mask, level, lidar, ids, cfg, segments)
+    assert added == (HEIGHT - 10) * width  # the second segment, ignore left as it is
+    assert (mask[10:, width: 2 * width] == 1).all() and (mask[:10] == IGNORE).all()
+    assert not (mask[:, 2 * width:] == 1).any()
+    assert (mask[10:, width // 2: width] == 0).all()  # the strips' own segment: not this rule's
 
 
 def test_label_covers_the_trail_ahead_with_high_precision():

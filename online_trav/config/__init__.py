@@ -9,6 +9,7 @@ modules below it split the sections by concern.
 from online_trav.config.labeling import (
     CorridorConfig,
     DenoiseConfig,
+    GroundConfig,
     LabelingConfig,
     OcclusionConfig,
     SegmentsConfig,
@@ -59,6 +60,7 @@ __all__ = [
     "ReplayConfig",
     "Ros2Config",
     "RosbagConfig",
+    "GroundConfig",
     "SegmentsConfig",
     "SourcesConfig",
     "SynthCameraConfig",

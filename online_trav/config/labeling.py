@@ -106,6 +106,46 @@ class SegmentsConfig(Section):
     )
 
 
+class GroundConfig(Section):
+    """Positives beyond the wheels: segments the LiDAR sees as level ground, of a colour the
+    strips' segments have (``labeling/segments.py``, ``grow_to_ground``). Across a meadow the
+    strips and the segments they grow into cover a narrow path, and the grass on every side,
+    as drivable, stays unlabeled (label recall 0.22 on meadow frames, 0.44 elsewhere)."""
+
+    enabled: bool = Field(
+        False, description="grow positives to level segments of the strips' colours"
+    )
+    tolerance_m: float = Field(
+        0.15, gt=0, description="a return this close to the wheel contacts' plane is level (m)"
+    )
+    max_range_m: float = Field(
+        20.0, gt=0, description="returns farther than this from the LiDAR are not judged (m)"
+    )
+    min_hits: int = Field(5, ge=3, description="returns a segment needs to be judged")
+    min_share: float = Field(
+        0.9, gt=0, le=1, description="share of a segment's returns level with the wheels"
+    )
+    max_slope_deg: float = Field(
+        15.0, gt=0, lt=90, description="steepest plane of a segment's returns that is ground"
+    )
+    max_roughness_m: float = Field(
+        0.05, gt=0, description="largest spread (m) of a segment's returns about their plane"
+    )
+    max_colour_distance: float = Field(
+        10.0,
+        gt=0,
+        description="largest CIELAB distance (8-bit units) of a segment's mean colour from the"
+        " nearest mean colour of a segment the strips grew into",
+    )
+    min_reference_share: float = Field(
+        0.05,
+        gt=0,
+        le=1,
+        description="a segment the strips grew into gives its colour only if it holds this"
+        " share of the frame's positive pixels",
+    )
+
+
 class LabelingConfig(Section):
     """Self-supervised PU labels from the vehicle's own future trajectory."""
 
@@ -140,6 +180,7 @@ class LabelingConfig(Section):
     denoise: DenoiseConfig = DenoiseConfig()
     occlusion: OcclusionConfig = OcclusionConfig()
     segments: SegmentsConfig = SegmentsConfig()
+    ground: GroundConfig = GroundConfig()
 
     @property
     def provisional_frames(self) -> int:

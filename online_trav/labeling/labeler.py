@@ -22,7 +22,9 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
 from online_trav.labeling.segments import (
+    grow_to_ground,
     grow_to_segments,
+    level_segments,
     lidar_pixels,
     segment_labels,
     trim_raised_segments,
@@ -92,6 +94,7 @@ def empty_label(
         "examined_returns": 0,
         "denoised": 0,
         "grown_pixels": 0,
+        "ground_pixels": 0,
         "positive_pixels": 0,
         "positive_fraction": 0.0,
         "reason": reason,
@@ -161,11 +164,15 @@ def _grown(
     share = lab.segments.trim_raised_share
     trimmed = 0 if share is None else trim_raised_segments(mask, lidar, cache[frame.index], share)
     info["trimmed_pixels"] = trimmed
-    info["grown_pixels"] = grow_to_segments(
-        frame.image, mask, lab.segments, lidar, cache[frame.index]
-    )
+    ids = cache[frame.index]
+    info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar, ids)
+    if lab.ground.enabled:
+        level = level_segments(frame.scan[:, :3], frame.calibration, kept, ids, lab.ground)
+        info["ground_pixels"] = grow_to_ground(
+            frame.image, mask, level, lidar, ids, lab.ground, lab.segments
+        )
     info["timing_ms"]["segments"] = _ms(start)
-    return info["grown_pixels"] - trimmed
+    return info["grown_pixels"] + info["ground_pixels"] - trimmed
 
 
 def _no_positive_reason(in_view: np.ndarray, visible: np.ndarray) -> str:

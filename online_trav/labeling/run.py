@@ -33,7 +33,7 @@ from online_trav.stub_viewer import NoViewer
 if TYPE_CHECKING:
     from online_trav.viz import Viewer
 
-COUNT_KEYS = ("occluded", "denoised", "grown_pixels")
+COUNT_KEYS = ("occluded", "denoised", "grown_pixels", "ground_pixels")
 
 
 class LabelTally:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from online_trav.config import SegmentsConfig
+from online_trav.config import GroundConfig, SegmentsConfig
 from online_trav.frames import IGNORE, Calibration
 
 
@@ -35,6 +35,13 @@ def segment_labels(image: np.ndarray, cfg: SegmentsConfig) -> np.ndarray:
     return ids
 
 
+def _heights_above(points: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """Heights (m) of points above the plane fitted to the wheel contacts (K >= 3 x 3)."""
+    design = np.c_[contacts[:, :2], np.ones(len(contacts))]
+    plane = np.linalg.lstsq(design, contacts[:, 2], rcond=None)[0]
+    return points[:, 2] - np.c_[points[:, :2], np.ones(len(points))] @ plane
+
+
 def lidar_pixels(
     xyz: np.ndarray, calibration: Calibration, contacts: np.ndarray, max_height_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -45,10 +52,7 @@ def lidar_pixels(
     uv, _, idx = calibration.project(xyz)
     if len(contacts) < 3 or not len(idx):
         return hit.reshape(h, w), raised.reshape(h, w)
-    design = np.c_[contacts[:, :2], np.ones(len(contacts))]
-    plane = np.linalg.lstsq(design, contacts[:, 2], rcond=None)[0]
-    points = xyz[idx]
-    height = points[:, 2] - np.c_[points[:, :2], np.ones(len(points))] @ plane
+    height = _heights_above(xyz[idx], contacts)
     pixel = uv[:, 1].astype(np.int64) * w + uv[:, 0].astype(np.int64)
     hit[pixel] = True
     raised[pixel[height > max_height_m]] = True
@@ -101,4 +105,87 @@ def grow_to_segments(
         grown &= raised <= cfg.max_raised_share * hit
     added = grown[ids].reshape(mask.shape) & (mask == 0)
     mask[added] = 1  # by index, so that a non-contiguous mask is written too
+    return int(added.sum())
+
+
+def level_segments(
+    xyz: np.ndarray,
+    calibration: Calibration,
+    contacts: np.ndarray,
+    ids: np.ndarray,
+    cfg: GroundConfig,
+) -> np.ndarray:
+    """Per segment id, whether the LiDAR sees it as ground the wheels could drive on: at
+    least ``cfg.min_hits`` returns within ``cfg.max_range_m``, ``cfg.min_share`` of them
+    within ``cfg.tolerance_m`` of the wheel contacts' plane, and the segment's own plane
+    (least squares over its returns) no steeper than ``cfg.max_slope_deg`` and no rougher
+    than ``cfg.max_roughness_m``: a bank beside a graded trail meets the wheels' height at
+    its foot, and a rock field can lie level on average."""
+    count = int(ids.max()) + 1
+    uv, _, idx = calibration.project(xyz)
+    points = xyz[idx].astype(np.float64)
+    near = np.hypot(points[:, 0], points[:, 1]) <= cfg.max_range_m
+    points, uv = points[near], uv[near]
+    if len(contacts) < 3 or not len(points):
+        return np.zeros(count, bool)
+    seg = ids[uv[:, 1].astype(np.int64), uv[:, 0].astype(np.int64)]
+
+    def total(values: np.ndarray) -> np.ndarray:
+        return np.bincount(seg, weights=values, minlength=count)
+
+    n = np.bincount(seg, minlength=count).astype(np.float64)
+    on_level = total(np.abs(_heights_above(points, contacts)) <= cfg.tolerance_m)
+    mean = np.stack([total(c) for c in points.T], 1) / np.maximum(n, 1)[:, None]
+    x, y, z = (points - mean[seg]).T
+    # a small ridge keeps returns along one ring (collinear) solvable: no tilt across it
+    ridge = 1e-3 * np.maximum(n, 1)
+    a = np.stack([total(x * x) + ridge, total(x * y), total(x * y), total(y * y) + ridge], 1)
+    b = np.stack([total(x * z), total(y * z)], 1)
+    tilt = np.linalg.solve(a.reshape(-1, 2, 2), b[..., None])[..., 0]
+    residual = np.maximum(total(z * z) - (tilt * b).sum(1), 0.0) / np.maximum(n, 1)
+    slope = np.degrees(np.arctan(np.hypot(tilt[:, 0], tilt[:, 1])))
+    return (
+        (n >= cfg.min_hits)
+        & (on_level >= cfg.min_share * n)
+        & (slope <= cfg.max_slope_deg)
+        & (np.sqrt(residual) <= cfg.max_roughness_m)
+    )
+
+
+def grow_to_ground(
+    image: np.ndarray,
+    mask: np.ndarray,
+    level: np.ndarray,
+    lidar: tuple[np.ndarray, np.ndarray],
+    ids: np.ndarray,
+    cfg: GroundConfig,
+    segments: SegmentsConfig,
+) -> int:
+    """Mark positive, in place, the unlabeled pixels of every ``level`` segment
+    (``level_segments``) with at most ``segments.max_raised_share`` of its LiDAR hits
+    raised (``lidar_pixels``) whose mean colour (CIELAB) lies within
+    ``cfg.max_colour_distance`` of a segment the strips cover for the most part
+    (``segments.min_positive_fraction``) and that holds ``cfg.min_reference_share`` of
+    the positives: the ground the wheels drove on, seen on more of the ground around.
+    Returns how many pixels were added."""
+    flat, labels = ids.ravel(), mask.ravel()
+    count = int(flat.max()) + 1
+    lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+    size = np.maximum(np.bincount(flat, minlength=count), 1)
+    colour = np.stack([np.bincount(flat, weights=c, minlength=count) for c in lab.T], 1)
+    colour /= size[:, None]
+    positive = np.bincount(flat, weights=labels == 1, minlength=count)
+    valid = np.bincount(flat, weights=labels != IGNORE, minlength=count)
+    driven = positive >= segments.min_positive_fraction * np.maximum(valid, 1)
+    # the colours of what the wheels mostly drove on, not of a sliver the strips graze
+    reference = driven & (positive >= cfg.min_reference_share * max(1.0, positive.sum()))
+    hit, raised = _lidar_counts(flat, lidar)
+    candidates = np.flatnonzero(level & ~driven & (raised <= segments.max_raised_share * hit))
+    if not len(candidates) or not reference.any():
+        return 0
+    gap = np.linalg.norm(colour[candidates, None] - colour[None, reference], axis=2).min(axis=1)
+    grown = np.zeros(count, bool)
+    grown[candidates[gap <= cfg.max_colour_distance]] = True
+    added = grown[ids] & (mask == 0)
+    mask[added] = 1
     return int(added.sum())
