@@ -59,10 +59,11 @@ class SnapshotBoard:
         changed: Callable[[str], bool] | None = None,
     ) -> None:
         """Post a copy of the model (so later steps do not change it), BatchNorms folded into
-        their convolutions; about 70 ms of the publisher's time for the default model, and
+        their convolutions; about 75 ms of the publisher's time for the default model, and
         10 ms more to load a traced graph. ``changed``, a test on the names of the model's
         top-level parts, says which can differ from the posted snapshot's (after head steps:
-        the heads): only those are copied and the rest are shared with it, about 3 ms."""
+        the heads): only those are copied and the rest are shared with it, about 14 ms
+        (the flow 11, the branch 4)."""
         with self._lock:
             posted = self._posted.model if self._posted is not None else None
         if changed is None or posted is None:
