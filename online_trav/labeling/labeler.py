@@ -161,10 +161,10 @@ def _grown(
     cache = {} if segment_cache is None else segment_cache
     if frame.index not in cache:
         cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
-    share = lab.segments.trim_raised_share
-    trimmed = 0 if share is None else trim_raised_segments(mask, lidar, cache[frame.index], share)
-    info["trimmed_pixels"] = trimmed
     ids = cache[frame.index]
+    share = lab.segments.trim_raised_share
+    trimmed = 0 if share is None else trim_raised_segments(mask, lidar, ids, share)
+    info["trimmed_pixels"] = trimmed
     info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar, ids)
     if lab.ground.enabled:
         level = level_segments(frame.scan[:, :3], frame.calibration, kept, ids, lab.ground)

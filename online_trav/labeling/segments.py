@@ -83,6 +83,34 @@ def trim_raised_segments(
     return int(removed.sum())
 
 
+def _strip_covered(
+    flat_ids: np.ndarray, mask: np.ndarray, fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment id (flattened ids): whether its valid pixels are at least ``fraction``
+    positive in ``mask``, and its positive pixels."""
+    flat = mask.ravel()
+    count = int(flat_ids.max()) + 1
+    positive = np.bincount(flat_ids, weights=flat == 1, minlength=count)
+    valid = np.bincount(flat_ids, weights=flat != IGNORE, minlength=count)
+    return positive >= fraction * np.maximum(valid, 1), positive
+
+
+def _not_raised(
+    flat_ids: np.ndarray, lidar: tuple[np.ndarray, np.ndarray], share: float
+) -> np.ndarray:
+    """Per segment id (flattened ids), whether at most ``share`` of its LiDAR hits are raised."""
+    hit, raised = _lidar_counts(flat_ids, lidar)
+    return raised <= share * hit
+
+
+def _mark_positive(mask: np.ndarray, grown: np.ndarray, flat_ids: np.ndarray) -> int:
+    """Mark positive, in place, the unlabeled pixels of the ``grown`` segments; returns how
+    many were added."""
+    added = grown[flat_ids].reshape(mask.shape) & (mask == 0)
+    mask[added] = 1  # by index, so that a non-contiguous mask is written too
+    return int(added.sum())
+
+
 def grow_to_segments(
     image: np.ndarray,
     mask: np.ndarray,
@@ -95,17 +123,10 @@ def grow_to_segments(
     whose LiDAR-hit pixels are at most ``cfg.max_raised_share`` raised; returns how many
     pixels were added. ``ids``: the image's ``segment_labels``, where already made."""
     ids = (segment_labels(image, cfg) if ids is None else ids).ravel()
-    flat = mask.ravel()
-    count = int(ids.max()) + 1
-    positive = np.bincount(ids, weights=flat == 1, minlength=count)
-    valid = np.bincount(ids, weights=flat != IGNORE, minlength=count)
-    grown = positive >= cfg.min_positive_fraction * np.maximum(valid, 1)
+    grown, _ = _strip_covered(ids, mask, cfg.min_positive_fraction)
     if lidar is not None:
-        hit, raised = _lidar_counts(ids, lidar)
-        grown &= raised <= cfg.max_raised_share * hit
-    added = grown[ids].reshape(mask.shape) & (mask == 0)
-    mask[added] = 1  # by index, so that a non-contiguous mask is written too
-    return int(added.sum())
+        grown &= _not_raised(ids, lidar, cfg.max_raised_share)
+    return _mark_positive(mask, grown, ids)
 
 
 def level_segments(
@@ -168,24 +189,20 @@ def grow_to_ground(
     (``segments.min_positive_fraction``) and that holds ``cfg.min_reference_share`` of
     the positives: the ground the wheels drove on, seen on more of the ground around.
     Returns how many pixels were added."""
-    flat, labels = ids.ravel(), mask.ravel()
-    count = int(flat.max()) + 1
-    lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
-    size = np.maximum(np.bincount(flat, minlength=count), 1)
-    colour = np.stack([np.bincount(flat, weights=c, minlength=count) for c in lab.T], 1)
-    colour /= size[:, None]
-    positive = np.bincount(flat, weights=labels == 1, minlength=count)
-    valid = np.bincount(flat, weights=labels != IGNORE, minlength=count)
-    driven = positive >= segments.min_positive_fraction * np.maximum(valid, 1)
+    flat = ids.ravel()
+    driven, positive = _strip_covered(flat, mask, segments.min_positive_fraction)
     # the colours of what the wheels mostly drove on, not of a sliver the strips graze
     reference = driven & (positive >= cfg.min_reference_share * max(1.0, positive.sum()))
-    hit, raised = _lidar_counts(flat, lidar)
-    candidates = np.flatnonzero(level & ~driven & (raised <= segments.max_raised_share * hit))
+    candidates = np.flatnonzero(
+        level & ~driven & _not_raised(flat, lidar, segments.max_raised_share)
+    )
     if not len(candidates) or not reference.any():
         return 0
+    lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+    size = np.maximum(np.bincount(flat, minlength=len(positive)), 1)
+    colour = np.stack([np.bincount(flat, weights=c, minlength=len(positive)) for c in lab.T], 1)
+    colour /= size[:, None]
     gap = np.linalg.norm(colour[candidates, None] - colour[None, reference], axis=2).min(axis=1)
-    grown = np.zeros(count, bool)
+    grown = np.zeros(len(positive), bool)
     grown[candidates[gap <= cfg.max_colour_distance]] = True
-    added = grown[ids] & (mask == 0)
-    mask[added] = 1
-    return int(added.sum())
+    return _mark_positive(mask, grown, flat)
