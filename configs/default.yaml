@@ -166,8 +166,9 @@ labeling:
     max_raised_share: 0.05  # share of a segment's LiDAR-hit pixels that may be raised
     trim_raised_share: 0.5  # a segment whose LiDAR-hit pixels are at least this share raised loses its strip pixels (the top of a low rock or log the path runs behind); null: keep them
   ground:
-    enabled: false  # grow positives to level segments of the strips' colours
-    tolerance_m: 0.15  # a return this close to the wheel contacts' plane is level (m)
+    enabled: true  # grow positives to level segments of the strips' colours
+    tolerance_m: 0.3  # a return this close to the wheel contacts' plane is level (m)
+    row_bands: 8  # image rows are cut into this many bands and each segment judged per band: a meadow is one segment from the bumper to the hills, and its near part is ground whatever its far part is
     max_range_m: 20.0  # returns farther than this from the LiDAR are not judged (m)
     min_hits: 5  # returns a segment needs to be judged
     min_share: 0.9  # share of a segment's returns level with the wheels
@@ -175,6 +176,8 @@ labeling:
     max_roughness_m: 0.05  # largest spread (m) of a segment's returns about their plane
     max_colour_distance: 10.0  # largest CIELAB distance (8-bit units) of a segment's mean colour from the nearest mean colour of a segment the strips grew into
     min_reference_share: 0.05  # a segment the strips grew into gives its colour only if it holds this share of the frame's positive pixels
+    max_hue_gap: 0.25  # largest distance of a segment's rg chromaticity (r, g over r + g + b) from its reference's, as a share of the reference's own distance from grey: shadowed dirt and grey gravel are near in CIELAB, far in hue, and rain or haze, which wash every colour toward grey, shrink the gaps with the hues
+    min_reference_chroma: 0.02  # a reference colour counts only this far (rg chromaticity) from grey: on snow, gravel or asphalt the driven ground has no hue that tells it from rock
 synthetic:
   seed: 0  # world seed when the spec gives none
   frames: 2000  # frames per condition when the spec has no @N

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -25,6 +26,7 @@ from online_trav.labeling.segments import (
     grow_to_segments,
     level_segments,
     lidar_pixels,
+    row_pieces,
     segment_labels,
     trim_raised_segments,
 )
@@ -342,7 +344,8 @@ def test_lidar_pixels_mark_returns_above_the_wheels_ground_plane():
 def _segment_patches(kinds: list, cfg: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
     """Segments side by side (columns of the image) and a patch of 40 returns on each, 8 m
     ahead (``far``: beyond ``cfg.max_range_m``): level ground, a bank rising 30 degrees from
-    the wheels' height, rocks as rough as a rock field, or water 0.3 m down."""
+    the wheels' height, rocks as rough as a rock field, or water 0.2 m deeper than
+    ``cfg.tolerance_m`` below them."""
     rng = np.random.default_rng(0)
     width = WIDTH // len(kinds)
     ids = np.repeat(np.arange(len(kinds)), width)[None].repeat(HEIGHT, 0)
@@ -354,7 +357,7 @@ def _segment_patches(kinds: list, cfg: GroundConfig) -> tuple[np.ndarray, np.nda
         z = np.full(40, GROUND_Z) + {
             "bank": np.tan(np.radians(30.0)) * (dx + 0.5),
             "rough": rng.normal(0.0, 0.1, 40),
-            "water": -0.3,
+            "water": -cfg.tolerance_m - 0.2,
         }.get(kind, 0.0)
         patches.append(np.c_[near + dx, y + dy * 0.2, z])
     return ids, np.vstack(patches)
@@ -370,27 +373,64 @@ def test_only_segments_the_lidar_sees_level_and_smooth_near_the_wheels_are_groun
     assert level.tolist() == [True, False, False, False, False]
 
 
+def _ground_scene(colours: list, extra_returns: list = ()) -> tuple:
+    """Level segments side by side, one per colour, and ``extra_returns`` (N x 3) beside
+    their patches; the strips cover half of the first. ``grow_to_ground``'s arguments."""
+    cfg, segments = GroundConfig(), SegmentsConfig()
+    ids, xyz = _segment_patches(["level"] * len(colours), cfg)
+    xyz = np.vstack([xyz, np.reshape(extra_returns, (-1, 3))])
+    width = WIDTH // len(colours)
+    image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    for i, colour in enumerate(colours):
+        image[:, i * width: (i + 1) * width] = colour
+    mask = np.zeros((HEIGHT, WIDTH), np.uint8)
+    mask[:, : width // 2] = 1
+    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
+    lidar = lidar_pixels(xyz, CALIB, CONTACTS, segments.max_height_m)
+    return image, mask, level, lidar, ids, cfg, segments
+
+
 def test_level_segments_of_the_driven_colour_are_grown_and_others_not():
     """Four segments: the strips' (dirt, mostly labeled), level grass of the same colour
     beside it, level grey gravel, and dirt-coloured ground with a raised return."""
-    cfg, segments = GroundConfig(), SegmentsConfig()
-    ids, xyz = _segment_patches(["level"] * 4, cfg)
-    width = WIDTH // 4
-    xyz = np.vstack([xyz, [[8.0, -((3.5 * width) - 160.0) * 8.0 / 200.0, GROUND_Z + 1.0]]])
-    image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
-    image[:, : 2 * width] = (120, 90, 60)  # dirt
-    image[:, 2 * width: 3 * width] = (128, 128, 128)  # gravel
-    image[:, 3 * width:] = (120, 90, 60)
-    mask = np.zeros((HEIGHT, WIDTH), np.uint8)
-    mask[:, : width // 2] = 1  # the strips cover half of the first segment
+    dirt, gravel, width = (120, 90, 60), (128, 128, 128), WIDTH // 4
+    raised = [[8.0, -((3.5 * width) - 160.0) * 8.0 / 200.0, GROUND_Z + 1.0]]
+    image, mask, *rest = _ground_scene([dirt, dirt, gravel, dirt], raised)
     mask[:10] = IGNORE
-    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
-    lidar = lidar_pixels(xyz, CALIB, CONTACTS, segments.max_height_m)
-    added = grow_to_ground(image, mask, level, lidar, ids, cfg, segments)
+    added = grow_to_ground(image, mask, *rest)
     assert added == (HEIGHT - 10) * width  # the second segment, ignore left as it is
     assert (mask[10:, width: 2 * width] == 1).all() and (mask[:10] == IGNORE).all()
     assert not (mask[:, 2 * width:] == 1).any()
     assert (mask[10:, width // 2: width] == 0).all()  # the strips' own segment: not this rule's
+
+
+def test_grey_ground_near_the_shadowed_trail_in_cielab_is_not_grown_by_its_hue():
+    """Dirt in shade and grey gravel lie within the CIELAB distance of each other; their
+    chromaticities do not, and only the dirt-coloured segment is grown."""
+    dirt, gravel = (60, 52, 44), (52, 52, 52)
+    lab = cv2.cvtColor(np.array([[dirt, gravel]], np.uint8), cv2.COLOR_RGB2LAB)[0].astype(float)
+    assert np.linalg.norm(lab[0] - lab[1]) <= GroundConfig().max_colour_distance
+    image, mask, *rest = _ground_scene([dirt, dirt, gravel, gravel])
+    grow_to_ground(image, mask, *rest)
+    width = WIDTH // 4
+    assert (mask[:, width: 2 * width] == 1).all() and not (mask[:, 2 * width:] == 1).any()
+
+
+def test_on_grey_driven_ground_colour_grows_nothing():
+    """Snow, gravel, asphalt: a driven ground without hue cannot tell rock from grass."""
+    snow = (200, 200, 204)
+    image, mask, *rest = _ground_scene([snow, snow])
+    assert grow_to_ground(image, mask, *rest) == 0
+
+
+def test_row_pieces_judge_the_near_part_of_a_segment_apart_from_its_far_part():
+    ids = np.zeros((HEIGHT, WIDTH), np.int64)
+    ids[:, WIDTH // 2:] = 1
+    pieces = row_pieces(ids, 4)
+    assert len(np.unique(pieces)) == 8
+    assert len(np.unique(pieces[:, : WIDTH // 2])) == 4
+    assert (pieces[: HEIGHT // 4] != pieces[-1:]).all()
+    assert (np.unique(pieces[:, : WIDTH // 2]) // 4 == 0).all()
 
 
 def test_label_covers_the_trail_ahead_with_high_precision():

@@ -113,10 +113,17 @@ class GroundConfig(Section):
     as drivable, stays unlabeled (label recall 0.22 on meadow frames, 0.44 elsewhere)."""
 
     enabled: bool = Field(
-        False, description="grow positives to level segments of the strips' colours"
+        True, description="grow positives to level segments of the strips' colours"
     )
     tolerance_m: float = Field(
-        0.15, gt=0, description="a return this close to the wheel contacts' plane is level (m)"
+        0.3, gt=0, description="a return this close to the wheel contacts' plane is level (m)"
+    )
+    row_bands: int = Field(
+        8,
+        ge=1,
+        description="image rows are cut into this many bands and each segment judged per band:"
+        " a meadow is one segment from the bumper to the hills, and its near part is ground"
+        " whatever its far part is",
     )
     max_range_m: float = Field(
         20.0, gt=0, description="returns farther than this from the LiDAR are not judged (m)"
@@ -143,6 +150,20 @@ class GroundConfig(Section):
         le=1,
         description="a segment the strips grew into gives its colour only if it holds this"
         " share of the frame's positive pixels",
+    )
+    max_hue_gap: float = Field(
+        0.25,
+        gt=0,
+        description="largest distance of a segment's rg chromaticity (r, g over r + g + b) from"
+        " its reference's, as a share of the reference's own distance from grey: shadowed"
+        " dirt and grey gravel are near in CIELAB, far in hue, and rain or haze, which wash"
+        " every colour toward grey, shrink the gaps with the hues",
+    )
+    min_reference_chroma: float = Field(
+        0.02,
+        ge=0,
+        description="a reference colour counts only this far (rg chromaticity) from grey:"
+        " on snow, gravel or asphalt the driven ground has no hue that tells it from rock",
     )
 
 

@@ -26,6 +26,7 @@ from online_trav.labeling.segments import (
     grow_to_segments,
     level_segments,
     lidar_pixels,
+    row_pieces,
     segment_labels,
     trim_raised_segments,
 )
@@ -167,9 +168,10 @@ def _grown(
     info["trimmed_pixels"] = trimmed
     info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar, ids)
     if lab.ground.enabled:
-        level = level_segments(frame.scan[:, :3], frame.calibration, kept, ids, lab.ground)
+        pieces = row_pieces(ids, lab.ground.row_bands)
+        level = level_segments(frame.scan[:, :3], frame.calibration, kept, pieces, lab.ground)
         info["ground_pixels"] = grow_to_ground(
-            frame.image, mask, level, lidar, ids, lab.ground, lab.segments
+            frame.image, mask, level, lidar, pieces, lab.ground, lab.segments
         )
     info["timing_ms"]["segments"] = _ms(start)
     return info["grown_pixels"] + info["ground_pixels"] - trimmed

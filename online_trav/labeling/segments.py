@@ -173,6 +173,35 @@ def level_segments(
     )
 
 
+def row_pieces(ids: np.ndarray, bands: int) -> np.ndarray:
+    """``ids`` with every segment cut at ``bands`` equal bands of image rows, so that the
+    ground tests judge a segment piece by piece: a meadow is one segment from the bumper
+    to the hills, and its near part can be ground where its far part is not."""
+    band = (np.arange(ids.shape[0]) * bands // ids.shape[0])[:, None]
+    return ids * bands + band
+
+
+def _chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """rg chromaticity (r, g over r + g + b) of N x 3 colours: hue and saturation without
+    the brightness that shadows change."""
+    return rgb[:, :2] / np.maximum(rgb.sum(axis=1, keepdims=True), 1.0)
+
+
+def _segment_means(flat_ids: np.ndarray, image: np.ndarray, count: int) -> np.ndarray:
+    """Per segment id (flattened ids), the mean of each of the image's three channels."""
+    size = np.maximum(np.bincount(flat_ids, minlength=count), 1)
+    channels = image.reshape(-1, 3).astype(np.float64).T
+    return (
+        np.stack([np.bincount(flat_ids, weights=c, minlength=count) for c in channels], 1)
+        / size[:, None]
+    )
+
+
+def _gaps(values: np.ndarray, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """len(rows) x len(columns): the distance of values[row] from values[column]."""
+    return np.linalg.norm(values[rows, None] - values[None, columns], axis=2)
+
+
 def grow_to_ground(
     image: np.ndarray,
     mask: np.ndarray,
@@ -184,11 +213,12 @@ def grow_to_ground(
 ) -> int:
     """Mark positive, in place, the unlabeled pixels of every ``level`` segment
     (``level_segments``) with at most ``segments.max_raised_share`` of its LiDAR hits
-    raised (``lidar_pixels``) whose mean colour (CIELAB) lies within
-    ``cfg.max_colour_distance`` of a segment the strips cover for the most part
-    (``segments.min_positive_fraction``) and that holds ``cfg.min_reference_share`` of
-    the positives: the ground the wheels drove on, seen on more of the ground around.
-    Returns how many pixels were added."""
+    raised (``lidar_pixels``) whose mean colour lies within ``cfg.max_colour_distance``
+    (CIELAB) and ``cfg.max_hue_gap`` (rg chromaticity, relative) of one reference: a
+    segment the strips cover for the most part (``segments.min_positive_fraction``), that
+    holds ``cfg.min_reference_share`` of the positives and whose colour is at least
+    ``cfg.min_reference_chroma`` from grey. The ground the wheels drove on, seen on more of
+    the ground around, where its colour can tell it. Returns how many pixels were added."""
     flat = ids.ravel()
     driven, positive = _strip_covered(flat, mask, segments.min_positive_fraction)
     # the colours of what the wheels mostly drove on, not of a sliver the strips graze
@@ -198,11 +228,15 @@ def grow_to_ground(
     )
     if not len(candidates) or not reference.any():
         return 0
-    lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
-    size = np.maximum(np.bincount(flat, minlength=len(positive)), 1)
-    colour = np.stack([np.bincount(flat, weights=c, minlength=len(positive)) for c in lab.T], 1)
-    colour /= size[:, None]
-    gap = np.linalg.norm(colour[candidates, None] - colour[None, reference], axis=2).min(axis=1)
+    hue = _chromaticity(_segment_means(flat, image, len(positive)))
+    chroma = np.linalg.norm(hue - 1 / 3, axis=1)  # distance from grey
+    reference = np.flatnonzero(reference)
+    reference = reference[chroma[reference] >= cfg.min_reference_chroma]
+    if not len(reference):
+        return 0
+    lab = _segment_means(flat, cv2.cvtColor(image, cv2.COLOR_RGB2LAB), len(positive))
+    near = _gaps(lab, candidates, reference) <= cfg.max_colour_distance
+    near &= _gaps(hue, candidates, reference) <= cfg.max_hue_gap * chroma[reference]
     grown = np.zeros(len(positive), bool)
-    grown[candidates[gap <= cfg.max_colour_distance]] = True
+    grown[candidates[near.any(axis=1)]] = True
     return _mark_positive(mask, grown, flat)
