@@ -416,10 +416,11 @@ def test_grey_ground_near_the_shadowed_trail_in_cielab_is_not_grown_by_its_hue()
     assert (mask[:, width: 2 * width] == 1).all() and not (mask[:, 2 * width:] == 1).any()
 
 
-def test_on_grey_driven_ground_colour_grows_nothing():
-    """Snow, gravel, asphalt: a driven ground without hue cannot tell rock from grass."""
-    snow = (200, 200, 204)
-    image, mask, *rest = _ground_scene([snow, snow])
+@pytest.mark.parametrize("colour", [(200, 200, 204), (0, 0, 0)])
+def test_on_grey_or_black_driven_ground_colour_grows_nothing(colour):
+    """Snow, gravel, asphalt: a driven ground without hue cannot tell rock from grass; black
+    has no hue at all."""
+    image, mask, *rest = _ground_scene([colour, colour])
     assert grow_to_ground(image, mask, *rest) == 0
 
 

@@ -183,8 +183,10 @@ def row_pieces(ids: np.ndarray, bands: int) -> np.ndarray:
 
 def _chromaticity(rgb: np.ndarray) -> np.ndarray:
     """rg chromaticity (r, g over r + g + b) of N x 3 colours: hue and saturation without
-    the brightness that shadows change."""
-    return rgb[:, :2] / np.maximum(rgb.sum(axis=1, keepdims=True), 1.0)
+    the brightness that shadows change. One unit is added to each channel, so that black,
+    whose hue is undefined, is grey."""
+    shifted = rgb[:, :2] + 1.0
+    return shifted / (rgb.sum(axis=1, keepdims=True) + 3.0)
 
 
 def _segment_means(flat_ids: np.ndarray, image: np.ndarray, count: int) -> np.ndarray:
