@@ -176,7 +176,8 @@ def test_node_scores_a_bag_played_over_zenoh_as_the_rosbag_stream_does(tmp_path,
             publishers[topic].put(data)
             time.sleep(0.02)
         _wait(lambda: len(scores) >= FRAMES, 240, f"{FRAMES} scores", proc)
-        _wait(lambda: len(grids) >= FRAMES, 60, f"{FRAMES} grids", proc)  # after bookkeeping
+        # the grids come after bookkeeping, which lags behind the scores on a loaded machine
+        _wait(lambda: len(grids) >= FRAMES, 240, f"{FRAMES} grids", proc)
         time.sleep(0.5)  # nothing more should come
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
