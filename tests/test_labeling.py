@@ -26,6 +26,7 @@ from online_trav.labeling.segments import (
     grow_to_segments,
     level_segments,
     lidar_pixels,
+    project_scan,
     row_pieces,
     segment_labels,
     trim_raised_segments,
@@ -337,7 +338,7 @@ def test_lidar_pixels_mark_returns_above_the_wheels_ground_plane():
     contacts = np.array([[x, y, -1.7 + 0.02 * x] for x in (3.0, 8.0, 15.0) for y in (-0.8, 0.8)])
     ground = np.array([[6.0, 0.5, -1.7 + 0.12], [10.0, -1.0, -1.7 + 0.2]])
     xyz = np.vstack([ground, [[12.0, 0.0, -1.7 + 0.24 + 1.0]]])
-    hit, raised = lidar_pixels(xyz, calib, contacts, 0.3)
+    hit, raised = lidar_pixels(project_scan(xyz, calib), (48, 64), contacts, 0.3)
     assert hit.sum() == 3 and raised.sum() == 1
 
 
@@ -369,7 +370,7 @@ CONTACTS = np.array([[x, y, GROUND_Z] for x in (3.0, 6.0, 9.0) for y in (-0.8, 0
 def test_only_segments_the_lidar_sees_level_and_smooth_near_the_wheels_are_ground():
     cfg = GroundConfig()
     ids, xyz = _segment_patches(["level", "bank", "rough", "water", "far"], cfg)
-    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
+    level = level_segments(project_scan(xyz, CALIB), CONTACTS, ids, cfg)
     assert level.tolist() == [True, False, False, False, False]
 
 
@@ -385,8 +386,9 @@ def _ground_scene(colours: list, extra_returns: list = ()) -> tuple:
         image[:, i * width: (i + 1) * width] = colour
     mask = np.zeros((HEIGHT, WIDTH), np.uint8)
     mask[:, : width // 2] = 1
-    level = level_segments(xyz, CALIB, CONTACTS, ids, cfg)
-    lidar = lidar_pixels(xyz, CALIB, CONTACTS, segments.max_height_m)
+    scan = project_scan(xyz, CALIB)
+    level = level_segments(scan, CONTACTS, ids, cfg)
+    lidar = lidar_pixels(scan, (HEIGHT, WIDTH), CONTACTS, segments.max_height_m)
     return image, mask, level, lidar, ids, cfg, segments
 
 

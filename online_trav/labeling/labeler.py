@@ -26,6 +26,7 @@ from online_trav.labeling.segments import (
     grow_to_segments,
     level_segments,
     lidar_pixels,
+    project_scan,
     row_pieces,
     segment_labels,
     trim_raised_segments,
@@ -158,7 +159,8 @@ def _grown(
     the returns project and which are raised; the pixels gained less those trimmed. A
     frame's segments are made once per ``segment_cache``."""
     start = time.perf_counter()
-    lidar = lidar_pixels(frame.scan[:, :3], frame.calibration, kept, lab.segments.max_height_m)
+    scan = project_scan(frame.scan[:, :3], frame.calibration)
+    lidar = lidar_pixels(scan, mask.shape, kept, lab.segments.max_height_m)
     cache = {} if segment_cache is None else segment_cache
     if frame.index not in cache:
         cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
@@ -169,7 +171,7 @@ def _grown(
     info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar, ids)
     if lab.ground.enabled:
         pieces = row_pieces(ids, lab.ground.row_bands)
-        level = level_segments(frame.scan[:, :3], frame.calibration, kept, pieces, lab.ground)
+        level = level_segments(scan, kept, pieces, lab.ground)
         info["ground_pixels"] = grow_to_ground(
             frame.image, mask, level, lidar, pieces, lab.ground, lab.segments
         )

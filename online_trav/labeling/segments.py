@@ -42,18 +42,30 @@ def _heights_above(points: np.ndarray, contacts: np.ndarray) -> np.ndarray:
     return points[:, 2] - np.c_[points[:, :2], np.ones(len(points))] @ plane
 
 
-def lidar_pixels(
-    xyz: np.ndarray, calibration: Calibration, contacts: np.ndarray, max_height_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(pixels a LiDAR return projects to, those whose return lies more than
-    ``max_height_m`` above the plane fitted to the wheel contacts), as H x W masks."""
-    h, w = calibration.height, calibration.width
-    hit, raised = np.zeros(h * w, bool), np.zeros(h * w, bool)
+def project_scan(xyz: np.ndarray, calibration: Calibration) -> tuple[np.ndarray, np.ndarray]:
+    """(the returns in front of the camera and inside the image, N x 3 float64; the pixel
+    (column, row) each projects to, N x 2 int64): projected once for the LiDAR tests of a
+    frame (``lidar_pixels``, ``level_segments``)."""
     uv, _, idx = calibration.project(xyz)
-    if len(contacts) < 3 or not len(idx):
+    return xyz[idx].astype(np.float64), uv.astype(np.int64)
+
+
+def lidar_pixels(
+    scan: tuple[np.ndarray, np.ndarray],
+    shape: tuple[int, int],
+    contacts: np.ndarray,
+    max_height_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(pixels a LiDAR return of ``scan`` (``project_scan``) projects to, those whose return
+    lies more than ``max_height_m`` above the plane fitted to the wheel contacts), as
+    ``shape`` (H x W) masks."""
+    h, w = shape
+    hit, raised = np.zeros(h * w, bool), np.zeros(h * w, bool)
+    points, uv = scan
+    if len(contacts) < 3 or not len(points):
         return hit.reshape(h, w), raised.reshape(h, w)
-    height = _heights_above(xyz[idx], contacts)
-    pixel = uv[:, 1].astype(np.int64) * w + uv[:, 0].astype(np.int64)
+    height = _heights_above(points, contacts)
+    pixel = uv[:, 1] * w + uv[:, 0]
     hit[pixel] = True
     raised[pixel[height > max_height_m]] = True
     return hit.reshape(h, w), raised.reshape(h, w)
@@ -130,26 +142,25 @@ def grow_to_segments(
 
 
 def level_segments(
-    xyz: np.ndarray,
-    calibration: Calibration,
+    scan: tuple[np.ndarray, np.ndarray],
     contacts: np.ndarray,
     ids: np.ndarray,
     cfg: GroundConfig,
 ) -> np.ndarray:
-    """Per segment id, whether the LiDAR sees it as ground the wheels could drive on: at
+    """Per segment id, whether the LiDAR (``scan``, ``project_scan``) sees it as ground the
+    wheels could drive on: at
     least ``cfg.min_hits`` returns within ``cfg.max_range_m``, ``cfg.min_share`` of them
     within ``cfg.tolerance_m`` of the wheel contacts' plane, and the segment's own plane
     (least squares over its returns) no steeper than ``cfg.max_slope_deg`` and no rougher
     than ``cfg.max_roughness_m``: a bank beside a graded trail meets the wheels' height at
     its foot, and a rock field can lie level on average."""
     count = int(ids.max()) + 1
-    uv, _, idx = calibration.project(xyz)
-    points = xyz[idx].astype(np.float64)
+    points, uv = scan
     near = np.hypot(points[:, 0], points[:, 1]) <= cfg.max_range_m
     points, uv = points[near], uv[near]
     if len(contacts) < 3 or not len(points):
         return np.zeros(count, bool)
-    seg = ids[uv[:, 1].astype(np.int64), uv[:, 0].astype(np.int64)]
+    seg = ids[uv[:, 1], uv[:, 0]]
 
     def total(values: np.ndarray) -> np.ndarray:
         return np.bincount(seg, weights=values, minlength=count)
