@@ -264,6 +264,8 @@ def test_background_trainer_runs_beside_the_foreground(tmp_path):
     for frame in open_source(SOURCE, config, stop=20):
         predictions.append(session.push(frame))
         time.sleep(0.05)  # give the trainer thread time, as a sensor rate would
+    session.drain()  # every pushed frame's bookkeeping is done, before close flushes
+    assert session.stats.frames == session.stats.posed == 20
     summary = session.close()
     assert summary["trainer_steps"] > 0 and summary["lockstep"] is None
     assert (tmp_path / "run" / "online_checkpoint.pt").is_file()

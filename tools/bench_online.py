@@ -9,6 +9,12 @@ time per frame split into prediction, prequential evaluation, odometry, labeling
 insert and viewer (p50/p95, ``foreground_ms``), with and without the trainer beside it. It
 runs on ``online.device`` (the GPU when torch sees one).
 
+The runs without the trainer also give what the foreground costs the machine:
+``foreground_cpu_ms_per_frame``, the CPU time of the process and of its KISS-ICP child over
+the measured frames, split by thread (the predictor on the main thread, less the source's
+reading; the odometry and bookkeeping threads; torch's worker pool; the KISS-ICP process).
+Wall times overlap and include waits; CPU time is what the trainer cannot have.
+
 Frames are pushed at the sensor rate (as on a vehicle, with the session's real-time pacing
 settings: bookkeeping threads, a nice trainer), so the trainer has the time between
 frames; latency percentiles and rates are medians over runs. For each kind of step (head
@@ -26,10 +32,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
@@ -50,9 +58,13 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
     with tempfile.TemporaryDirectory(prefix="bench-online-") as run:
         session = Session(config, Path(run), realtime=True)
         pacer = RealtimePacer(stale_after_s=float("inf"))
-        latencies, start = [], None
+        latencies, start, reading_s = [], None, 0.0
         src = open_source(source, config, stop=frames)
-        for frame in tqdm(src, total=len(src), desc="bench", unit="frame", leave=False):
+        frames_in = iter(src)
+        for _ in tqdm(range(len(src)), desc="bench", unit="frame", leave=False):
+            began = time.thread_time()
+            frame = next(frames_in)
+            read = time.thread_time() - began
             if session.stats.first_push is None:  # the predictor's trace, as stream does it
                 session.warm_up(frame)
             pacer.wait(frame.time)
@@ -60,9 +72,14 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
             trainer = session.trainer
             if start is None and (trainer.steps > 0 if train else frame.index >= first):
                 start = {"time": time.monotonic(), "head": trainer.head_steps,
-                         "encoder": trainer.encoder_steps, "frame": session.stats.frames - 1}
+                         "encoder": trainer.encoder_steps, "frame": session.stats.frames - 1,
+                         "cpu": cpu_by_thread()}
+            elif start is not None:
+                reading_s += read
             if start is not None:
                 latencies.append(prediction.latency_ms)
+        session.drain()  # the last frames' bookkeeping, so that its CPU is all counted
+        cpu = cpu_by_thread()
         wall = time.monotonic() - start["time"]
         stages = stage_percentiles(session.stats.stage_ms, start["frame"])
         device = str(session.trainer.device)
@@ -76,6 +93,9 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
         "foreground_ms": stages,
         "device": device,
     }
+    if not train:
+        out["foreground_cpu_ms_per_frame"] = cpu_per_frame(start["cpu"], cpu, reading_s,
+                                                           len(lat) - 1)
     for kind in ("head", "encoder"):
         steps = summary[f"{kind}_steps"] - start[kind]
         out |= {
@@ -85,6 +105,33 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
             f"{kind}_steps_per_frame": steps / wall / rate_hz,
         }
     return out
+
+
+def cpu_by_thread() -> dict[str, float]:
+    """CPU seconds so far of each of this process's threads, by name (torch's unnamed pool
+    threads together), and of its child processes (the KISS-ICP registration)."""
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    process = psutil.Process()
+    seconds: dict[str, float] = {}
+    for thread in process.threads():
+        name = names.get(thread.id, "torch pool")
+        name = {"MainThread": "predictor", "odometry": "odometry thread"}.get(name, name)
+        seconds[name] = seconds.get(name, 0.0) + thread.user_time + thread.system_time
+    children = process.children(recursive=True)
+    seconds["kiss-icp process"] = sum(sum(c.cpu_times()[:2]) for c in children)
+    return seconds
+
+
+def cpu_per_frame(before: dict, after: dict, reading_s: float, frames: int) -> dict:
+    """CPU ms a frame between two ``cpu_by_thread`` readings, the source's reading taken
+    out of the main thread's; ``total`` leaves out the trainer's (idle) thread."""
+    per = {k: (after[k] - before.get(k, 0.0)) * 1e3 / frames for k in after}
+    per["predictor"] -= reading_s * 1e3 / frames
+    per["source reading"] = reading_s * 1e3 / frames
+    per = {k: round(v, 2) for k, v in per.items()}
+    per["total"] = round(sum(v for k, v in per.items()
+                             if k not in ("online-trainer", "source reading")), 2)
+    return per
 
 
 def _median_stages(runs: list[dict]) -> dict:
@@ -125,6 +172,11 @@ def main() -> None:
         # viewer and their total, with the trainer running and with it idle
         "foreground_ms": _median_stages(runs),
         "foreground_ms_without_trainer": _median_stages(alone),
+        "foreground_cpu_ms_per_frame": {
+            k: round(statistics.median(r["foreground_cpu_ms_per_frame"].get(k, 0.0)
+                                       for r in alone), 2)
+            for k in alone[0]["foreground_cpu_ms_per_frame"]
+        },
     }
     for key in ("head_step_rate", "encoder_step_rate", "head_steps_per_s",
                 "encoder_steps_per_s", "head_steps_per_frame", "encoder_steps_per_frame"):

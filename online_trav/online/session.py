@@ -208,6 +208,13 @@ class Session:
         version = info.version if info is not None else None
         return Prediction(frame.index, score, version, pose, latency, labeled, info)
 
+    def drain(self) -> None:
+        """Wait until the bookkeeping of every frame pushed so far is done (with background
+        bookkeeping: its pose, labels and replay inserts)."""
+        for worker in (self._odometer, self._bookkeeper):  # the odometer feeds the other
+            if worker is not None:
+                worker.join()
+
     def _locate(self, flight: InFlight) -> None:
         """The odometry thread: the frame's pose, then the rest to the bookkeeping thread."""
         self._pose(flight)

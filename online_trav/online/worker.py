@@ -35,6 +35,10 @@ class OrderedWorker:
         self.raise_if_failed()
         self._queue.put((call, args))
 
+    def join(self) -> None:
+        """Wait until every call submitted so far has run."""
+        self._queue.join()
+
     def close(self) -> None:
         """Run what is queued, then stop the thread."""
         if self._thread.is_alive():
