@@ -174,7 +174,7 @@ class TravModel(nn.Module):
         where the score is the local branch's alone, without running the encoder."""
         if self.reads_cells:
             return self.score_with_features(images)[0]
-        with evaluating(self):
+        with evaluating(self.local):  # the branch alone: the whole model's eval() is 1.6 ms
             local = torch.sigmoid(self.local(self.prepare(images)))
         return _resized(local, image_size(images)).clamp(0.0, 1.0).cpu()
 
