@@ -76,8 +76,9 @@ def _lidar_counts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per segment id (flattened ids), its LiDAR-hit pixels and the raised ones among them."""
     count = int(flat_ids.max()) + 1
-    hit = np.bincount(flat_ids, weights=lidar[0].ravel(), minlength=count)
-    raised = np.bincount(flat_ids, weights=lidar[1].ravel(), minlength=count)
+    # over the few hit pixels, not weights over the whole image (a third of the time)
+    hit = np.bincount(flat_ids[np.flatnonzero(lidar[0])], minlength=count)
+    raised = np.bincount(flat_ids[np.flatnonzero(lidar[1])], minlength=count)
     return hit, raised
 
 
@@ -102,8 +103,8 @@ def _strip_covered(
     positive in ``mask``, and its positive pixels."""
     flat = mask.ravel()
     count = int(flat_ids.max()) + 1
-    positive = np.bincount(flat_ids, weights=flat == 1, minlength=count)
-    valid = np.bincount(flat_ids, weights=flat != IGNORE, minlength=count)
+    positive = np.bincount(flat_ids[flat == 1], minlength=count).astype(np.float64)
+    valid = np.bincount(flat_ids[flat != IGNORE], minlength=count)
     return positive >= fraction * np.maximum(valid, 1), positive
 
 
