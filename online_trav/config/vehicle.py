@@ -22,7 +22,11 @@ class OdometryConfig(Section):
         description="ICP stops when a step's pose update is smaller than this (KISS-ICP: 1e-4)",
     )
     max_num_threads: int = Field(
-        0, ge=0, description="threads of KISS-ICP's registration (0: every core)"
+        1,
+        ge=0,
+        description="threads of KISS-ICP's registration (0: every core); one costs less CPU"
+        " a scan (13 to 16 ms against 16 to 20 with two, 28 k returns on 2 cores), which"
+        " the trainer gets",
     )
     deskew: bool = Field(True, description="deskew scans that carry per-point times")
     max_speed_mps: float = Field(
