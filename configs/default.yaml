@@ -26,7 +26,7 @@ odometry:
   min_range: 0.0
   max_points_per_voxel: 20
   convergence_criterion: 0.005  # ICP stops when a step's pose update is smaller than this (KISS-ICP: 1e-4)
-  max_num_threads: 0  # threads of KISS-ICP's registration (0: every core)
+  max_num_threads: 1  # threads of KISS-ICP's registration (0: every core); one costs less CPU a scan (13 to 16 ms against 16 to 20 with two, 28 k returns on 2 cores), which the trainer gets
   deskew: true  # deskew scans that carry per-point times
   max_speed_mps: 40.0  # a step faster than this is reported as an implausible jump
   max_turn_rate_dps: 180.0  # a turn faster than this (deg/s) is reported as a jump
@@ -157,10 +157,10 @@ labeling:
     roi_margin_deg: 2.0  # angular margin around the contacts of the returns examined
   segments:
     enabled: true  # grow positives to their segments (False: the paper's strips alone, configs/paper.yaml)
-    scale: 100.0  # Felzenszwalb's scale at the reduced size: larger, larger segments
+    scale: 70.0  # Felzenszwalb's scale at the reduced size: larger, larger segments
     sigma: 0.8  # Gaussian smoothing before segmenting (px)
-    min_size: 15  # smallest segment at the reduced size (px)
-    downscale: 0.5  # image size the segments are made at, as a fraction
+    min_size: 7  # smallest segment at the reduced size (px)
+    downscale: 0.35  # image size the segments are made at, as a fraction (0.5 took twice the time of a label's segmentation for 0.024 more recall)
     min_positive_fraction: 0.3  # share of a segment's valid pixels that must be positive
     max_height_m: 0.3  # a return this far above the wheels' ground plane is raised (m)
     max_raised_share: 0.05  # share of a segment's LiDAR-hit pixels that may be raised

@@ -298,7 +298,7 @@ def test_strips_grow_over_the_surface_they_lie_on_and_no_further():
     before = int((mask == 1).sum())
     added = grow_to_segments(image, mask, Config().labeling.segments)
     assert added > 0 and added == int((mask == 1).sum()) - before
-    assert (mask[4:, 44:84] == 1).all()  # segments are made at half size: edges blur
+    assert (mask[4:, 48:80] == 1).all()  # segments are made at a third of the size: edges blur
     assert (mask[4:, :36] == 0).all() and (mask[4:, 92:] == 0).all()
     assert (mask[:4] == IGNORE).all()
     strip = np.zeros((96, 128), np.uint8)

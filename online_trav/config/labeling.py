@@ -81,12 +81,16 @@ class SegmentsConfig(Section):
         " configs/paper.yaml)",
     )
     scale: float = Field(
-        100.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"
+        70.0, gt=0, description="Felzenszwalb's scale at the reduced size: larger, larger segments"
     )
     sigma: float = Field(0.8, ge=0, description="Gaussian smoothing before segmenting (px)")
-    min_size: int = Field(15, ge=1, description="smallest segment at the reduced size (px)")
+    min_size: int = Field(7, ge=1, description="smallest segment at the reduced size (px)")
     downscale: float = Field(
-        0.5, gt=0, le=1, description="image size the segments are made at, as a fraction"
+        0.35,
+        gt=0,
+        le=1,
+        description="image size the segments are made at, as a fraction (0.5 took twice the"
+        " time of a label's segmentation for 0.024 more recall)",
     )
     min_positive_fraction: float = Field(
         0.3, gt=0, le=1, description="share of a segment's valid pixels that must be positive"
