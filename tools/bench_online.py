@@ -13,7 +13,11 @@ The runs without the trainer also give what the foreground costs the machine:
 ``foreground_cpu_ms_per_frame``, the CPU time of the process and of its KISS-ICP child over
 the measured frames, split by thread (the predictor on the main thread, less the source's
 reading; the odometry and bookkeeping threads; torch's worker pool; the KISS-ICP process).
-Wall times overlap and include waits; CPU time is what the trainer cannot have.
+Wall times overlap and include waits; CPU time is what the trainer cannot have. The
+speed of a shared machine moves by half from one minute to the next, so each of those runs
+also times a fixed reference workload (``reference_cpu_ms``: numpy, OpenCV and torch work
+of the foreground's kinds, the same in every version of the code) before and after it, and
+``foreground_cpu_per_reference`` divides the one by the other: compare code by that.
 
 Frames are pushed at the sensor rate (as on a vehicle, with the session's real-time pacing
 settings: bookkeeping threads, a nice trainer), so the trainer has the time between
@@ -36,8 +40,10 @@ import threading
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import psutil
+import torch
 from bench_output import emit  # tools/ is on sys.path when run as a script
 from tqdm import tqdm
 
@@ -52,9 +58,11 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
     """One paced stream. With ``train`` the figures count from the trainer's first step
     (about frame 110, once labels exist; hence 250 frames by default); without, the trainer
     never becomes ready and they count from frame ``first``."""
+    reference = None
     if not train:  # the same session and foreground work, with a trainer that never steps
         config = config.model_copy(deep=True)
         config.online.min_frames = 10**9
+        reference = reference_cpu_ms()
     with tempfile.TemporaryDirectory(prefix="bench-online-") as run:
         session = Session(config, Path(run), realtime=True)
         pacer = RealtimePacer(stale_after_s=float("inf"))
@@ -94,8 +102,10 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
         "device": device,
     }
     if not train:
-        out["foreground_cpu_ms_per_frame"] = cpu_per_frame(start["cpu"], cpu, reading_s,
-                                                           len(lat) - 1)
+        cpu = cpu_per_frame(start["cpu"], cpu, reading_s, len(lat) - 1)
+        reference = (reference + reference_cpu_ms()) / 2
+        out |= {"foreground_cpu_ms_per_frame": cpu, "reference_cpu_ms": round(reference, 3),
+                "foreground_cpu_per_reference": round(cpu["total"] / reference, 3)}
     for kind in ("head", "encoder"):
         steps = summary[f"{kind}_steps"] - start[kind]
         out |= {
@@ -105,6 +115,26 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
             f"{kind}_steps_per_frame": steps / wall / rate_hz,
         }
     return out
+
+
+def reference_cpu_ms(repeats: int = 5) -> float:
+    """CPU ms of a fixed workload on this thread (sorting, blurring, colour conversion, a
+    small convolution, a bincount), the median of ``repeats``: the machine's speed now."""
+    rng = np.random.default_rng(0)
+    values, image = rng.random(200_000), rng.integers(0, 256, (192, 512, 3), dtype=np.uint8)
+    batch = torch.from_numpy(rng.random((1, 16, 112, 304), dtype=np.float32))
+    weight = torch.from_numpy(rng.random((16, 16, 3, 3), dtype=np.float32))
+    ids = rng.integers(0, 3000, image.shape[0] * image.shape[1])
+    times = []
+    for _ in range(repeats):
+        began = time.thread_time()
+        np.sort(values)
+        cv2.cvtColor(cv2.GaussianBlur(image, (5, 5), 1.0), cv2.COLOR_RGB2LAB)
+        with torch.inference_mode():
+            torch.nn.functional.conv2d(batch, weight, padding=1)
+        np.bincount(ids, weights=image[..., 0].ravel(), minlength=3000)
+        times.append((time.thread_time() - began) * 1e3)
+    return statistics.median(times)
 
 
 def cpu_by_thread() -> dict[str, float]:
@@ -172,6 +202,9 @@ def main() -> None:
         # viewer and their total, with the trainer running and with it idle
         "foreground_ms": _median_stages(runs),
         "foreground_ms_without_trainer": _median_stages(alone),
+        "foreground_cpu_per_reference": statistics.median(
+            r["foreground_cpu_per_reference"] for r in alone
+        ),
         "foreground_cpu_ms_per_frame": {
             k: round(statistics.median(r["foreground_cpu_ms_per_frame"].get(k, 0.0)
                                        for r in alone), 2)
