@@ -87,7 +87,7 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
             if start is not None:
                 latencies.append(prediction.latency_ms)
         session.drain()  # the last frames' bookkeeping, so that its CPU is all counted
-        cpu = cpu_by_thread()
+        cpu_at_end = cpu_by_thread()
         wall = time.monotonic() - start["time"]
         stages = stage_percentiles(session.stats.stage_ms, start["frame"])
         device = str(session.trainer.device)
@@ -102,7 +102,7 @@ def one_run(source: str, frames: int, config, rate_hz: float, train: bool, first
         "device": device,
     }
     if not train:
-        cpu = cpu_per_frame(start["cpu"], cpu, reading_s, len(lat) - 1)
+        cpu = cpu_per_frame(start["cpu"], cpu_at_end, reading_s, len(lat) - 1)
         reference = (reference + reference_cpu_ms()) / 2
         out |= {"foreground_cpu_ms_per_frame": cpu, "reference_cpu_ms": round(reference, 3),
                 "foreground_cpu_per_reference": round(cpu["total"] / reference, 3)}

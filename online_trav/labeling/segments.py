@@ -76,7 +76,7 @@ def _lidar_counts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per segment id (flattened ids), its LiDAR-hit pixels and the raised ones among them."""
     count = int(flat_ids.max()) + 1
-    # over the few hit pixels, not weights over the whole image (a third of the time)
+    # over the few hit pixels, not weights over the whole image (an eighth of the time)
     hit = np.bincount(flat_ids[np.flatnonzero(lidar[0])], minlength=count)
     raised = np.bincount(flat_ids[np.flatnonzero(lidar[1])], minlength=count)
     return hit, raised
@@ -103,7 +103,7 @@ def _strip_covered(
     positive in ``mask``, and its positive pixels."""
     flat = mask.ravel()
     count = int(flat_ids.max()) + 1
-    positive = np.bincount(flat_ids[flat == 1], minlength=count).astype(np.float64)
+    positive = np.bincount(flat_ids[flat == 1], minlength=count)
     valid = np.bincount(flat_ids[flat != IGNORE], minlength=count)
     return positive >= fraction * np.maximum(valid, 1), positive
 
