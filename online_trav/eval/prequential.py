@@ -87,18 +87,19 @@ def _merged(hists, bins: int) -> ScoreHistogram:
     return total
 
 
-class RowWindow:
-    """Within-row counts of the last ``frames`` frames: a frame's counts are added when it
-    comes and subtracted when it leaves, so a frame costs two small sums however long the
-    window (merging the queue each frame would cost the window's length)."""
+class CountWindow:
+    """The counts of the last ``frames`` frames, summed into ``total`` (a ``RowHistogram`` or
+    a ``ScoreHistogram``): a frame's (negatives, positives) are added when it comes and
+    subtracted when it leaves, so a frame costs two small sums however long the window
+    (merging the queue each frame would cost the window's length)."""
 
-    def __init__(self, frames: int, bins: int) -> None:
+    def __init__(self, frames: int, total: RowHistogram | ScoreHistogram) -> None:
         self.frames = frames
-        self.queue: deque[np.ndarray] = deque()
-        self.total = RowHistogram(bins)
+        self.queue: deque = deque()
+        self.total = total
 
-    def push(self, counts: np.ndarray) -> None:
-        """A frame's ``cell_counts``."""
+    def push(self, counts) -> None:
+        """A frame's (negatives, positives): ``cell_counts``, or a histogram's pair."""
         self.queue.append(counts)
         self.total.add_counts(counts[1], counts[0])
         if len(self.queue) > self.frames:
@@ -121,15 +122,26 @@ class Segment:
     prior: ScoreHistogram
     recent: deque
     rows: RowHistogram
-    row_window: RowWindow
-    row_tail: RowWindow
-    row_recent: RowWindow  # the short window that recovery is measured on
+    row_window: CountWindow
+    row_tail: CountWindow
+    row_recent: CountWindow  # the short window that recovery is measured on
+    score_window: tuple[CountWindow, CountWindow]  # the model's and the row prior's
+    score_tail: CountWindow  # the model's
     locations: LocationPairs  # its windows: WINDOW, TAIL and RECENT
     end: int = 0
     frames: int = 0
     best_tail_auroc: float | None = None  # best AUROC of any full tail-length window
     best_tail_within_row_auroc: float | None = None  # and best within-row AUROC
     best_tail_position_free_auroc: float | None = None  # and best position-free AUROC
+
+    def add_scores(self, pair: tuple[ScoreHistogram, ScoreHistogram]) -> None:
+        """A frame's coarse histograms (model, row prior) onto its recent frames, and into
+        the running sums of the window and the tail (merging the window's frames each
+        frame took a millisecond)."""
+        self.recent.append(pair)
+        for window, hist in zip(self.score_window, pair, strict=True):
+            window.push((hist.neg, hist.pos))
+        self.score_tail.push((pair[0].neg, pair[0].pos))
 
     def add_rows(self, cells: np.ndarray, coarse: np.ndarray) -> None:
         """A frame's within-row cells for the segment, and its coarse counts (int32: one
@@ -140,7 +152,7 @@ class Segment:
             window.push(coarse)
 
     @property
-    def row_windows(self) -> tuple[RowWindow, ...]:
+    def row_windows(self) -> tuple[CountWindow, ...]:
         return self.row_window, self.row_tail, self.row_recent
 
 
@@ -170,13 +182,21 @@ class Prequential:
             prior=ScoreHistogram(self.bins),
             recent=deque(maxlen=max(self.window, self.tail)),
             rows=RowHistogram(self.row_bins, self.rows),
-            row_window=RowWindow(self.window, self.window_row_bins),
-            row_tail=RowWindow(self.tail, self.window_row_bins),
-            row_recent=RowWindow(self.recovery_window, self.window_row_bins),
+            row_window=self._row_window(self.window),
+            row_tail=self._row_window(self.tail),
+            row_recent=self._row_window(self.recovery_window),
+            score_window=(self._score_window(self.window), self._score_window(self.window)),
+            score_tail=self._score_window(self.tail),
             locations=LocationPairs(
                 (self.window, self.tail, self.recovery_window), self.sampler.locations
             ),
         )
+
+    def _row_window(self, frames: int) -> CountWindow:
+        return CountWindow(frames, RowHistogram(self.window_row_bins))
+
+    def _score_window(self, frames: int) -> CountWindow:
+        return CountWindow(frames, ScoreHistogram(self.window_bins))
 
     def add(
         self, index: int, condition: str | None, score: np.ndarray, gt: np.ndarray, version: int
@@ -193,10 +213,9 @@ class Prequential:
         seg.locations.push(*self.sampler.sample(score, gt))
         seg.frames += 1
         seg.end = index
-        recent = list(seg.recent)
-        if len(recent) >= self.tail:  # a stable segment ends near its best window
-            self._best_tail(seg, recent)
-        self.series.append(self._series_row(index, condition, version, seg, recent))
+        if len(seg.recent) >= self.tail:  # a stable segment ends near its best window
+            self._best_tail(seg)
+        self.series.append(self._series_row(index, condition, version, seg))
 
     def _add_scores(self, seg: Segment, score: np.ndarray, gt: np.ndarray) -> None:
         """The frame's score and row-prior counts into the segment's and the overall fine
@@ -218,7 +237,7 @@ class Prequential:
                 window.add_counts(*(c.reshape(-1, ratio).sum(axis=1) for c in counts))
             else:
                 window.add_counts(*count(self.window_bins))
-        seg.recent.append(small)
+        seg.add_scores(small)
 
     def _add_within_row(self, seg: Segment, score: np.ndarray, gt: np.ndarray) -> None:
         """Within-row: fine cells for the segment, coarse counts for its window and tail."""
@@ -229,10 +248,10 @@ class Prequential:
             coarse = row_cells(score, gt, self.rows, self.window_row_bins)
         seg.add_rows(cells, cell_counts(coarse, self.rows, self.window_row_bins))
 
-    def _best_tail(self, seg: Segment, recent: list) -> None:
+    def _best_tail(self, seg: Segment) -> None:
         """Raise the segment's best tail AUROC, within-row and position-free AUROC to the
         last full tail's."""
-        tail = _metrics(_merged((w[0] for w in recent[-self.tail :]), self.window_bins))
+        tail = _metrics(seg.score_tail.total)
         seg.best_tail_auroc = _best(seg.best_tail_auroc, tail and tail["auroc"])
         seg.best_tail_within_row_auroc = _best(
             seg.best_tail_within_row_auroc, seg.row_tail.total.auroc()
@@ -241,13 +260,10 @@ class Prequential:
             seg.best_tail_position_free_auroc, seg.locations.auroc(TAIL)
         )
 
-    def _series_row(
-        self, index: int, condition: str, version: int, seg: Segment, recent: list
-    ) -> dict:
+    def _series_row(self, index: int, condition: str, version: int, seg: Segment) -> dict:
         """The series row of frame ``index``: the running figures over the last window."""
-        window = recent[-self.window :]
-        run = _metrics(_merged((w[0] for w in window), self.window_bins))
-        run_prior = _metrics(_merged((w[1] for w in window), self.window_bins))
+        model, prior = seg.score_window
+        run, run_prior = _metrics(model.total), _metrics(prior.total)
         return {
             "frame": index,
             "condition": condition,
@@ -262,7 +278,7 @@ class Prequential:
                 seg.locations.filled(RECENT), lambda: seg.locations.auroc(RECENT)
             ),
             "reference_auroc": run_prior and run_prior["auroc"],
-            "window_frames": len(window),
+            "window_frames": len(model.queue),
         }
 
     def _recent(self, frames: int, auroc: Callable[[], float | None]) -> float | None:

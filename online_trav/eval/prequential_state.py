@@ -96,7 +96,8 @@ def load(config: Config, path: Path) -> Prequential:
         seg.prior.add_counts(*arrays[f"{i}/prior"])
         if arrays[f"{i}/rows"].size:
             seg.rows.add_counts(*arrays[f"{i}/rows"])
-        seg.recent.extend(tuple(_hist(c) for c in pair) for pair in arrays[f"{i}/recent"])
+        for pair in arrays[f"{i}/recent"]:
+            seg.add_scores(tuple(_hist(c) for c in pair))
         for counts in arrays[f"{i}/coarse"]:  # each window keeps its own last frames
             for window in seg.row_windows:
                 window.push(counts)
