@@ -22,6 +22,7 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
 from online_trav.labeling.segments import (
+    SegmentColours,
     grow_to_ground,
     grow_to_segments,
     level_segments,
@@ -146,25 +147,44 @@ def _contacts(
     return contacts, in_view, visible, noise
 
 
+@dataclass
+class FrameSegments:
+    """What every label of a frame shares, made at its first: the image's segments (ids),
+    the colours of their pieces by row band (``labeling.ground``) and the scan projected
+    into the image. The segments were 26 of the 31 ms of a label."""
+
+    ids: np.ndarray
+    colours: SegmentColours | None
+    scan: tuple[np.ndarray, np.ndarray]
+
+    @classmethod
+    def of(cls, frame: Frame, lab: LabelingConfig) -> FrameSegments:
+        ids = segment_labels(frame.image, lab.segments).astype(np.int32)
+        colours = None
+        if lab.ground.enabled:
+            colours = SegmentColours(frame.image, row_pieces(ids, lab.ground.row_bands))
+        return cls(ids, colours, project_scan(frame.scan[:, :3], frame.calibration))
+
+
 def _grown(
     frame: Frame,
     mask: np.ndarray,
     kept: np.ndarray,
     lab: LabelingConfig,
     info: dict,
-    segment_cache: dict[int, np.ndarray] | None,
+    segment_cache: dict[int, FrameSegments] | None,
 ) -> int:
     """Trim the strips in ``mask`` off the segments that stand above the plane of the kept
     contacts (K x 3), then grow them over the segments they mostly cover, told by where
     the returns project and which are raised; the pixels gained less those trimmed. A
-    frame's segments are made once per ``segment_cache``."""
+    frame's ``FrameSegments`` are made once per ``segment_cache``."""
     start = time.perf_counter()
-    scan = project_scan(frame.scan[:, :3], frame.calibration)
-    lidar = lidar_pixels(scan, mask.shape, kept, lab.segments.max_height_m)
     cache = {} if segment_cache is None else segment_cache
     if frame.index not in cache:
-        cache[frame.index] = segment_labels(frame.image, lab.segments).astype(np.int32)
-    ids = cache[frame.index]
+        cache[frame.index] = FrameSegments.of(frame, lab)
+    shared = cache[frame.index]
+    ids, scan = shared.ids, shared.scan
+    lidar = lidar_pixels(scan, mask.shape, kept, lab.segments.max_height_m)
     share = lab.segments.trim_raised_share
     trimmed = 0 if share is None else trim_raised_segments(mask, lidar, ids, share)
     info["trimmed_pixels"] = trimmed
@@ -173,7 +193,7 @@ def _grown(
         pieces = row_pieces(ids, lab.ground.row_bands)
         level = level_segments(scan, kept, pieces, lab.ground)
         info["ground_pixels"] = grow_to_ground(
-            frame.image, mask, level, lidar, pieces, lab.ground, lab.segments
+            frame.image, mask, level, lidar, pieces, lab.ground, lab.segments, shared.colours
         )
     info["timing_ms"]["segments"] = _ms(start)
     return info["grown_pixels"] + info["ground_pixels"] - trimmed
@@ -195,7 +215,7 @@ def label_frame(
     config: Config,
     min_future: int = 1,
     detail: bool = False,
-    segment_cache: dict[int, np.ndarray] | None = None,
+    segment_cache: dict[int, FrameSegments] | None = None,
 ) -> LabeledFrame:
     """Label ``frame`` from its own scan and the poses after it (F x 4 x 4, ``T_world_lidar``).
 
@@ -206,8 +226,7 @@ def label_frame(
     (``positive_pixels``, ``positive_fraction`` of the valid area), stage times in
     ``timing_ms``, and ``reason`` (None for a full label). With ``detail``,
     ``info["detail"]`` holds a ``LabelDetail`` for the viewer. ``segment_cache`` (frame
-    index -> segment ids) keeps a frame's image segments for its next label: the segments
-    depend on the image alone, and they were 26 of the 31 ms of a label.
+    index -> ``FrameSegments``) keeps what a frame's next label shares with this one.
     """
     lab = config.labeling
     future = np.asarray(future, dtype=np.float64).reshape(-1, 4, 4)
@@ -260,7 +279,7 @@ class Labeler:
         self.provisional_horizon = config.labeling.provisional_frames if provisional else 0
         self.buffer = TrajectoryBuffer(config.labeling, self.provisional_horizon)
         self.unlabeled_around_jumps = 0
-        self._segments: dict[int, np.ndarray] = {}  # of frames whose final label is to come
+        self._segments: dict[int, FrameSegments] = {}  # of frames whose final label is to come
         self._last_posed: tuple[float, np.ndarray] | None = None
         if config.labeling.denoise.enabled:
             # now, not at the first label: the import takes 1.4 s and holds the GIL, which

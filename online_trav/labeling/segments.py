@@ -211,6 +211,18 @@ def _segment_means(flat_ids: np.ndarray, image: np.ndarray, count: int) -> np.nd
     )
 
 
+class SegmentColours:
+    """Each segment's mean colour, in RGB and in CIELAB: they depend on the image and its
+    segments alone, so a frame's provisional and final labels can share them (the two
+    means and the conversion took 2.4 ms of a label)."""
+
+    def __init__(self, image: np.ndarray, ids: np.ndarray) -> None:
+        flat = ids.ravel()
+        count = int(flat.max()) + 1
+        self.rgb = _segment_means(flat, image, count)
+        self.lab = _segment_means(flat, cv2.cvtColor(image, cv2.COLOR_RGB2LAB), count)
+
+
 def _gaps(values: np.ndarray, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
     """len(rows) x len(columns): the distance of values[row] from values[column]."""
     return np.linalg.norm(values[rows, None] - values[None, columns], axis=2)
@@ -224,6 +236,7 @@ def grow_to_ground(
     ids: np.ndarray,
     cfg: GroundConfig,
     segments: SegmentsConfig,
+    colours: SegmentColours | None = None,
 ) -> int:
     """Mark positive, in place, the unlabeled pixels of every ``level`` segment
     (``level_segments``) with at most ``segments.max_raised_share`` of its LiDAR hits
@@ -232,7 +245,8 @@ def grow_to_ground(
     segment the strips cover for the most part (``segments.min_positive_fraction``), that
     holds ``cfg.min_reference_share`` of the positives and whose colour is at least
     ``cfg.min_reference_chroma`` from grey. The ground the wheels drove on, seen on more of
-    the ground around, where its colour can tell it. Returns how many pixels were added."""
+    the ground around, where its colour can tell it. Returns how many pixels were added.
+    ``colours``: the ``SegmentColours`` of ``image`` and ``ids``, where already made."""
     flat = ids.ravel()
     driven, positive = _strip_covered(flat, mask, segments.min_positive_fraction)
     # the colours of what the wheels mostly drove on, not of a sliver the strips graze
@@ -242,14 +256,14 @@ def grow_to_ground(
     )
     if not len(candidates) or not reference.any():
         return 0
-    hue = _chromaticity(_segment_means(flat, image, len(positive)))
+    colours = colours or SegmentColours(image, ids)
+    hue = _chromaticity(colours.rgb)
     chroma = np.linalg.norm(hue - 1 / 3, axis=1)  # distance from grey
     reference = np.flatnonzero(reference)
     reference = reference[chroma[reference] >= cfg.min_reference_chroma]
     if not len(reference):
         return 0
-    lab = _segment_means(flat, cv2.cvtColor(image, cv2.COLOR_RGB2LAB), len(positive))
-    near = _gaps(lab, candidates, reference) <= cfg.max_colour_distance
+    near = _gaps(colours.lab, candidates, reference) <= cfg.max_colour_distance
     near &= _gaps(hue, candidates, reference) <= cfg.max_hue_gap * chroma[reference]
     grown = np.zeros(len(positive), bool)
     grown[candidates[near.any(axis=1)]] = True
