@@ -348,6 +348,34 @@ def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures
     assert child.icp._process.returncode == 0
 
 
+def test_binned_deskew_moves_returns_where_kiss_icp_does():
+    """deskew.deskew against KISS-ICP's own deskew (its preprocessor, no range limit) on a
+    sweep's returns and times: within 5 mm for motions up to 2 m and 10 degrees a sweep;
+    no motion, or one time for every return, leaves the returns as they are."""
+    from kiss_icp.preprocess import get_preprocessor
+    from scipy.spatial.transform import Rotation
+
+    from online_trav.deskew import deskew
+    from online_trav.odometry import kiss_config
+
+    frame = source("synthetic:unpaved@1", "drift").frame(0, camera=False)
+    points = np.ascontiguousarray(frame.scan[:, :3], dtype=np.float64)
+    times = frame.point_times.astype(np.float64)
+    settings = kiss_config(Config().odometry)
+    settings.data.max_range, settings.data.min_range = 1e9, 0.0
+    kiss = get_preprocessor(settings)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        delta = np.eye(4)
+        delta[:3, :3] = Rotation.from_rotvec(rng.uniform(-0.1, 0.1, 3)).as_matrix()
+        delta[:3, 3] = rng.uniform(-2.0, 2.0, 3)
+        ours, theirs = deskew(points, times, delta), kiss.preprocess(points, times, delta)
+        assert np.abs(theirs - points).max() > 0.5  # the motion moves returns
+        assert np.abs(ours - theirs).max() < 5e-3
+    assert np.array_equal(deskew(points, times, np.eye(4)), points)
+    assert deskew(points, np.zeros(len(points)), delta) is points
+
+
 def test_drift_figures_of_known_errors():
     """odometry.Drift: path from the true positions; worst, last and RMSE of the errors."""
     drift = Drift()
