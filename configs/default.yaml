@@ -28,6 +28,7 @@ odometry:
   convergence_criterion: 0.005  # ICP stops when a step's pose update is smaller than this (KISS-ICP: 1e-4)
   max_num_threads: 1  # threads of KISS-ICP's registration (0: every core); one costs less CPU a scan (13 to 16 ms against 16 to 20 with two, 28 k returns on 2 cores), which the trainer gets
   deskew: true  # deskew scans that carry per-point times
+  scan_stride: 1  # register every Nth scan; the poses between carry on at the last registered motion (KISS-ICP's own prediction); 2 took two thirds of the CPU, a registration over two scans' motion costing more (docs/settings.md)
   max_speed_mps: 40.0  # a step faster than this is reported as an implausible jump
   max_turn_rate_dps: 180.0  # a turn faster than this (deg/s) is reported as a jump
 vehicle:

@@ -57,6 +57,15 @@ def _log(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.solve(v, pose[:3, 3]), omega
 
 
+def power(pose: np.ndarray, fraction: float) -> np.ndarray:
+    """The rigid motion ``fraction`` of the way along ``pose`` (4 x 4) at constant twist."""
+    upsilon, omega = _log(pose)
+    rotation, translation = _exp(fraction * upsilon[None], fraction * omega[None])
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rotation[0], translation[0]
+    return out
+
+
 def deskew(points: np.ndarray, times: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """N x 3 returns moved to the end of their sweep by the motion ``delta`` (4 x 4, the
     last scan-to-scan pose) at each return's time, in ``BINS`` time bins. A sweep whose

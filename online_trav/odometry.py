@@ -15,7 +15,7 @@ from kiss_icp.config import load_config
 from kiss_icp.kiss_icp import KissICP
 
 from online_trav.config import OdometryConfig
-from online_trav.deskew import deskew
+from online_trav.deskew import deskew, power
 from online_trav.frames import Frame
 from online_trav.priority import lower_thread_priority
 
@@ -40,11 +40,13 @@ def kiss_config(settings: OdometryConfig):
 class BinnedDeskewICP(KissICP):
     """``KissICP`` whose sweeps are deskewed by ``deskew.deskew`` (in time bins: the same
     motion model to a millimetre, at half of KISS-ICP's deskew CPU), then registered as
-    sweeps without times."""
+    sweeps without times. ``scans``: how many scans the last registered step spanned
+    (``odometry.scan_stride``), so that a sweep is deskewed by its own share of it."""
 
-    def register_frame(self, frame: np.ndarray, timestamps: np.ndarray):
+    def register_frame(self, frame: np.ndarray, timestamps: np.ndarray, scans: int = 1):
         if len(timestamps):
-            frame = deskew(frame, timestamps, self.last_delta)
+            sweep = self.last_delta if scans == 1 else power(self.last_delta, 1.0 / scans)
+            frame = deskew(frame, timestamps, sweep)
         return super().register_frame(frame, NO_TIMES)
 
 
@@ -92,7 +94,7 @@ def _serve(
 
 
 class ChildICP:
-    """KISS-ICP in a process of its own, with ``KissICP``'s ``register_frame`` and
+    """KISS-ICP in a process of its own, with ``BinnedDeskewICP``'s ``register_frame`` and
     ``last_pose``. Its registration holds the GIL for the whole scan (a Python thread beside
     it ran at 16% of its speed), so on a thread it would stall the predictor; a process
     leaves the interpreter free. A plain ``python -m`` child on pipes of its own, so that
@@ -111,9 +113,9 @@ class ChildICP:
         from_child.close()
         self.last_pose = np.eye(4)
 
-    def register_frame(self, xyz: np.ndarray, times: np.ndarray) -> None:
+    def register_frame(self, xyz: np.ndarray, times: np.ndarray, scans: int = 1) -> None:
         try:
-            pickle.dump((xyz, times), self._requests, protocol=pickle.HIGHEST_PROTOCOL)
+            pickle.dump((xyz, times, scans), self._requests, protocol=pickle.HIGHEST_PROTOCOL)
             self._requests.flush()
             reply = pickle.load(self._replies)
         except (BrokenPipeError, EOFError) as exc:
@@ -158,10 +160,16 @@ class Odometry:
     ) -> None:
         self.settings = settings
         self.icp = (
-            ChildICP(settings, nice) if child_process else BinnedDeskewICP(kiss_config(settings))
+            ChildICP(settings, nice)
+            if child_process
+            else BinnedDeskewICP(kiss_config(settings))
         )
         self.jumps = 0
-        self._last_time: float | None = None
+        self._last_time: float | None = None  # of the last registered scan
+        self._step = np.eye(4)  # the motion between the last two registered scans
+        self._step_s = 0.0  # and the seconds between them
+        self._step_scans = 1  # the scans that step spanned
+        self._skipped = 0  # scans since the last registered one
 
     def close(self) -> None:
         """End the child process, if any."""
@@ -169,18 +177,33 @@ class Odometry:
             self.icp.close()
 
     def update(self, frame: Frame) -> np.ndarray | None:
+        """The frame's pose: registered, or on every ``scan_stride``-th scan only, and the
+        poses between carried on at the last registered motion."""
         if not frame.has_scan:
             return None
+        if self._step_s > 0.0 and self._skipped + 1 < self.settings.scan_stride:
+            self._skipped += 1  # once a registered step gives the motion to carry on at
+            return self._carried_on(frame.time)
+        scans, self._skipped = self._skipped + 1, 0
         xyz = np.ascontiguousarray(frame.scan[:, :3], dtype=np.float64)
         times = NO_TIMES
         if self.settings.deskew and frame.point_times is not None:
             times = np.ascontiguousarray(frame.point_times, dtype=np.float64)
         previous = self.icp.last_pose
-        self.icp.register_frame(xyz, times)
+        self.icp.register_frame(xyz, times, self._step_scans)
         pose = self.icp.last_pose.copy()
-        self._check_jump(frame, np.linalg.inv(previous) @ pose)
+        self._step, self._step_scans = np.linalg.inv(previous) @ pose, scans
+        self._check_jump(frame, self._step)
+        if self._last_time is not None:
+            self._step_s = frame.time - self._last_time
         self._last_time = frame.time
         return pose
+
+    def _carried_on(self, time: float) -> np.ndarray:
+        """The pose at ``time`` after the last registered scan, at the constant motion of the
+        last registered step (KISS-ICP's own prediction for its next scan)."""
+        fraction = (time - self._last_time) / self._step_s
+        return self.icp.last_pose @ power(self._step, fraction)
 
     def _check_jump(self, frame: Frame, delta: np.ndarray) -> None:
         if self._last_time is None:

@@ -348,6 +348,29 @@ def test_kiss_icp_in_a_child_process_gives_the_inline_poses_and_reports_failures
     assert child.icp._process.returncode == 0
 
 
+def test_a_scan_stride_registers_every_nth_scan_and_carries_the_poses_between():
+    """``odometry.scan_stride`` 2: KISS-ICP registers the first two scans (the second gives
+    the motion to carry on at), then every second one, and every scan still gets a pose,
+    within 25 cm of the poses from every scan registered over 24 frames (7 m; the two
+    registrations drift apart by most of that)."""
+    src = source("synthetic:unpaved@24", "drift")
+    frames = [src.frame(i, camera=False) for i in range(24)]
+    every = Odometry(Config().odometry)
+    strided = Odometry(Config().odometry.model_copy(update={"scan_stride": 2}))
+    registered = []
+    register = strided.icp.register_frame
+    strided.icp.register_frame = lambda *a: (registered.append(len(registered)), register(*a))
+    gaps = []
+    for f in frames:
+        before = len(registered)
+        pose = strided.update(f)
+        assert pose is not None and pose.shape == (4, 4)
+        gaps.append(float(np.linalg.norm(pose[:3, 3] - every.update(f)[:3, 3])))
+        assert (len(registered) > before) == (f.index < 2 or f.index % 2 == 1)
+    assert len(registered) == 13
+    assert max(gaps) < 0.25
+
+
 def test_binned_deskew_moves_returns_where_kiss_icp_does():
     """deskew.deskew against KISS-ICP's own deskew (its preprocessor, no range limit) on a
     sweep's returns and times: within 5 mm for motions up to 2 m and 10 degrees a sweep;

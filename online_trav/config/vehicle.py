@@ -29,6 +29,13 @@ class OdometryConfig(Section):
         " the trainer gets",
     )
     deskew: bool = Field(True, description="deskew scans that carry per-point times")
+    scan_stride: int = Field(
+        1,
+        ge=1,
+        description="register every Nth scan; the poses between carry on at the last"
+        " registered motion (KISS-ICP's own prediction); 2 took two thirds of the CPU, a"
+        " registration over two scans' motion costing more (docs/settings.md)",
+    )
     max_speed_mps: float = Field(
         40.0, gt=0, description="a step faster than this is reported as an implausible jump"
     )
