@@ -6,7 +6,8 @@ the sweep: with ``s`` the return's time normalised over the sweep (0 first, 1 la
 exponential a return (3.5 ms of a 28 k-return scan, a third of KISS-ICP's whole time);
 here the sweep is cut into ``BINS`` equal time bins and the returns of a bin share its
 centre's motion, which moves a return by at most half a bin's worth of the sweep's motion
-(under a millimetre at 1.5 m a sweep) from KISS-ICP's place for it, in 1.4 ms.
+from KISS-ICP's place for it (under a millimetre for 1.5 m a sweep; a turn of 0.1 rad a
+sweep adds 5 mm at 100 m), in 1.4 ms.
 """
 
 from __future__ import annotations
@@ -27,12 +28,14 @@ def _hat(w: np.ndarray) -> np.ndarray:
 
 
 def _series(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3, with their limits at t = 0."""
-    small = theta < 1e-9
+    """sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3: below 1e-3 rad by their Taylor series,
+    where the closed forms lose their digits to cancellation."""
+    small = theta < 1e-3
     t = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(t) / t)
-    b = np.where(small, 0.5, (1.0 - np.cos(t)) / t**2)
-    c = np.where(small, 1.0 / 6.0, (t - np.sin(t)) / t**3)
+    t2 = theta**2
+    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / t**2)
+    c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - np.sin(t)) / t**3)
     return a, b, c
 
 

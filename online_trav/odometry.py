@@ -43,8 +43,12 @@ class BinnedDeskewICP(KissICP):
     sweeps without times. ``scans``: how many scans the last registered step spanned
     (``odometry.scan_stride``), so that a sweep is deskewed by its own share of it."""
 
-    def register_frame(self, frame: np.ndarray, timestamps: np.ndarray, scans: int = 1):
-        if len(timestamps):
+    def register_frame(
+        self, frame: np.ndarray, timestamps: np.ndarray, scans: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """KISS-ICP's ``register_frame`` (the deskewed sweep and the points registered),
+        deskewed here where the config asks for it."""
+        if len(timestamps) and self.config.data.deskew:
             sweep = self.last_delta if scans == 1 else power(self.last_delta, 1.0 / scans)
             frame = deskew(frame, timestamps, sweep)
         return super().register_frame(frame, NO_TIMES)
@@ -170,6 +174,7 @@ class Odometry:
         self._step_s = 0.0  # and the seconds between them
         self._step_scans = 1  # the scans that step spanned
         self._skipped = 0  # scans since the last registered one
+        self.last_pose = np.eye(4)  # the pose of the last scan, registered or carried on
 
     def close(self) -> None:
         """End the child process, if any."""
@@ -183,15 +188,19 @@ class Odometry:
             return None
         if self._step_s > 0.0 and self._skipped + 1 < self.settings.scan_stride:
             self._skipped += 1  # once a registered step gives the motion to carry on at
-            return self._carried_on(frame.time)
+            self.last_pose = self._carried_on(frame.time)
+            return self.last_pose.copy()
         scans, self._skipped = self._skipped + 1, 0
         xyz = np.ascontiguousarray(frame.scan[:, :3], dtype=np.float64)
         times = NO_TIMES
         if self.settings.deskew and frame.point_times is not None:
             times = np.ascontiguousarray(frame.point_times, dtype=np.float64)
         previous = self.icp.last_pose
+        # KISS-ICP guesses a step like the last one: the first strided step, two scans
+        # after a one-scan step, starts half a step short, once
         self.icp.register_frame(xyz, times, self._step_scans)
         pose = self.icp.last_pose.copy()
+        self.last_pose = pose.copy()
         self._step, self._step_scans = np.linalg.inv(previous) @ pose, scans
         self._check_jump(frame, self._step)
         if self._last_time is not None:

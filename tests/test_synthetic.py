@@ -399,6 +399,24 @@ def test_binned_deskew_moves_returns_where_kiss_icp_does():
     assert deskew(points, np.zeros(len(points)), delta) is points
 
 
+def test_a_fraction_of_a_rigid_motion_composes_back_to_it():
+    """deskew.power, which shares a strided step out among its scans: two halves make the
+    whole, and a fraction agrees with the matrix exponential of the scaled logarithm, for
+    turns from a microradian to a radian."""
+    from scipy.linalg import expm, logm
+    from scipy.spatial.transform import Rotation
+
+    from online_trav.deskew import power
+
+    for angle in (1e-6, 1e-4, 1e-2, 1.0):
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_rotvec(angle * np.array([0.6, -0.48, 0.64])).as_matrix()
+        pose[:3, 3] = [1.5, -0.2, 0.05]
+        half = power(pose, 0.5)
+        assert np.allclose(half @ half, pose, atol=1e-12)
+        assert np.allclose(power(pose, 0.3), expm(0.3 * logm(pose).real), atol=1e-10)
+
+
 def test_drift_figures_of_known_errors():
     """odometry.Drift: path from the true positions; worst, last and RMSE of the errors."""
     drift = Drift()

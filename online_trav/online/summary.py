@@ -29,7 +29,7 @@ def stream_figures(
     streamed = (stats.last_push - stats.first_push) if stats.frames > 1 else 0.0
     lat = np.array(stats.latencies_ms) if stats.latencies_ms else np.zeros(1)
     settle = np.array(stats.settle_ms) if stats.settle_ms else np.zeros(1)
-    final = odometry.icp.last_pose
+    final = odometry.last_pose
     return {
         "frames": stats.frames,
         "posed": stats.posed,
