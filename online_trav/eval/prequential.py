@@ -80,13 +80,6 @@ def _less_margin(value: float | None, margin: float) -> float | None:
     return None if value is None else value - margin
 
 
-def _merged(hists, bins: int) -> ScoreHistogram:
-    total = ScoreHistogram(bins)
-    for h in hists:
-        total.merge(h)
-    return total
-
-
 class CountWindow:
     """The counts of the last ``frames`` frames, summed into ``total`` (a ``RowHistogram`` or
     a ``ScoreHistogram``): a frame's (negatives, positives) are added when it comes and
@@ -95,10 +88,10 @@ class CountWindow:
 
     def __init__(self, frames: int, total: RowHistogram | ScoreHistogram) -> None:
         self.frames = frames
-        self.queue: deque = deque()
+        self.queue: deque[tuple[np.ndarray, np.ndarray] | np.ndarray] = deque()
         self.total = total
 
-    def push(self, counts) -> None:
+    def push(self, counts: tuple[np.ndarray, np.ndarray] | np.ndarray) -> None:
         """A frame's (negatives, positives): ``cell_counts``, or a histogram's pair."""
         self.queue.append(counts)
         self.total.add_counts(counts[1], counts[0])
@@ -120,13 +113,13 @@ class Segment:
     start: int
     model: ScoreHistogram
     prior: ScoreHistogram
-    recent: deque
+    recent: deque  # the coarse (model, prior) pairs a saved state keeps
     rows: RowHistogram
     row_window: CountWindow
     row_tail: CountWindow
     row_recent: CountWindow  # the short window that recovery is measured on
     score_window: tuple[CountWindow, CountWindow]  # the model's and the row prior's
-    score_tail: CountWindow  # the model's
+    score_tail: tuple[CountWindow, CountWindow]
     locations: LocationPairs  # its windows: WINDOW, TAIL and RECENT
     end: int = 0
     frames: int = 0
@@ -139,9 +132,9 @@ class Segment:
         the running sums of the window and the tail (merging the window's frames each
         frame took a millisecond)."""
         self.recent.append(pair)
-        for window, hist in zip(self.score_window, pair, strict=True):
-            window.push((hist.neg, hist.pos))
-        self.score_tail.push((pair[0].neg, pair[0].pos))
+        for windows in (self.score_window, self.score_tail):
+            for window, hist in zip(windows, pair, strict=True):
+                window.push((hist.neg, hist.pos))
 
     def add_rows(self, cells: np.ndarray, coarse: np.ndarray) -> None:
         """A frame's within-row cells for the segment, and its coarse counts (int32: one
@@ -186,7 +179,7 @@ class Prequential:
             row_tail=self._row_window(self.tail),
             row_recent=self._row_window(self.recovery_window),
             score_window=(self._score_window(self.window), self._score_window(self.window)),
-            score_tail=self._score_window(self.tail),
+            score_tail=(self._score_window(self.tail), self._score_window(self.tail)),
             locations=LocationPairs(
                 (self.window, self.tail, self.recovery_window), self.sampler.locations
             ),
@@ -251,7 +244,7 @@ class Prequential:
     def _best_tail(self, seg: Segment) -> None:
         """Raise the segment's best tail AUROC, within-row and position-free AUROC to the
         last full tail's."""
-        tail = _metrics(seg.score_tail.total)
+        tail = _metrics(seg.score_tail[0].total)
         seg.best_tail_auroc = _best(seg.best_tail_auroc, tail and tail["auroc"])
         seg.best_tail_within_row_auroc = _best(
             seg.best_tail_within_row_auroc, seg.row_tail.total.auroc()
@@ -369,14 +362,13 @@ class Prequential:
 
     def _tail_summary(self, seg: Segment) -> dict:
         """The figures of the segment's last ``tail`` frames, beside the row prior's."""
-        tail = list(seg.recent)[-self.tail :]
+        model, prior = seg.score_tail
         position_free = seg.locations.auroc(TAIL)
-        model = _merged((w[0] for w in tail), self.window_bins)
         return {
-            "frames": len(tail),
-            **(_figures(model, seg.row_tail.total.auroc(), position_free) or {}),
+            "frames": len(model.queue),
+            **(_figures(model.total, seg.row_tail.total.auroc(), position_free) or {}),
             "reference": _figures(
-                _merged((w[1] for w in tail), self.window_bins),
+                prior.total,
                 row_prior_within_row(seg.row_tail.total),
                 _position_only(position_free),
             ),
