@@ -555,12 +555,12 @@ def test_provisional_labels_are_label_frame_of_the_short_future_then_the_final_o
 
 
 def test_a_frame_is_segmented_once_for_its_provisional_and_final_labels(monkeypatch):
-    import online_trav.labeling.labeler as labeler_module
+    import online_trav.labeling.segments as segments_module
 
     calls = []
-    segment = labeler_module.segment_labels
+    segment = segments_module.segment_labels
     monkeypatch.setattr(
-        labeler_module, "segment_labels", lambda image, cfg: calls.append(1) or segment(image, cfg)
+        segments_module, "segment_labels", lambda image, cfg: calls.append(1) or segment(image, cfg)
     )
     cfg = config("labeling.horizon=10", "labeling.provisional_horizon=4")
     labeler = Labeler(cfg, provisional=True)

@@ -22,14 +22,11 @@ from online_trav.labeling.denoise import dror_keep
 from online_trav.labeling.occlusion import Region, occluded, spherical
 from online_trav.labeling.projection import blank_mask, draw_strips, strip_quads
 from online_trav.labeling.segments import (
-    SegmentColours,
+    FrameSegments,
     grow_to_ground,
     grow_to_segments,
     level_segments,
     lidar_pixels,
-    project_scan,
-    row_pieces,
-    segment_labels,
     trim_raised_segments,
 )
 from online_trav.odometry import implausible_step
@@ -147,25 +144,6 @@ def _contacts(
     return contacts, in_view, visible, noise
 
 
-@dataclass
-class FrameSegments:
-    """What every label of a frame shares, made at its first: the image's segments (ids),
-    the colours of their pieces by row band (``labeling.ground``) and the scan projected
-    into the image. The segments were 26 of the 31 ms of a label."""
-
-    ids: np.ndarray
-    colours: SegmentColours | None
-    scan: tuple[np.ndarray, np.ndarray]
-
-    @classmethod
-    def of(cls, frame: Frame, lab: LabelingConfig) -> FrameSegments:
-        ids = segment_labels(frame.image, lab.segments).astype(np.int32)
-        colours = None
-        if lab.ground.enabled:
-            colours = SegmentColours(frame.image, row_pieces(ids, lab.ground.row_bands))
-        return cls(ids, colours, project_scan(frame.scan[:, :3], frame.calibration))
-
-
 def _grown(
     frame: Frame,
     mask: np.ndarray,
@@ -181,7 +159,7 @@ def _grown(
     start = time.perf_counter()
     cache = {} if segment_cache is None else segment_cache
     if frame.index not in cache:
-        cache[frame.index] = FrameSegments.of(frame, lab)
+        cache[frame.index] = FrameSegments.of(frame, lab.segments, lab.ground.row_bands)
     shared = cache[frame.index]
     ids, scan = shared.ids, shared.scan
     lidar = lidar_pixels(scan, mask.shape, kept, lab.segments.max_height_m)
@@ -190,10 +168,10 @@ def _grown(
     info["trimmed_pixels"] = trimmed
     info["grown_pixels"] = grow_to_segments(frame.image, mask, lab.segments, lidar, ids)
     if lab.ground.enabled:
-        pieces = row_pieces(ids, lab.ground.row_bands)
-        level = level_segments(scan, kept, pieces, lab.ground)
+        level = level_segments(scan, kept, shared.pieces, lab.ground)
         info["ground_pixels"] = grow_to_ground(
-            frame.image, mask, level, lidar, pieces, lab.ground, lab.segments, shared.colours
+            frame.image, mask, level, lidar, shared.pieces, lab.ground, lab.segments,
+            shared.colours,
         )
     info["timing_ms"]["segments"] = _ms(start)
     return info["grown_pixels"] + info["ground_pixels"] - trimmed

@@ -13,11 +13,14 @@ segment is not grown.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import cached_property
+
 import cv2
 import numpy as np
 
 from online_trav.config import GroundConfig, SegmentsConfig
-from online_trav.frames import IGNORE, Calibration
+from online_trav.frames import IGNORE, Calibration, Frame
 
 
 def segment_labels(image: np.ndarray, cfg: SegmentsConfig) -> np.ndarray:
@@ -212,15 +215,41 @@ def _segment_means(flat_ids: np.ndarray, image: np.ndarray, count: int) -> np.nd
 
 
 class SegmentColours:
-    """Each segment's mean colour, in RGB and in CIELAB: they depend on the image and its
-    segments alone, so a frame's provisional and final labels can share them (the two
-    means and the conversion took 2.4 ms of a label)."""
+    """Each segment's mean colour, in RGB and in CIELAB, made on first use and kept: they
+    depend on the image and its segments alone, so a frame's provisional and final labels
+    can share them (the two means and the conversion took 2.4 ms of a label)."""
 
     def __init__(self, image: np.ndarray, ids: np.ndarray) -> None:
-        flat = ids.ravel()
-        count = int(flat.max()) + 1
-        self.rgb = _segment_means(flat, image, count)
-        self.lab = _segment_means(flat, cv2.cvtColor(image, cv2.COLOR_RGB2LAB), count)
+        self.image = image
+        self.flat = ids.ravel()
+        self.count = int(self.flat.max()) + 1
+
+    @cached_property
+    def rgb(self) -> np.ndarray:
+        return _segment_means(self.flat, self.image, self.count)
+
+    @cached_property
+    def lab(self) -> np.ndarray:
+        return _segment_means(self.flat, cv2.cvtColor(self.image, cv2.COLOR_RGB2LAB), self.count)
+
+
+@dataclass
+class FrameSegments:
+    """What every label of a frame shares, made at its first: the image's segments (ids),
+    their pieces by row band (``row_pieces``) and the pieces' colours, and the scan
+    projected into the image. The segments were 26 of the 31 ms of a label."""
+
+    ids: np.ndarray
+    pieces: np.ndarray
+    colours: SegmentColours
+    scan: tuple[np.ndarray, np.ndarray]
+
+    @classmethod
+    def of(cls, frame: Frame, cfg: SegmentsConfig, row_bands: int) -> FrameSegments:
+        ids = segment_labels(frame.image, cfg).astype(np.int32)
+        pieces = row_pieces(ids, row_bands)
+        scan = project_scan(frame.scan[:, :3], frame.calibration)
+        return cls(ids, pieces, SegmentColours(frame.image, pieces), scan)
 
 
 def _gaps(values: np.ndarray, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
