@@ -20,6 +20,7 @@ from online_trav.model.backbone import ResNet, load_weights
 from online_trav.model.fastflow import FastFlow
 from online_trav.model.heads import CentreHead
 from online_trav.model.inference import fold_batchnorm
+from online_trav.model.local import LocalAppearance
 from online_trav.model.loss import (
     cell_labels,
     location_rank_loss,
@@ -584,3 +585,25 @@ def test_local_loss_teaches_the_colour_of_the_labeled_pixels_wherever_they_lie()
         top = branch(torch.tensor([0.2, 0.6, 0.1]).view(1, 3, 1, 1).expand(1, 3, 24, 32))
         other = branch(torch.tensor([0.6, 0.5, 0.2]).view(1, 3, 1, 1).expand(1, 3, 24, 32))
     assert float(top[0, :8].min()) > float(other[0, :8].max())
+
+
+def test_the_local_branch_runs_channels_last_and_scores_as_the_contiguous_layout_does():
+    """The branch keeps its weights channels-last (a training step about a fifth cheaper on
+    CPU), takes inputs of either layout, and scores and trains as the contiguous layout
+    would; weights from a contiguous copy load into it."""
+    torch.manual_seed(0)
+    branch = LocalAppearance(8, [1, 2])
+    assert branch.layers[0].weight.is_contiguous(memory_format=torch.channels_last)
+    plain = LocalAppearance(8, [1, 2]).to(memory_format=torch.contiguous_format)
+    plain.load_state_dict(branch.state_dict())
+    branch.load_state_dict(plain.state_dict())
+    assert branch.layers[0].weight.is_contiguous(memory_format=torch.channels_last)
+    x = torch.randn(2, 3, 20, 24)
+    branch.eval(), plain.eval()
+    with torch.no_grad():
+        assert torch.allclose(branch(x), plain.layers(x)[:, 0], atol=1e-5)
+    branch.train(), plain.train()
+    branch(x).mean().backward()
+    plain.layers(x)[:, 0].mean().backward()
+    for mine, theirs in zip(branch.parameters(), plain.parameters(), strict=True):
+        assert torch.allclose(mine.grad, theirs.grad, atol=1e-5)
