@@ -163,8 +163,9 @@ def test_prequential_histograms_equal_binning_each_one_alone(window_bins):
         assert np.array_equal(hist.pos, alone.pos) and np.array_equal(hist.neg, alone.neg)
     window = ScoreHistogram(window_bins)
     window.add(score, gt)
-    assert np.array_equal(seg.recent[-1][0].pos, window.pos)
-    assert np.array_equal(seg.recent[-1][0].neg, window.neg)
+    neg, pos = seg.score_window[0].queue[-1]  # the frame's coarse model counts
+    assert np.array_equal(pos, window.pos)
+    assert np.array_equal(neg, window.neg)
 
 
 # --- the within-row AUROC -----------------------------------------------------------------

@@ -106,20 +106,19 @@ WINDOW, TAIL, RECENT = range(3)
 
 @dataclass
 class Segment:
-    """One condition's run of frames: its histograms, the recent frames' coarse ones and the
-    running window and tail of its within-row and position-free counts."""
+    """One condition's run of frames: its histograms, and the running window and tail of
+    its coarse score counts and of its within-row and position-free counts."""
 
     condition: str
     start: int
     model: ScoreHistogram
     prior: ScoreHistogram
-    recent: deque  # the coarse (model, prior) pairs a saved state keeps
     rows: RowHistogram
     row_window: CountWindow
     row_tail: CountWindow
     row_recent: CountWindow  # the short window that recovery is measured on
     score_window: tuple[CountWindow, CountWindow]  # the model's and the row prior's
-    score_tail: tuple[CountWindow, CountWindow]
+    score_tail: tuple[CountWindow, CountWindow]  # the longer of the two is what a state keeps
     locations: LocationPairs  # its windows: WINDOW, TAIL and RECENT
     end: int = 0
     frames: int = 0
@@ -128,10 +127,8 @@ class Segment:
     best_tail_position_free_auroc: float | None = None  # and best position-free AUROC
 
     def add_scores(self, pair: tuple[ScoreHistogram, ScoreHistogram]) -> None:
-        """A frame's coarse histograms (model, row prior) onto its recent frames, and into
-        the running sums of the window and the tail (merging the window's frames each
-        frame took a millisecond)."""
-        self.recent.append(pair)
+        """A frame's coarse histograms (model, row prior) into the running sums of the
+        window and the tail (merging the window's frames each frame took a millisecond)."""
         for windows in (self.score_window, self.score_tail):
             for window, hist in zip(windows, pair, strict=True):
                 window.push((hist.neg, hist.pos))
@@ -173,7 +170,6 @@ class Prequential:
             start,
             model=ScoreHistogram(self.bins),
             prior=ScoreHistogram(self.bins),
-            recent=deque(maxlen=max(self.window, self.tail)),
             rows=RowHistogram(self.row_bins, self.rows),
             row_window=self._row_window(self.window),
             row_tail=self._row_window(self.tail),
@@ -206,13 +202,13 @@ class Prequential:
         seg.locations.push(*self.sampler.sample(score, gt))
         seg.frames += 1
         seg.end = index
-        if len(seg.recent) >= self.tail:  # a stable segment ends near its best window
-            self._best_tail(seg)
+        if len(seg.score_tail[0].queue) >= self.tail:  # a full tail: a stable segment ends
+            self._best_tail(seg)  # near its best window
         self.series.append(self._series_row(index, condition, version, seg))
 
     def _add_scores(self, seg: Segment, score: np.ndarray, gt: np.ndarray) -> None:
         """The frame's score and row-prior counts into the segment's and the overall fine
-        histograms, and as a coarse pair onto the segment's recent frames."""
+        histograms, and as a coarse pair into the segment's window and tail."""
         small = ScoreHistogram(self.window_bins), ScoreHistogram(self.window_bins)
         # each score map is binned once per histogram size, not once per histogram: six
         # masked passes over a 512 x 192 frame took 50 to 100 ms of the foreground; the row

@@ -45,11 +45,12 @@ def save(prequential: Prequential, path: Path) -> None:
         for name, hist in (("model", seg.model), ("prior", seg.prior)):
             arrays[f"{i}/{name}"] = np.stack([hist.pos, hist.neg])
         arrays[f"{i}/rows"] = np.stack([seg.rows.pos, seg.rows.neg])
-        recent = list(seg.recent)
-        arrays[f"{i}/recent"] = np.array(
-            [[[h.pos, h.neg] for h in pair] for pair in recent], dtype=np.int64
-        ).reshape(len(recent), 2, 2, prequential.window_bins)
         # the longer window's frames hold the shorter one's: the coarse counts are kept once
+        model, prior = max(seg.score_window, seg.score_tail, key=lambda w: w[0].frames)
+        arrays[f"{i}/recent"] = np.array(  # (model, prior) x (positives, negatives)
+            [[[m[1], m[0]], [p[1], p[0]]] for m, p in zip(model.queue, prior.queue, strict=True)],
+            dtype=np.int64,
+        ).reshape(len(model.queue), 2, 2, prequential.window_bins)
         longer = max(seg.row_windows, key=lambda w: w.frames)
         arrays[f"{i}/coarse"] = np.array(list(longer.queue), dtype=np.int32).reshape(
             len(longer.queue), 2, prequential.rows, prequential.window_row_bins
