@@ -3,6 +3,7 @@ losses of every ablation, scoring, augmentations."""
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from pathlib import Path
@@ -607,3 +608,32 @@ def test_the_local_branch_runs_channels_last_and_scores_as_the_contiguous_layout
     plain.layers(x)[:, 0].mean().backward()
     for mine, theirs in zip(branch.parameters(), plain.parameters(), strict=True):
         assert torch.allclose(mine.grad, theirs.grad, atol=1e-5)
+
+
+@pytest.mark.parametrize("context", [False, True])
+def test_the_onnx_runtime_branch_scores_as_the_torch_branch_does(context):
+    """The predictor's branch on ONNX Runtime (written from the layers: edge padding, the
+    dilated convolutions, ReLU) gives torch's logits within 1e-3, BatchNorm statistics
+    trained or folded, and a copy that later training does not reach."""
+    from online_trav.model.onnx_branch import OnnxBranch
+
+    torch.manual_seed(1)
+    branch = LocalAppearance(8, [1, 2, 4], context=context)
+    for layer in branch.layers:
+        if isinstance(layer, torch.nn.BatchNorm2d):  # statistics away from the identity
+            layer.running_mean.uniform_(-0.5, 0.5)
+            layer.running_var.uniform_(0.5, 2.0)
+            layer.weight.data.uniform_(0.5, 1.5)
+    branch.eval()
+    x = torch.randn(2, 3, 21, 34)
+    onnx = OnnxBranch(branch)
+    folded = OnnxBranch(fold_batchnorm(copy.deepcopy(branch)))
+    with torch.no_grad():
+        expected = branch(x)
+        assert expected.shape == onnx(x).shape == (2, 21, 34)
+        assert float((onnx(x) - expected).abs().max()) < 1e-3
+        assert float((folded(x) - expected).abs().max()) < 1e-3
+        for p in branch.parameters():
+            p.add_(0.5)
+        assert float((onnx(x) - expected).abs().max()) < 1e-3
+        assert float((onnx(x) - branch(x)).abs().max()) > 1e-2  # the change shows in torch

@@ -692,3 +692,26 @@ def test_stream_scores_its_final_model_on_held_out_frames_beside_the_priors(tmp_
               str(tmp_path / "bad"), *sets],
     )
     assert bad.exit_code == 2 and "nope" in bad.output
+
+
+def test_the_board_scores_a_branch_alone_on_onnx_runtime_as_torch_does():
+    """With ``online.predictor_runtime`` onnxruntime, a snapshot whose score is the local
+    branch's alone carries the branch on ONNX Runtime and the predictor scores with it,
+    within 1e-3 of torch; a score that reads the encoder keeps torch's."""
+    config = tiny()
+    model = TravModel(config.model)
+    onnx, plain = SnapshotBoard("onnxruntime"), SnapshotBoard("torch")
+    for board in (onnx, plain):
+        board.publish(model, SnapshotInfo(version=1))
+    image = np.random.default_rng(0).integers(0, 255, (48, 128, 3), dtype=np.uint8)
+    with onnx.lease() as snapshot:
+        assert snapshot.branch is not None
+    with plain.lease() as snapshot:
+        assert snapshot.branch is None
+    scores = [Predictor(board, traced=False).predict(image).score for board in (onnx, plain)]
+    assert scores[0].shape == (48, 128)
+    assert np.abs(scores[0] - scores[1]).max() < 1e-3
+    both = SnapshotBoard("onnxruntime")
+    both.publish(TravModel(tiny("model.local_share=0.5").model), SnapshotInfo(version=1))
+    with both.lease() as snapshot:
+        assert snapshot.branch is None

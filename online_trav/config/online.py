@@ -189,6 +189,12 @@ class OnlineConfig(Section):
         description="the predictor runs the encoder and flow as one TorchScript graph, traced"
         " once on the first frame (about 1 s) and reloaded at each snapshot",
     )
+    predictor_runtime: Literal["onnxruntime", "torch"] = Field(
+        "onnxruntime",
+        description="what runs the local branch where the score is the branch's alone, on a"
+        " CPU: onnxruntime (about half of torch's time, the same scores to 1e-6) or torch; a"
+        " score that reads the encoder, and a GPU, stay on torch",
+    )
     background_bookkeeping: bool | Literal["auto"] = Field(
         "auto",
         description="odometry, labeling, replay inserts and the viewer run on a thread of"

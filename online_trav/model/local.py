@@ -21,6 +21,13 @@ CONTEXT_INPUTS = 6
 """With context: the image's mean and spread of each colour channel, as inputs of every pixel."""
 
 
+def with_context(x: torch.Tensor) -> torch.Tensor:
+    """B x 3 x H x W images with the scene's colours (the same at every pixel: nothing of
+    place) as ``CONTEXT_INPUTS`` more channels."""
+    stats = torch.cat([x.mean(dim=(2, 3)), x.std(dim=(2, 3))], dim=1)
+    return torch.cat([x, stats[:, :, None, None].expand(-1, -1, *x.shape[-2:])], dim=1)
+
+
 class LocalAppearance(nn.Module):
     """3x3 convolutions at ``dilations`` (each BatchNorm and ReLU), then two 1x1 layers to one
     logit a pixel, at the resolution of its input.
@@ -51,7 +58,6 @@ class LocalAppearance(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised B x 3 x H x W images -> B x H x W logits."""
-        if self.context:  # the scene's colours, the same at every pixel: nothing of place
-            stats = torch.cat([x.mean(dim=(2, 3)), x.std(dim=(2, 3))], dim=1)
-            x = torch.cat([x, stats[:, :, None, None].expand(-1, -1, *x.shape[-2:])], dim=1)
+        if self.context:
+            x = with_context(x)
         return self.layers(x.contiguous(memory_format=torch.channels_last))[:, 0]

@@ -169,13 +169,18 @@ class TravModel(nn.Module):
         return self.local is None or self.cfg.local_share < 1
 
     @torch.no_grad()
-    def score(self, images: np.ndarray | torch.Tensor | list) -> torch.Tensor:
+    def score(
+        self,
+        images: np.ndarray | torch.Tensor | list,
+        local: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    ) -> torch.Tensor:
         """Per-pixel traversability (B x H x W, in [0, 1]) at the images' own resolution;
-        where the score is the local branch's alone, without running the encoder."""
+        where the score is the local branch's alone, without running the encoder, and with
+        ``local`` (the branch's logits from another runtime: ``OnnxBranch``) where given."""
         if self.reads_cells:
             return self.score_with_features(images)[0]
         with evaluating(self.local):  # the branch alone: the whole model's eval() is 1.6 ms
-            local = torch.sigmoid(self.local(self.prepare(images)))
+            local = torch.sigmoid((local or self.local)(self.prepare(images)))
         return _resized(local, image_size(images)).clamp(0.0, 1.0).cpu()
 
     @torch.no_grad()

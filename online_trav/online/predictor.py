@@ -60,6 +60,7 @@ class Predictor:
             cells = snapshot.cells if self.traced else None
             self.model, self.info, self.cells = snapshot.model, snapshot.info, cells
             if not snapshot.model.reads_cells:
-                return Scored(snapshot.model.score(image)[0].numpy(), self.info, None)
+                score = snapshot.model.score(image, local=snapshot.branch)
+                return Scored(score[0].numpy(), self.info, None)
             score, features = snapshot.model.score_with_features(image, cells=cells)
         return Scored(score[0].numpy(), self.info, features[0].to(torch.float16).cpu().numpy())

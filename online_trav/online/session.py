@@ -427,6 +427,6 @@ def _frozen_board(config: Config, weights: dict) -> SnapshotBoard:
     model = TravModel(config.model)
     model.load_state_dict(weights)
     model.to(resolve_device(config.online.device))
-    board = SnapshotBoard()
+    board = SnapshotBoard(config.online.predictor_runtime, config.online.foreground_threads)
     board.publish(model, SnapshotInfo())
     return board

@@ -13,6 +13,7 @@ import torch
 
 from online_trav.learning.device import synchronize
 from online_trav.model.inference import TracedCells, fold_batchnorm
+from online_trav.model.onnx_branch import OnnxBranch
 
 
 @dataclass(frozen=True)
@@ -27,12 +28,14 @@ class SnapshotInfo:
 
 @dataclass(frozen=True)
 class Snapshot:
-    """A published model ready to score, and the traced graph holding its encoder and flow
-    weights (None before the board is traced, and for the baselines)."""
+    """A published model ready to score, the traced graph holding its encoder and flow
+    weights (None before the board is traced, and for the baselines), and its local branch
+    on ONNX Runtime (where the board's runtime is that and the score is the branch's alone)."""
 
     info: SnapshotInfo
     model: torch.nn.Module
     cells: TracedCells | None = None
+    branch: OnnxBranch | None = None
 
 
 class SnapshotBoard:
@@ -44,9 +47,13 @@ class SnapshotBoard:
     latency's 95th percentile. Once ``trace`` has been called, the board also keeps two
     traced graphs of the encoder and flow: each publish copies its weights into the one that
     is not posted (waiting, at most, for a score still running on it), then posts it.
+    ``runtime`` "onnxruntime": each snapshot whose score is the local branch's alone, on a
+    CPU, also gets the branch as an ``OnnxBranch`` of ``threads`` threads (about a
+    millisecond of the publisher's time), which the predictor scores with.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, runtime: str = "torch", threads: int = 1) -> None:
+        self.runtime, self.threads = runtime, threads
         self._lock = threading.Lock()  # held only to swap or read the posted snapshot
         self._publishing = threading.Lock()  # one publish at a time, never beside a trace's end
         self._posted: Snapshot | None = None
@@ -80,8 +87,18 @@ class SnapshotBoard:
                 cells.load(snapshot)
         # copied on the publisher's device (and stream): complete before anyone scores
         synchronize(next(snapshot.parameters()).device)
+        branch = self._onnx_branch(snapshot)
         with self._lock:
-            self._posted = Snapshot(info, snapshot, cells)
+            self._posted = Snapshot(info, snapshot, cells, branch)
+
+    def _onnx_branch(self, model: torch.nn.Module) -> OnnxBranch | None:
+        """The branch on ONNX Runtime where this board makes one for ``model``, else None."""
+        local = getattr(model, "local", None)
+        if self.runtime != "onnxruntime" or local is None or model.reads_cells:
+            return None
+        if next(local.parameters()).device.type != "cpu":
+            return None
+        return OnnxBranch(local, self.threads)
 
     def trace(self, sample: torch.Tensor) -> bool:
         """Trace the posted model's encoder and flow on a normalised input like ``sample``

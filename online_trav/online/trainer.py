@@ -109,7 +109,7 @@ class OnlineTrainer(CheckpointedTrainer):
         self.cluster_into_flow = into == "always" or (into == "auto" and not self.warm_start)
         self.average = self._open_average(state)
         self.publish_guard = self._open_publish_guard() if self.guarded else None
-        self.board = SnapshotBoard()
+        self.board = SnapshotBoard(online.predictor_runtime, online.foreground_threads)
         self._publish()
         # what a rejected candidate goes back to
         self.rollback = Rollback(self.model, self.scoring_model) if self.publish_guard else None
