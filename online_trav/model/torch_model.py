@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import torch
@@ -179,7 +179,9 @@ class TravModel(nn.Module):
         ``local`` (the branch's logits from another runtime: ``OnnxBranch``) where given."""
         if self.reads_cells:
             return self.score_with_features(images)[0]
-        with evaluating(self.local):  # the branch alone: the whole model's eval() is 1.6 ms
+        # the branch alone (the whole model's eval() is 1.6 ms); another runtime has no
+        # modes to set (the branch's eval() and back took 0.45 ms of a frame)
+        with nullcontext() if local is not None else evaluating(self.local):
             local = torch.sigmoid((local or self.local)(self.prepare(images)))
         return _resized(local, image_size(images)).clamp(0.0, 1.0).cpu()
 
