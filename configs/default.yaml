@@ -134,7 +134,7 @@ labeling:
   max_metres: null  # also stop after this path length
   flush_min_future: 10  # at the end of a stream, frames with fewer future poses get no label
   provisional_horizon: 20  # future frames (20: 2 s at 10 Hz) after which `stream` stores a provisional label, made the same way and replaced by the full-horizon one once `horizon` frames exist (0, null or not below `horizon`: off; `label` writes final labels only)
-  stride: 2  # `stream` LiDAR-labels the frames whose index is a multiple of N (`label`, and corridor labels of image-only sources: every frame); the frames between still give their poses to the labels' futures
+  stride: 3  # `stream` LiDAR-labels the frames whose index is a multiple of N (`label`, and corridor labels of image-only sources: every frame); the frames between still give their poses to the labels' futures
   axles: [front, rear]  # axles whose wheel contacts are drawn
   near_m: 0.5  # camera near plane the strip is clipped at (m)
   ignore_top: 0.0  # image fraction outside the valid area
@@ -586,6 +586,7 @@ online:
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
   foreground_threads: 1  # torch threads of the predictor
   traced_predictor: true  # the predictor runs the encoder and flow as one TorchScript graph, traced once on the first frame (about 1 s) and reloaded at each snapshot
+  predictor_runtime: onnxruntime  # what runs the local branch where the score is the branch's alone, on a CPU: onnxruntime (about half of torch's time, the same scores to 1e-6) or torch; a score that reads the encoder, and a GPU, stay on torch
   background_bookkeeping: auto  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline); auto: on with --realtime, else off
   read_ahead: auto  # frames a reader thread decodes ahead of the predictor (0: inline); auto: 4 with --realtime, else 0
   bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits

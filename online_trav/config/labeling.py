@@ -188,7 +188,7 @@ class LabelingConfig(Section):
         " exist (0, null or not below `horizon`: off; `label` writes final labels only)",
     )
     stride: int = Field(
-        2,
+        3,
         ge=1,
         description="`stream` LiDAR-labels the frames whose index is a multiple of N (`label`,"
         " and corridor labels of image-only sources: every frame); the frames between still"
