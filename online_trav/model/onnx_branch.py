@@ -27,7 +27,14 @@ class OnnxBranch:
     ``threads`` threads. Built from a copy: training the branch later does not change it."""
 
     def __init__(self, branch: LocalAppearance, threads: int = 1) -> None:
-        import onnxruntime as ort
+        try:
+            import onnx  # noqa: F401 - branch_graph writes the graph with it
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise RuntimeError(
+                "online.predictor_runtime onnxruntime needs the onnxruntime and onnx packages"
+                " (pip install onnxruntime onnx), or set it to torch"
+            ) from exc
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
