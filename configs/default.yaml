@@ -584,9 +584,9 @@ online:
   trainer_nice: auto  # Linux: the trainer thread runs this much nicer (0 to 19) than the rest, so it takes only the time the predictor and the bookkeeping leave; auto: 19 with --realtime, else 0
   background_nice: auto  # Linux: the odometry process and the bookkeeping and reader threads run this much nicer (0 to 19) than the predictor; auto: 10 with --realtime, else 0
   device: auto  # predictor and trainer: auto (the GPU when torch sees one), cpu or cuda[:N] (an error without one, never a silent fall back)
-  foreground_threads: 1  # torch threads of the predictor
+  foreground_threads: 1  # threads of the predictor (torch's, and ONNX Runtime's branch)
   traced_predictor: true  # the predictor runs the encoder and flow as one TorchScript graph, traced once on the first frame (about 1 s) and reloaded at each snapshot
-  predictor_runtime: onnxruntime  # what runs the local branch where the score is the branch's alone, on a CPU: onnxruntime (about half of torch's time, the same scores to 1e-6) or torch; a score that reads the encoder, and a GPU, stay on torch
+  predictor_runtime: onnxruntime  # what runs the local branch where the score is the branch's alone, on a CPU: onnxruntime (about half of torch's time, the same scores to 1e-7) or torch; a score that reads the encoder, and a GPU, stay on torch
   background_bookkeeping: auto  # odometry, labeling, replay inserts and the viewer run on a thread of their own, off the path from frame to score (lockstep runs keep them inline); auto: on with --realtime, else off
   read_ahead: auto  # frames a reader thread decodes ahead of the predictor (0: inline); auto: 4 with --realtime, else 0
   bookkeeping_queue: 20  # frames the bookkeeping thread may fall behind before push waits

@@ -637,3 +637,17 @@ def test_the_onnx_runtime_branch_scores_as_the_torch_branch_does(context):
             p.add_(0.5)
         assert float((onnx(x) - expected).abs().max()) < 1e-3
         assert float((onnx(x) - branch(x)).abs().max()) > 1e-2  # the change shows in torch
+
+
+def test_the_onnx_branch_graph_is_in_a_file_format_older_runtimes_load():
+    """onnx stamps its own newest IR version by default (14 for onnx 1.24), which ONNX
+    Runtime 1.19 refuses ("max supported IR version: 10"); the graph asks for 8, the oldest
+    that opset 17 allows."""
+    import onnx
+
+    from online_trav.model.onnx_branch import IR_VERSION, OPSET, branch_graph
+
+    graph = onnx.load_from_string(branch_graph(LocalAppearance(4, [1]).eval()))
+    assert graph.ir_version == IR_VERSION == 8
+    assert [o.version for o in graph.opset_import] == [OPSET]
+    onnx.checker.check_model(graph)

@@ -715,3 +715,5 @@ def test_the_board_scores_a_branch_alone_on_onnx_runtime_as_torch_does():
     both.publish(TravModel(tiny("model.local_share=0.5").model), SnapshotInfo(version=1))
     with both.lease() as snapshot:
         assert snapshot.branch is None
+    with pytest.raises(ValueError, match="unknown predictor runtime 'onnx'"):
+        SnapshotBoard("onnx")

@@ -8,6 +8,9 @@ from pydantic import Field, PositiveInt
 
 from online_trav.config.base import Section
 
+PredictorRuntime = Literal["onnxruntime", "torch"]
+"""What runs the predictor's local branch on a CPU (``online.predictor_runtime``)."""
+
 
 class ReplayConfig(Section):
     """The replay memory of online learning (a SQLite file in the run folder)."""
@@ -183,16 +186,18 @@ class OnlineConfig(Section):
         description="predictor and trainer: auto (the GPU when torch sees one), cpu or"
         " cuda[:N] (an error without one, never a silent fall back)",
     )
-    foreground_threads: int = Field(1, gt=0, description="torch threads of the predictor")
+    foreground_threads: int = Field(
+        1, gt=0, description="threads of the predictor (torch's, and ONNX Runtime's branch)"
+    )
     traced_predictor: bool = Field(
         True,
         description="the predictor runs the encoder and flow as one TorchScript graph, traced"
         " once on the first frame (about 1 s) and reloaded at each snapshot",
     )
-    predictor_runtime: Literal["onnxruntime", "torch"] = Field(
+    predictor_runtime: PredictorRuntime = Field(
         "onnxruntime",
         description="what runs the local branch where the score is the branch's alone, on a"
-        " CPU: onnxruntime (about half of torch's time, the same scores to 1e-6) or torch; a"
+        " CPU: onnxruntime (about half of torch's time, the same scores to 1e-7) or torch; a"
         " score that reads the encoder, and a GPU, stay on torch",
     )
     background_bookkeeping: bool | Literal["auto"] = Field(

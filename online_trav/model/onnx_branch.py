@@ -2,10 +2,10 @@
 
 Where the published score is the branch's alone, scoring a frame is the branch's few
 convolutions. torch ran them in 5 to 7 ms on one thread (112 x 304 working image, the
-replicated borders a third of it), ONNX Runtime in about 3, to 6e-8 of torch's scores. The
+replicated borders a third of it), ONNX Runtime in about 3, to 1e-7 of torch's scores. The
 graph is written here from the branch's layers (edge padding, convolution, ReLU), not
-exported, so no exporter is needed; building a session takes about a millisecond, once per
-published snapshot.
+exported, so no exporter is needed; a publish writes it and opens its session in about 2
+ms (the first also imports onnx and ONNX Runtime, about 0.8 s).
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ from online_trav.model.inference import fold_batchnorm
 from online_trav.model.local import LocalAppearance, with_context
 
 OPSET = 17
+IR_VERSION = 8
+"""The oldest ONNX file format that opset 17 allows: onnx stamps its own newest by default
+(14 for onnx 1.24), which older ONNX Runtime builds refuse."""
 
 
 class OnnxBranch:
@@ -49,7 +52,7 @@ class OnnxBranch:
         """Normalised B x 3 x H x W images (on the CPU) -> B x H x W logits."""
         if self.context:
             x = with_context(x)
-        inputs = np.ascontiguousarray(x.numpy(), dtype=np.float32)
+        inputs = x.detach().to("cpu", torch.float32).contiguous().numpy()
         return torch.from_numpy(self._session.run(None, {"images": inputs})[0][:, 0])
 
 
@@ -72,7 +75,8 @@ def branch_graph(branch: LocalAppearance) -> bytes:
             ]
             pad = _edge_padding(layer)
             if pad:
-                weights.append(numpy_helper.from_array(np.array([0, 0, pad, pad] * 2), f"p{i}"))
+                pads = np.array([0, 0, pad, pad] * 2, dtype=np.int64)
+                weights.append(numpy_helper.from_array(pads, f"p{i}"))
                 nodes.append(helper.make_node("Pad", [name, f"p{i}"], [f"pad{i}"], mode="edge"))
                 conv[0] = f"pad{i}"
             nodes.append(
@@ -97,7 +101,9 @@ def branch_graph(branch: LocalAppearance) -> bytes:
         [helper.make_tensor_value_info("logits", TensorProto.FLOAT, ["B", 1, "H", "W"])],
         weights,
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)])
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", OPSET)], ir_version=IR_VERSION
+    )
     return model.SerializeToString()
 
 
@@ -109,6 +115,8 @@ def _bias(conv: nn.Conv2d) -> np.ndarray:
 
 def _edge_padding(conv: nn.Conv2d) -> int:
     """The replicated border a branch convolution pads by (0 for the 1 x 1 layers)."""
+    if conv.groups != 1:
+        raise TypeError(f"the ONNX branch has no rule for grouped convolutions: {conv}")
     pad = conv.padding
     if pad == (0, 0):
         return 0

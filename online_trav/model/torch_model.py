@@ -181,9 +181,10 @@ class TravModel(nn.Module):
             return self.score_with_features(images)[0]
         # the branch alone (the whole model's eval() is 1.6 ms); another runtime has no
         # modes to set (the branch's eval() and back took 0.45 ms of a frame)
+        branch = self.local if local is None else local
         with nullcontext() if local is not None else evaluating(self.local):
-            local = torch.sigmoid((local or self.local)(self.prepare(images)))
-        return _resized(local, image_size(images)).clamp(0.0, 1.0).cpu()
+            score = torch.sigmoid(branch(self.prepare(images)))
+        return _resized(score, image_size(images)).clamp(0.0, 1.0).cpu()
 
     @torch.no_grad()
     def score_with_features(

@@ -8,12 +8,16 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
+from typing import get_args
 
 import torch
 
+from online_trav.config.online import PredictorRuntime
 from online_trav.learning.device import synchronize
 from online_trav.model.inference import TracedCells, fold_batchnorm
 from online_trav.model.onnx_branch import OnnxBranch
+
+RUNTIMES = get_args(PredictorRuntime)
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,8 @@ class SnapshotBoard:
     """
 
     def __init__(self, runtime: str = "torch", threads: int = 1) -> None:
+        if runtime not in RUNTIMES:
+            raise ValueError(f"unknown predictor runtime {runtime!r}: one of {RUNTIMES}")
         self.runtime, self.threads = runtime, threads
         self._lock = threading.Lock()  # held only to swap or read the posted snapshot
         self._publishing = threading.Lock()  # one publish at a time, never beside a trace's end
