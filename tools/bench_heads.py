@@ -60,19 +60,22 @@ def _filled_memory(path: Path, config, frames: int) -> ReplayMemory:
     return memory
 
 
+def _timed(step, device: torch.device) -> float:
+    """Seconds of one step, the GPU's queued work included (the trainer queues it on a
+    stream of its own, so the whole device is waited for)."""
+    start = time.perf_counter()
+    step()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter() - start
+
+
 def one_run(config, frames: int, steps: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-heads-") as run:
         memory = _filled_memory(Path(run) / "replay.db", config, frames)
         trainer = OnlineTrainer(config, memory, Path(run))
-        head, encoder = [], []
-        for _ in range(steps):
-            start = time.perf_counter()
-            trainer.head_step()
-            head.append(time.perf_counter() - start)
-        for _ in range(max(3, steps // 20)):
-            start = time.perf_counter()
-            trainer.encoder_step()
-            encoder.append(time.perf_counter() - start)
+        head = [_timed(trainer.head_step, trainer.device) for _ in range(steps)]
+        encoder = [_timed(trainer.encoder_step, trainer.device) for _ in range(max(3, steps // 20))]
         memory.close()
     return {
         "head_step_s": statistics.median(head[5:]),  # the first steps warm the allocator
