@@ -17,12 +17,13 @@ would. Figures are medians; the JSON holds them side by side.
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
-import time
 from pathlib import Path
 
 import torch
 from bench_heads import one_run  # tools/ is on sys.path when run as a script
+from bench_model import timed
 from bench_output import emit
 from tqdm import tqdm
 
@@ -45,14 +46,8 @@ def predictor_hz(config, images: list, device: torch.device) -> dict:
     board.publish(model, SnapshotInfo(version=1))
     predictor = Predictor(board, config.online.traced_predictor)
     predictor.warm_up(images[0])
-    for image in images[:3]:
-        predictor.predict(image)
-    seconds = []
-    for image in images:
-        start = time.perf_counter()
-        predictor.predict(image)
-        seconds.append(time.perf_counter() - start)
-    median = statistics.median(seconds)
+    frames = itertools.cycle(images)
+    median = statistics.median(timed(lambda: predictor.predict(next(frames)), len(images), 3))
     return {"predict_ms_p50": round(1e3 * median, 2), "predictor_hz": round(1 / median, 1)}
 
 
